@@ -1,0 +1,21 @@
+# Two entry points for a fresh machine (system Python only): `make demo`, `make test`.
+PY      ?= python3
+VENV    := .venv
+STAMP   := $(VENV)/.installed
+BIN     := $(VENV)/bin
+
+.PHONY: demo test venv
+venv: $(STAMP)
+$(STAMP): pyproject.toml
+	@test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q -e '.[test,telemetry,vm]'
+	@touch $@
+
+# Main job: a HIL run on the embedded default (in-process virtual CAN, lockstep).
+demo: $(STAMP)
+	$(BIN)/cableloop analyze report configs/planar.toml --out out/report
+
+# Whole test suite (pytest on the host, then the SocketCAN lane in a VM).
+test: $(STAMP)
+	bash scripts/test.sh

@@ -1,0 +1,5 @@
+import sys
+
+from cableloop.cli import main
+
+sys.exit(main())

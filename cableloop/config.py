@@ -1,0 +1,322 @@
+"""TOML configuration: one typed, validated value per file.
+
+Every section is a frozen dataclass whose fields carry their own checks
+(``_spec``). ``load_config`` reads the whole file, rejects unknown keys, wrong
+types, missing values and out-of-range numbers with a :class:`ConfigError`
+naming the key, and only then returns: nothing runs on a half-valid config.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+from cableloop.errors import ConfigError
+
+__all__ = [
+    "ConfigError",
+    "MechanismSection",
+    "SpringSection",
+    "CanSection",
+    "ControlSection",
+    "SimSection",
+    "Config",
+    "load_config",
+    "parse_config",
+]
+
+
+Check = Callable[[Any], str | None]
+
+
+def _spec(
+    kind: str,
+    *,
+    default: Any = dataclasses.MISSING,
+    check: Check | None = None,
+    choices: tuple[str, ...] | None = None,
+    doc: str = "",
+) -> Any:
+    """Field with a TOML type (``float``, ``int``, ``bool``, ``str``,
+    ``points``, ``ints``, ``strs``, ``float_or_null``) and an optional check
+    that returns a message when the value is bad."""
+    meta = {"kind": kind, "check": check, "choices": choices, "doc": doc}
+    if default is dataclasses.MISSING:
+        return field(metadata=meta)
+    if isinstance(default, (list, dict, tuple)):
+        return field(default_factory=lambda: default, metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+def positive(v: float) -> str | None:
+    return None if v > 0 else "expected a positive number"
+
+
+def non_negative(v: float) -> str | None:
+    return None if v >= 0 else "expected a number >= 0"
+
+
+def unit_interval(v: float) -> str | None:
+    return None if 0 <= v <= 1 else "expected a number in [0, 1]"
+
+
+@dataclass(frozen=True)
+class MechanismSection:
+    """Geometry and masses (paper section 2; symbols r/a, mp, mm)."""
+
+    kind: str = _spec("str", choices=("planar", "spatial"))
+    size: float = _spec("float", check=positive, doc="m: r (planar half side) or a (spatial half diagonal)")
+    end_effector_mass: float = _spec("float", check=positive, doc="kg, mp")
+    actuator_mass: float = _spec("float", check=positive, doc="kg, mm (each actuator)")
+    pulleys_a: tuple[tuple[float, ...], ...] | None = _spec("points", default=None)
+    pulleys_b: tuple[tuple[float, ...], ...] | None = _spec("points", default=None)
+
+
+@dataclass(frozen=True)
+class SpringSection:
+    """Spring law fs = fo + k·δ (Eq. 4)."""
+
+    preload: float = _spec("float", check=positive, doc="N, fo")
+    stiffness: float = _spec("float", default=0.0, doc="N/m, k (0: constant-force spring)")
+
+
+@dataclass(frozen=True)
+class CanSection:
+    """Bus to the actuator nodes (python-can interface name and channel)."""
+
+    interface: str = _spec("str", default="virtual")
+    channel: str = _spec("str", default="cableloop")
+    bitrate: int = _spec("int", default=1_000_000, check=positive)
+    fd: bool = _spec("bool", default=False)
+    data_bitrate: int = _spec("int", default=2_000_000, check=positive)
+    node_ids: tuple[int, ...] | None = _spec("ints", default=None, doc="node id of actuator i (1..3)")
+    heartbeat_timeout: float = _spec("float", default=0.25, check=positive, doc="s")
+    command_timeout: float = _spec("float", default=0.020, check=positive, doc="s, node watchdog")
+    status_period: float = _spec("float", default=0.050, check=positive, doc="s, node STATUS frame")
+
+
+@dataclass(frozen=True)
+class ControlSection:
+    """Real-time loop, gains, estimator and guards."""
+
+    rate: float = _spec("float", default=1000.0, check=positive, doc="Hz")
+    timing: str = _spec("str", default="sleep_spin", choices=("sleep", "sleep_spin", "spin"))
+    spin_window: float = _spec("float", default=0.0015, check=non_negative, doc="s")
+    kp: float = _spec("float", default=400.0, check=non_negative, doc="1/s^2, position gain")
+    kd: float = _spec("float", default=40.0, check=non_negative, doc="1/s, velocity gain")
+    tension_margin: float = _spec("float", default=0.5, check=non_negative, doc="N, min cable force")
+    force_limit: float = _spec("float", default=150.0, check=positive, doc="N, |fm| max")
+    stroke_limit: float = _spec("float", default=0.45, check=positive, doc="m, |lm| max")
+    feedback_timeout_cycles: int = _spec("int", default=20, check=positive)
+    e2e_error_limit: int = _spec("int", default=50, check=positive)
+    deadline_miss_limit: int = _spec("int", default=200, check=positive)
+    deadline_factor: float = _spec("float", default=3.0, check=positive, doc="late if period > factor·T")
+    sigma_lm: float = _spec("float", default=2e-6, check=positive, doc="m, encoder noise for the KF")
+    sigma_delta: float = _spec("float", default=2e-5, check=positive, doc="m, spring sensor noise for the KF")
+    process_accel: float = _spec("float", default=5.0, check=positive, doc="m/s^2, KF process noise")
+    realtime: bool = _spec("bool", default=False, doc="try SCHED_FIFO + mlockall")
+
+
+@dataclass(frozen=True)
+class SimSection:
+    """HIL plant: elastic cables, carriages, moving pulleys, sensors, faults."""
+
+    physics_rate: float = _spec("float", default=10_000.0, check=positive, doc="Hz")
+    cable_ea: float = _spec("float", default=2.0e4, check=positive, doc="N, axial stiffness EA")
+    cable_damping: float = _spec("float", default=0.02, check=non_negative, doc="damping ratio of a segment")
+    pulley_mass: float = _spec("float", default=0.01, check=positive, doc="kg, moving pulleys + spring end")
+    carriage_friction: float = _spec("float", default=0.0, check=non_negative, doc="N, Coulomb")
+    carriage_viscous: float = _spec("float", default=0.0, check=non_negative, doc="N·s/m")
+    force_max: float = _spec("float", default=150.0, check=positive, doc="N, actuator saturation")
+    stroke: float = _spec("float", default=0.45, check=positive, doc="m, |lm| hard limit")
+    gravity: tuple[float, ...] | None = _spec("floats", default=None, doc="m/s^2 vector")
+    encoder_resolution: float = _spec("float", default=1e-6, check=positive, doc="m")
+    noise_lm: float = _spec("float", default=1e-6, check=non_negative, doc="m (1σ)")
+    noise_delta: float = _spec("float", default=1e-5, check=non_negative, doc="m (1σ)")
+    latency_cycles: int = _spec("int", default=0, check=non_negative)
+    seed: int = _spec("int", default=1)
+    faults: tuple[str, ...] = _spec("strs", default=())
+
+
+@dataclass(frozen=True)
+class Config:
+    mechanism: MechanismSection
+    spring: SpringSection
+    can: CanSection
+    control: ControlSection
+    sim: SimSection
+    source: str = "<memory>"
+
+
+_SECTIONS: dict[str, tuple[type, bool]] = {
+    "mechanism": (MechanismSection, True),
+    "spring": (SpringSection, True),
+    "can": (CanSection, False),
+    "control": (ControlSection, False),
+    "sim": (SimSection, False),
+}
+
+_TYPE_NAMES = {
+    "float": "a number",
+    "int": "an integer",
+    "bool": "true or false",
+    "str": "a string",
+    "points": "a list of coordinate lists, e.g. [[x, y], ...]",
+    "ints": "a list of integers",
+    "floats": "a list of numbers",
+    "strs": "a list of strings",
+}
+
+
+def _is_num(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _coerce(kind: str, v: Any) -> Any:
+    """Return the typed value, or raise TypeError (message filled in by caller)."""
+    if kind == "float":
+        if not _is_num(v) or not math.isfinite(float(v)):
+            raise TypeError
+        return float(v)
+    if kind == "int":
+        if not isinstance(v, int) or isinstance(v, bool):
+            raise TypeError
+        return v
+    if kind == "bool":
+        if not isinstance(v, bool):
+            raise TypeError
+        return v
+    if kind == "str":
+        if not isinstance(v, str):
+            raise TypeError
+        return v
+    if kind == "points":
+        if not isinstance(v, list) or not all(
+            isinstance(p, list) and p and all(_is_num(c) and math.isfinite(c) for c in p) for p in v
+        ):
+            raise TypeError
+        return tuple(tuple(float(c) for c in p) for p in v)
+    if kind == "floats":
+        if not isinstance(v, list) or not all(_is_num(c) and math.isfinite(c) for c in v):
+            raise TypeError
+        return tuple(float(c) for c in v)
+    if kind == "ints":
+        if not isinstance(v, list) or not all(isinstance(c, int) and not isinstance(c, bool) for c in v):
+            raise TypeError
+        return tuple(v)
+    if kind == "strs":
+        if not isinstance(v, list) or not all(isinstance(c, str) for c in v):
+            raise TypeError
+        return tuple(v)
+    raise AssertionError(kind)
+
+
+def _section(name: str, cls: type, table: Any) -> Any:
+    if not isinstance(table, dict):
+        raise ConfigError(f"[{name}]: expected a table, got {type(table).__name__}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(table) - set(fields))
+    if unknown:
+        raise ConfigError(
+            f"{name}.{unknown[0]}: unknown key (expected one of: {', '.join(fields)})"
+        )
+    values: dict[str, Any] = {}
+    for fname, f in fields.items():
+        meta = f.metadata
+        key = f"{name}.{fname}"
+        if fname not in table:
+            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                raise ConfigError(f"{key}: missing (expected {_TYPE_NAMES[meta['kind']]}"
+                                  + (f", {meta['doc']}" if meta["doc"] else "") + ")")
+            continue
+        raw = table[fname]
+        try:
+            v = _coerce(meta["kind"], raw)
+        except TypeError:
+            raise ConfigError(
+                f"{key}: expected {_TYPE_NAMES[meta['kind']]}, got {raw!r}"
+            ) from None
+        if meta["choices"] and v not in meta["choices"]:
+            raise ConfigError(f"{key}: expected one of {list(meta['choices'])}, got {v!r}")
+        if meta["check"]:
+            msg = meta["check"](v)
+            if msg:
+                raise ConfigError(f"{key}: {msg}, got {raw!r}" + (f" ({meta['doc']})" if meta["doc"] else ""))
+        values[fname] = v
+    return cls(**values)
+
+
+def parse_config(data: dict[str, Any], source: str = "<memory>") -> Config:
+    """Validate a parsed TOML document; raises :class:`ConfigError`."""
+    unknown = sorted(set(data) - set(_SECTIONS))
+    if unknown:
+        raise ConfigError(f"[{unknown[0]}]: unknown section (expected: {', '.join(_SECTIONS)})")
+    sections: dict[str, Any] = {}
+    for name, (cls, required) in _SECTIONS.items():
+        if name not in data:
+            if required:
+                raise ConfigError(f"[{name}]: missing section")
+            data_t: dict[str, Any] = {}
+        else:
+            data_t = data[name]
+        sections[name] = _section(name, cls, data_t)
+    cfg = Config(source=source, **sections)
+    _cross_checks(cfg)
+    return cfg
+
+
+def _cross_checks(cfg: Config) -> None:
+    """Checks that involve more than one key (geometry, node ids, rates)."""
+    # Imported here: mechanism depends on nothing in cableloop but ConfigError.
+    from mechanism.geometry import Mechanism
+
+    Mechanism.from_config(cfg)  # raises ConfigError on bad pulleys
+    n = 2 if cfg.mechanism.kind == "planar" else 3
+    ids = cfg.can.node_ids
+    if ids is not None:
+        if len(ids) != n:
+            raise ConfigError(f"can.node_ids: expected {n} ids for a {cfg.mechanism.kind} mechanism, got {list(ids)}")
+        if len(set(ids)) != n or not all(1 <= i <= 3 for i in ids):
+            raise ConfigError(f"can.node_ids: expected distinct ids in 1..3, got {list(ids)}")
+    if cfg.can.interface not in ("virtual", "socketcan", "udp_multicast"):
+        # Other python-can interfaces are accepted but named so a typo is visible.
+        import can
+
+        if cfg.can.interface not in can.VALID_INTERFACES:
+            raise ConfigError(
+                f"can.interface: unknown python-can interface {cfg.can.interface!r} "
+                f"(expected one of {sorted(can.VALID_INTERFACES)})"
+            )
+    dt_phys = 1.0 / cfg.sim.physics_rate
+    dt_ctrl = 1.0 / cfg.control.rate
+    if dt_phys > dt_ctrl:
+        raise ConfigError(
+            f"sim.physics_rate: physics step {dt_phys:g} s is larger than the control period "
+            f"{dt_ctrl:g} s (expected physics_rate >= control.rate = {cfg.control.rate:g} Hz)"
+        )
+    if cfg.sim.gravity is not None and len(cfg.sim.gravity) != (2 if cfg.mechanism.kind == "planar" else 3):
+        raise ConfigError(f"sim.gravity: expected a {n}-vector for a {cfg.mechanism.kind} mechanism")
+    from hil_sim.faults import parse_faults
+
+    parse_faults(cfg.sim.faults)
+
+
+def load_config(path: str | Path) -> Config:
+    """Read and validate a TOML config file; raises :class:`ConfigError`."""
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except OSError as e:
+        raise ConfigError(f"{p}: cannot read config ({e.strerror})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{p}: invalid TOML ({e})") from None
+    try:
+        return parse_config(data, source=str(p))
+    except ConfigError as e:
+        raise ConfigError(f"{p}: {e}") from None

@@ -1,0 +1,89 @@
+"""Fault-injection specs for the simulator: parsed and validated up front.
+
+Syntax, one string each (config ``sim.faults`` or ``--fault``):
+``NAME`` or ``NAME:key=value,key=value``.
+
+| name     | keys (defaults)                          | effect |
+|----------|------------------------------------------|--------|
+| drop     | rate                                     | each frame (either direction) lost with probability ``rate`` |
+| delay    | rate, by=0.002 (s)                       | frames held back ``by`` seconds with probability ``rate`` |
+| corrupt  | rate                                     | one random bit of the payload flipped with probability ``rate`` |
+| silent   | node, at=0 (s)                           | node stops sending anything from ``at`` |
+| freeze   | node, at=0, sensor=lm                    | that sensor reading stops changing |
+| jump     | node, at=0, size=0.001 (m), sensor=lm    | that sensor reading offset by ``size`` |
+| saturate | node, force (N)                          | the actuator's force limit drops to ``force`` |
+| break    | cable (e.g. a1, b2), at=0                | that cable segment breaks (carries no force) |
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from cableloop.errors import ConfigError
+
+__all__ = ["FaultSpec", "parse_fault", "parse_faults", "FAULT_KEYS"]
+
+FAULT_KEYS: dict[str, dict[str, float | str | None]] = {
+    "drop": {"rate": None},
+    "delay": {"rate": None, "by": 0.002},
+    "corrupt": {"rate": None},
+    "silent": {"node": None, "at": 0.0},
+    "freeze": {"node": None, "at": 0.0, "sensor": "lm"},
+    "jump": {"node": None, "at": 0.0, "size": 0.001, "sensor": "lm"},
+    "saturate": {"node": None, "force": None},
+    "break": {"cable": None, "at": 0.0},
+}
+
+
+@dataclass(frozen=True)
+class FaultSpec:
+    name: str
+    params: dict[str, float | str] = field(default_factory=dict)
+
+    def __getitem__(self, key: str) -> float | str:
+        return self.params[key]
+
+
+def parse_fault(text: str) -> FaultSpec:
+    """Parse one fault string; raises ConfigError naming the bad part."""
+    name, _, rest = text.partition(":")
+    name = name.strip()
+    if name not in FAULT_KEYS:
+        raise ConfigError(f"sim.faults: unknown fault {name!r} in {text!r} "
+                          f"(expected one of {', '.join(FAULT_KEYS)})")
+    allowed = FAULT_KEYS[name]
+    params: dict[str, float | str] = {}
+    for item in filter(None, (x.strip() for x in rest.split(","))):
+        key, eq, val = item.partition("=")
+        if not eq or key not in allowed:
+            raise ConfigError(f"sim.faults: {text!r}: expected key=value with key in "
+                              f"{list(allowed)}, got {item!r}")
+        if key in ("sensor", "cable"):
+            params[key] = val
+        else:
+            try:
+                params[key] = float(val)
+            except ValueError:
+                raise ConfigError(f"sim.faults: {text!r}: {key} expected a number, got {val!r}") from None
+    for key, default in allowed.items():
+        if key not in params:
+            if default is None:
+                raise ConfigError(f"sim.faults: {text!r}: missing {key}=…")
+            params[key] = default
+    if "rate" in params and not 0.0 <= float(params["rate"]) <= 1.0:
+        raise ConfigError(f"sim.faults: {text!r}: rate expected in [0, 1]")
+    if "node" in params and float(params["node"]) not in (1.0, 2.0, 3.0):
+        raise ConfigError(f"sim.faults: {text!r}: node expected 1, 2 or 3 (actuator index)")
+    if "sensor" in params and params["sensor"] not in ("lm", "delta"):
+        raise ConfigError(f"sim.faults: {text!r}: sensor expected 'lm' or 'delta'")
+    if "cable" in params:
+        c = str(params["cable"])
+        if len(c) != 2 or c[0] not in "ab" or c[1] not in "123":
+            raise ConfigError(f"sim.faults: {text!r}: cable expected a1..a3 or b1..b3")
+    if "at" in params and float(params["at"]) < 0:
+        raise ConfigError(f"sim.faults: {text!r}: at expected >= 0 s")
+    return FaultSpec(name, params)
+
+
+def parse_faults(texts: tuple[str, ...] | list[str]) -> tuple[FaultSpec, ...]:
+    return tuple(parse_fault(t) for t in texts)

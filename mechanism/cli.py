@@ -1,0 +1,103 @@
+"""``cableloop analyze``: the paper's analyses (sections 5-6) for a config."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from cableloop.cli import emit
+from cableloop.config import load_config
+from cableloop.errors import WorkspaceError
+from mechanism.closed_forms import fm_max_paper, omega_max_paper
+from mechanism.frequency import default_amplitude, direction_vector, feasible_frequency
+from mechanism.geometry import Mechanism
+from mechanism.modes import natural_modes
+
+__all__ = ["register", "parse_position"]
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("analyze", help="the paper's analyses: frequency limits, modes, report")
+    asub = p.add_subparsers(dest="analysis", required=True, metavar="ANALYSIS")
+
+    lim = asub.add_parser("limits", help="section 5: maximum feasible frequency and actuator force")
+    lim.add_argument("config", help="TOML config file")
+    lim.add_argument("--direction", choices=("centre", "diagonal"), required=True)
+    lim.add_argument("--amplitude", type=float, default=None,
+                     help="m (default: planar r, spatial centre a/√3; required for spatial diagonal)")
+    lim.add_argument("--margin", type=float, default=0.0, help="N, minimum cable force (default 0)")
+    lim.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    lim.set_defaults(func=_limits)
+
+    mod = asub.add_parser("modes", help="section 6: natural frequencies and mode shapes at a pose")
+    mod.add_argument("config")
+    mod.add_argument("--at", required=True, help="position X,Y[,Z] in m")
+    mod.add_argument("--json", action="store_true")
+    mod.set_defaults(func=_modes)
+
+    rep = asub.add_parser("report", help="PNG figures and a Markdown summary of sections 5-6")
+    rep.add_argument("config")
+    rep.add_argument("--out", required=True, help="output directory")
+    rep.add_argument("--grid", type=int, default=61, help="grid points per axis for the maps")
+    rep.add_argument("--json", action="store_true", help="print the summary as JSON")
+    rep.set_defaults(func=_report)
+
+
+def parse_position(text: str, d: int) -> np.ndarray:
+    try:
+        vals = [float(x) for x in text.split(",")]
+    except ValueError:
+        raise WorkspaceError(f"--at: expected {d} comma-separated numbers (m), got {text!r}") from None
+    if len(vals) != d:
+        raise WorkspaceError(f"--at: expected {d} coordinates for this mechanism, got {len(vals)}")
+    return np.array(vals)
+
+
+def _limits(args: argparse.Namespace) -> int:
+    mech = Mechanism.from_config(load_config(args.config))
+    e = direction_vector(mech, args.direction)
+    amp = args.amplitude if args.amplitude is not None else default_amplitude(mech, args.direction)
+    if mech.kind == "spatial" and args.direction == "diagonal" and not amp < mech.size / np.sqrt(3):
+        raise WorkspaceError(f"--amplitude: the spatial diagonal case applies for λ = A/a in (0, 1/√3), "
+                             f"got A = {amp:g} m (λ = {amp / mech.size:.4g})")
+    lim = feasible_frequency(mech, e, amp, margin=args.margin)
+    om_p = omega_max_paper(mech, args.direction, amp) if args.margin == 0 else None
+    fm_p = fm_max_paper(mech, args.direction, amp) if args.margin == 0 else None
+    out = {"omega_max": lim.omega_max, "omega_max_paper": om_p, "fm_max": lim.fm_max,
+           "fm_max_paper": fm_p, "amplitude": amp, "direction": list(lim.direction),
+           "critical_cable": lim.critical_cable, "critical_s": lim.critical_s}
+    fmt = lambda v, u: "—" if v is None else f"{v:.6g} {u}"  # noqa: E731
+    text = "\n".join([
+        f"{mech.kind} mechanism, {args.direction} direction {np.round(lim.direction, 4).tolist()}, "
+        f"amplitude {amp:.6g} m",
+        f"{'':24}{'numerical (Eq. 10/11)':>24}{'paper closed form':>22}",
+        f"{'max feasible ω':24}{fmt(lim.omega_max, 'rad/s'):>24}{fmt(om_p, 'rad/s'):>22}",
+        f"{'max actuator force':24}{fmt(lim.fm_max, 'N'):>24}{fmt(fm_p, 'N'):>22}",
+        f"first slack cable: {lim.critical_cable} at sin(ωt) = {lim.critical_s:+.4f}",
+    ])
+    emit(out, args.json, text)
+    return 0
+
+
+def _modes(args: argparse.Namespace) -> int:
+    mech = Mechanism.from_config(load_config(args.config))
+    p = parse_position(args.at, mech.d)
+    m = natural_modes(mech, p)
+    out = {"position": list(m.position), "omega": list(m.omega), "shapes": [list(s) for s in m.shapes]}
+    lines = [f"natural frequencies at p = {list(m.position)} m (section 6):"]
+    lines += [f"  ω{i + 1} = {w:.6g} rad/s ({w / (2 * np.pi):.4g} Hz), shape {np.round(s, 4).tolist()}"
+              for i, (w, s) in enumerate(zip(m.omega, m.shapes))]
+    emit(out, args.json, "\n".join(lines))
+    return 0
+
+
+def _report(args: argparse.Namespace) -> int:
+    from mechanism.report import write_report
+
+    cfg = load_config(args.config)
+    summary = write_report(Mechanism.from_config(cfg), Path(args.out), grid=args.grid, source=cfg.source)
+    emit(summary, args.json, f"report written to {args.out}/report.md "
+         f"({len(summary['figures'])} figures)")
+    return 0

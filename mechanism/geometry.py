@@ -1,0 +1,134 @@
+"""Geometry of the planar (2-DOF) and spatial (3-DOF) cable-loop mechanisms.
+
+Paper section 2 and NOTES.md: the planar mechanism has four fixed pulleys at
+the corners of a square of side ``2r`` centred on the origin, loop ``i``
+running between opposite corners ``A_i`` and ``B_i``; the spatial mechanism has
+six pulleys at ``±a`` on each coordinate axis, loop ``i`` using axis ``i``.
+The reference position ``p_o`` is the origin.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from cableloop.errors import ConfigError
+
+if TYPE_CHECKING:
+    from cableloop.config import Config
+
+__all__ = ["Mechanism"]
+
+
+@dataclass(frozen=True, eq=False)
+class Mechanism:
+    """Fixed geometry, masses and spring law of one mechanism (SI units).
+
+    Attributes:
+        kind: ``"planar"`` or ``"spatial"``.
+        a, b: pulley positions ``a_i``, ``b_i``, shape ``(n, d)`` (m).
+        mp: end-effector mass (kg). mm: mass of each actuator (kg).
+        fo: spring preload (N). k: spring stiffness (N/m), any sign.
+        size: ``r`` (planar half side) or ``a`` (spatial half diagonal) (m).
+    """
+
+    kind: str
+    a: np.ndarray
+    b: np.ndarray
+    mp: float
+    mm: float
+    fo: float
+    k: float
+    size: float
+    p_ref: np.ndarray = field(init=False)
+    la0: np.ndarray = field(init=False)
+    lb0: np.ndarray = field(init=False)
+
+    def __post_init__(self) -> None:
+        a = np.asarray(self.a, dtype=float)
+        b = np.asarray(self.b, dtype=float)
+        object.__setattr__(self, "a", a)
+        object.__setattr__(self, "b", b)
+        object.__setattr__(self, "p_ref", np.zeros(a.shape[1]))
+        # |P_o A_i|, |P_o B_i|: reference lengths of Eqs. 1-2.
+        object.__setattr__(self, "la0", np.linalg.norm(a - self.p_ref, axis=1))
+        object.__setattr__(self, "lb0", np.linalg.norm(b - self.p_ref, axis=1))
+
+    @property
+    def n(self) -> int:
+        """Number of loops (= actuators = DOF)."""
+        return int(self.a.shape[0])
+
+    @property
+    def d(self) -> int:
+        """Dimension of the workspace (2 or 3)."""
+        return int(self.a.shape[1])
+
+    # ------------------------------------------------------------------ builders
+    @classmethod
+    def planar(cls, r: float, mp: float, mm: float, fo: float, k: float = 0.0) -> "Mechanism":
+        """Square of side 2r; loop 1 on the diagonal A1=(r,r)–B1=(-r,-r), loop 2 on
+        A2=(-r,r)–B2=(r,-r) (Fig. 3)."""
+        a = np.array([[r, r], [-r, r]])
+        return cls("planar", a, -a, mp, mm, fo, k, r)
+
+    @classmethod
+    def spatial(cls, a: float, mp: float, mm: float, fo: float, k: float = 0.0) -> "Mechanism":
+        """Regular octahedron of half diagonal a: A_i = a·e_i, B_i = -a·e_i (Fig. 4)."""
+        pa = a * np.eye(3)
+        return cls("spatial", pa, -pa, mp, mm, fo, k, a)
+
+    @classmethod
+    def from_config(cls, cfg: "Config") -> "Mechanism":
+        """Build from ``[mechanism]``/``[spring]``; raises ConfigError on bad pulleys."""
+        m, s = cfg.mechanism, cfg.spring
+        n, d = (2, 2) if m.kind == "planar" else (3, 3)
+        if (m.pulleys_a is None) != (m.pulleys_b is None):
+            raise ConfigError("mechanism.pulleys_a/pulleys_b: give both or neither")
+        if m.pulleys_a is None:
+            builder = cls.planar if m.kind == "planar" else cls.spatial
+            return builder(m.size, m.end_effector_mass, m.actuator_mass, s.preload, s.stiffness)
+        for key, pts in (("pulleys_a", m.pulleys_a), ("pulleys_b", m.pulleys_b)):
+            assert pts is not None
+            if len(pts) != n or any(len(p) != d for p in pts):
+                raise ConfigError(
+                    f"mechanism.{key}: expected {n} points of {d} coordinates for a "
+                    f"{m.kind} mechanism, got {[list(p) for p in pts]}"
+                )
+        mech = cls(m.kind, np.array(m.pulleys_a), np.array(m.pulleys_b),
+                   m.end_effector_mass, m.actuator_mass, s.preload, s.stiffness, m.size)
+        mech.check_encloses_reference()
+        return mech
+
+    def check_encloses_reference(self) -> None:
+        """The reference position must lie strictly inside the pulleys' convex hull
+        and ``Sba = Sb - Sa`` must be invertible there (Eq. 10's assumption)."""
+        from scipy.spatial import Delaunay, QhullError
+
+        pts = np.vstack([self.a, self.b])
+        try:
+            tri = Delaunay(pts)
+        except QhullError:
+            raise ConfigError("mechanism.pulleys_a/pulleys_b: pulleys are degenerate "
+                              "(collinear/coplanar), expected them to enclose the reference position") from None
+        if tri.find_simplex(self.p_ref) < 0 or np.min(self.la0) < 1e-9 or np.min(self.lb0) < 1e-9:
+            raise ConfigError("mechanism.pulleys_a/pulleys_b: pulleys do not enclose the reference "
+                              f"position {self.p_ref.tolist()} (expected it strictly inside their convex hull)")
+        from mechanism.kinematics import unit_vectors
+
+        sa, sb, _, _ = unit_vectors(self, self.p_ref)
+        if abs(np.linalg.det(sb - sa)) < 1e-6:
+            raise ConfigError("mechanism.pulleys_a/pulleys_b: Sb - Sa is singular at the reference "
+                              "position (expected loops whose cable directions span the workspace)")
+
+    def contains(self, p: np.ndarray, margin: float = 0.0) -> np.ndarray:
+        """True where ``p`` (..., d) is inside the pulleys' convex hull, shrunk by
+        ``margin`` (m) along each face normal."""
+        from scipy.spatial import ConvexHull
+
+        hull = ConvexHull(np.vstack([self.a, self.b]))
+        eq = hull.equations  # normal·x + offset <= 0 inside
+        p = np.asarray(p, dtype=float)
+        return np.all(p @ eq[:, :-1].T + eq[:, -1] <= -margin, axis=-1)

@@ -1,0 +1,39 @@
+"""Shared fixtures: mechanisms for every test, and a check that no test leaves
+a python-can virtual channel open (as python-can's own suite does)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from mechanism.geometry import Mechanism
+
+ROOT = Path(__file__).resolve().parent.parent
+CONFIGS = ROOT / "configs"
+
+MECHS = {
+    "planar": Mechanism.planar(0.30, 0.25, 0.5, 20.0, 0.0),
+    "planar_k+": Mechanism.planar(0.30, 0.25, 0.5, 20.0, 40.0),
+    "planar_k-": Mechanism.planar(1.0, 1.0, 1.0, 1.0, -0.5),
+    "spatial": Mechanism.spatial(0.50, 0.3, 0.6, 30.0, 0.0),
+    "spatial_k+": Mechanism.spatial(1.0, 1.0, 0.5, 10.0, 3.0),
+    "spatial_k-": Mechanism.spatial(0.5, 0.3, 0.5, 20.0, -10.0),
+}
+
+
+@pytest.fixture(params=sorted(MECHS))
+def mech(request: pytest.FixtureRequest) -> Mechanism:
+    return MECHS[request.param]
+
+
+@pytest.fixture(autouse=True)
+def _no_leaked_virtual_channels():
+    yield
+    try:
+        from can.interfaces import virtual
+    except ImportError:  # pragma: no cover
+        return
+    leaked = {k: v for k, v in virtual.channels.items() if v}
+    virtual.channels.clear()
+    assert not leaked, f"test left python-can virtual channels open: {list(leaked)}"
