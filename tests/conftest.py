@@ -37,3 +37,45 @@ def _no_leaked_virtual_channels():
     leaked = {k: v for k, v in virtual.channels.items() if v}
     virtual.channels.clear()
     assert not leaked, f"test left python-can virtual channels open: {list(leaked)}"
+
+
+# ---------------------------------------------------------------- CAN backends
+import os
+import uuid
+
+import can
+
+
+def _socketcan_channel() -> str | None:
+    ch = os.environ.get("CABLELOOP_SOCKETCAN", "vcan0")
+    try:
+        can.Bus(interface="socketcan", channel=ch).shutdown()
+        return ch
+    except (OSError, can.CanError, ImportError):
+        return None
+
+
+SOCKETCAN = _socketcan_channel()
+BACKENDS = ["virtual"] + (["socketcan"] if SOCKETCAN else [])
+if os.environ.get("CABLELOOP_REQUIRE_SOCKETCAN") == "1" and not SOCKETCAN:
+    raise RuntimeError("CABLELOOP_REQUIRE_SOCKETCAN=1 but SocketCAN vcan is not available")
+
+
+@pytest.fixture(params=BACKENDS)
+def bus_factory(request: pytest.FixtureRequest):
+    """Opens buses that all see each other: python-can virtual, or real SocketCAN vcan."""
+    opened: list[can.BusABC] = []
+    channel = f"t-{uuid.uuid4().hex[:8]}"
+
+    def make() -> can.BusABC:
+        if request.param == "virtual":
+            b = can.Bus(interface="virtual", channel=channel)
+        else:
+            b = can.Bus(interface="socketcan", channel=SOCKETCAN)
+        opened.append(b)
+        return b
+
+    make.backend = request.param  # type: ignore[attr-defined]
+    yield make
+    for b in opened:
+        b.shutdown()

@@ -1,0 +1,57 @@
+"""CAN logging in candump ``.log`` format (python-can's writer), and replay.
+
+:class:`TapBus` wraps any bus and writes every frame it sends or receives to
+a log, so a run's complete traffic (seen from the controller) is replayable
+with ``cableloop can replay`` or ``canplayer``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import can
+
+__all__ = ["TapBus", "read_log"]
+
+
+class TapBus(can.BusABC):
+    """Forwards to ``inner`` and logs both directions to ``path`` (.log, .blf, .asc …)."""
+
+    def __init__(self, inner: can.BusABC, path: str | Path, **kwargs: Any) -> None:
+        self.inner = inner
+        self.writer = can.Logger(str(path))
+        self.channel_info = f"tap({inner.channel_info})"
+        super().__init__(channel=getattr(inner, "channel", None), **kwargs)
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self.inner.send(msg, timeout)
+        stamped = can.Message(timestamp=msg.timestamp or _now(), arbitration_id=msg.arbitration_id,
+                              data=msg.data, is_extended_id=msg.is_extended_id, is_rx=False,
+                              channel=msg.channel or "can0", dlc=msg.dlc)
+        self.writer(stamped)
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        msg = self.inner.recv(timeout)
+        if msg is not None:
+            if msg.channel is None:
+                msg.channel = "can0"
+            self.writer(msg)
+        return msg, True
+
+    def set_filters(self, filters: Any = None) -> None:
+        self.inner.set_filters(filters)
+
+    def shutdown(self) -> None:
+        super().shutdown()
+        self.writer.stop()
+
+
+def _now() -> float:
+    import time
+
+    return time.time()
+
+
+def read_log(path: str | Path) -> list[can.Message]:
+    return list(can.LogReader(str(path)))

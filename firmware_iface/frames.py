@@ -1,0 +1,143 @@
+"""Typed frames of the protocol, built and parsed through the DBC codec.
+
+``make_*`` build a ``can.Message`` without I/O (the moteus way: one command
+object per node per tick, sent in one go); :func:`parse` turns a received
+message into one of the dataclasses or raises :class:`FrameError`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import can
+
+from firmware_iface.codec import (CMD_ID, ESTOP_ID, FB_BASE, NODE_CTRL_ID, STATUS_BASE, FrameError, codec,
+                                  fb_id, status_id)
+from firmware_iface.states import Fault, Mode, State
+
+__all__ = ["Command", "Feedback", "Status", "NodeCtrl", "Estop", "Frame", "make_cmd", "make_feedback",
+           "make_status", "make_node_ctrl", "make_estop", "parse", "saturate", "CTRL_ENABLE", "CTRL_DISABLE",
+           "CTRL_CLEAR_FAULT", "MAX_NODES"]
+
+MAX_NODES = 3
+CTRL_ENABLE, CTRL_DISABLE, CTRL_CLEAR_FAULT = 1, 2, 3
+
+
+@dataclass(frozen=True)
+class Command:
+    """CMD: force setpoints ``fm`` (N) and modes for nodes 1..3; also the SYNC."""
+
+    counter: int
+    modes: tuple[Mode, Mode, Mode]
+    forces: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Feedback:
+    """FBn: actuator displacement ``lm`` and spring deformation ``δ`` (m)."""
+
+    node: int
+    counter: int
+    position: float
+    deflection: float
+
+
+@dataclass(frozen=True)
+class Status:
+    """STATUSn (heartbeat): state, fault, measured force (N), velocity (m/s), rejected-frame count."""
+
+    node: int
+    counter: int
+    state: State
+    fault: Fault
+    force: float
+    velocity: float
+    rejects: int
+
+
+@dataclass(frozen=True)
+class NodeCtrl:
+    counter: int
+    command: int  # CTRL_ENABLE, CTRL_DISABLE, CTRL_CLEAR_FAULT
+    node: int  # 0: all nodes
+
+
+@dataclass(frozen=True)
+class Estop:
+    counter: int
+    reason: int
+
+
+Frame = Command | Feedback | Status | NodeCtrl | Estop
+
+
+def saturate(message: str, signal: str, value: float) -> tuple[float, bool]:
+    """Clamp ``value`` to the DBC range of ``message.signal``: (value, was_clamped).
+
+    The codec itself is strict; callers that want saturation (the controller's
+    force limit) ask for it here, explicitly, and count it."""
+    s = next(s for s in codec().by_name[message].signals if s.name == signal)
+    clamped = min(max(value, s.minimum), s.maximum)
+    return clamped, clamped != value
+
+
+def _msg(arbitration_id: int, data: bytes) -> can.Message:
+    return can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False)
+
+
+def make_cmd(counter: int, modes: Sequence[int], forces: Sequence[float]) -> can.Message:
+    """CMD for up to three nodes (missing slots: disabled, 0 N)."""
+    modes = list(modes) + [Mode.DISABLED] * (MAX_NODES - len(modes))
+    forces = list(forces) + [0.0] * (MAX_NODES - len(forces))
+    vals = {"Counter": counter & 0xF}
+    for i in range(MAX_NODES):
+        vals[f"Mode{i + 1}"] = int(modes[i])
+        vals[f"Force{i + 1}"] = float(forces[i])
+    return _msg(CMD_ID, codec().encode("CMD", vals))
+
+
+def make_feedback(node: int, counter: int, position: float, deflection: float) -> can.Message:
+    return _msg(fb_id(node), codec().encode(f"FB{node}", {"Counter": counter & 0xF, "Position": position,
+                                                           "Deflection": deflection}))
+
+
+def make_status(node: int, counter: int, state: State, fault: Fault, force: float, velocity: float,
+                rejects: int) -> can.Message:
+    return _msg(status_id(node), codec().encode(f"STATUS{node}", {
+        "Counter": counter & 0xF, "State": int(state), "Fault": int(fault), "Force": force,
+        "Velocity": velocity, "Rejects": min(int(rejects), 255)}))
+
+
+def make_node_ctrl(counter: int, command: int, node: int = 0) -> can.Message:
+    return _msg(NODE_CTRL_ID, codec().encode("NODE_CTRL", {"Counter": counter & 0xF, "Command": command,
+                                                            "Node": node}))
+
+
+def make_estop(counter: int, reason: int = 0) -> can.Message:
+    return _msg(ESTOP_ID, codec().encode("ESTOP", {"Counter": counter & 0xF, "Reason": reason}))
+
+
+def parse(msg: can.Message) -> Frame:
+    """Typed frame of a received message; raises FrameError (reason, detail)."""
+    if msg.is_error_frame:
+        raise FrameError("error_frame", "CAN error frame")
+    if msg.is_remote_frame:
+        raise FrameError("remote", f"remote frame 0x{msg.arbitration_id:03X}")
+    if msg.is_extended_id:
+        raise FrameError("unknown_id", f"extended id 0x{msg.arbitration_id:08X}")
+    name, v = codec().decode(msg.arbitration_id, msg.data)
+    aid = msg.arbitration_id
+    if aid == CMD_ID:
+        return Command(v["Counter"], (Mode(v["Mode1"]), Mode(v["Mode2"]), Mode(v["Mode3"])),
+                       (v["Force1"], v["Force2"], v["Force3"]))
+    if FB_BASE < aid <= FB_BASE + MAX_NODES:
+        return Feedback(aid - FB_BASE, v["Counter"], v["Position"], v["Deflection"])
+    if STATUS_BASE < aid <= STATUS_BASE + MAX_NODES:
+        return Status(aid - STATUS_BASE, v["Counter"], State(v["State"]), Fault(v["Fault"]), v["Force"],
+                      v["Velocity"], v["Rejects"])
+    if aid == NODE_CTRL_ID:
+        return NodeCtrl(v["Counter"], v["Command"], v["Node"])
+    if aid == ESTOP_ID:
+        return Estop(v["Counter"], v["Reason"])
+    raise FrameError("unknown_id", f"{name} has no typed frame")  # pragma: no cover

@@ -1,0 +1,196 @@
+"""Controller side of the protocol on any ``can.BusABC``.
+
+:class:`BusMaster` sends CMD/NODE_CTRL/ESTOP, collects FBn and STATUSn with a
+timeout on every wait, checks E2E (CRC, counters) per node, and watches each
+node's heartbeat. Bus trouble is surfaced, never swallowed: error frames and
+failed sends (TX queue full, ``ENOBUFS``, bus-off) are counted and raise
+:class:`BusFault` once they pass ``bus_error_limit``.
+"""
+
+from __future__ import annotations
+
+import errno
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+import can
+
+from firmware_iface.codec import CMD_ID, FB_BASE, STATUS_BASE, FrameError, RejectCounter
+from firmware_iface.e2e import CounterCheck
+from firmware_iface.frames import (CTRL_CLEAR_FAULT, CTRL_DISABLE, CTRL_ENABLE, Feedback, Status, make_cmd,
+                                   make_estop, make_node_ctrl, parse)
+from firmware_iface.states import Fault, Mode, State
+
+__all__ = ["BusFault", "NodeView", "BusMaster"]
+
+log = logging.getLogger(__name__)
+
+
+class BusFault(can.CanError):
+    """The bus cannot be trusted any more (bus-off, errors above the limit)."""
+
+
+@dataclass
+class NodeView:
+    """What the controller knows of one node."""
+
+    node: int
+    state: State = State.BOOT
+    fault: Fault = Fault.NONE
+    force: float = 0.0
+    velocity: float = 0.0
+    node_rejects: int = 0
+    last_status: float | None = None
+    last_feedback: float | None = None
+    feedback: Feedback | None = None
+    feedback_cycle: int = -1  # cycle number of the CMD this feedback answers
+    fb_counter: CounterCheck = field(default_factory=CounterCheck)
+    st_counter: CounterCheck = field(default_factory=CounterCheck)
+
+
+class BusMaster:
+    """Protocol master for nodes ``node_ids`` on ``bus`` (not owned: the caller closes it)."""
+
+    def __init__(self, bus: can.BusABC, node_ids: Sequence[int], heartbeat_timeout: float = 0.25,
+                 clock: Callable[[], float] = time.monotonic, bus_error_limit: int = 10) -> None:
+        self.bus = bus
+        self.nodes = {i: NodeView(i) for i in node_ids}
+        self.heartbeat_timeout = heartbeat_timeout
+        self.clock = clock
+        self.bus_error_limit = bus_error_limit
+        self.rejects = RejectCounter()
+        self.bus_errors = 0
+        self.tx_failures = 0
+        self.cycle = 0
+        self._cmd_counter = 0
+        self._ctrl_counter = 0
+        self._estop_counter = 0
+        ids = [FB_BASE + i for i in node_ids] + [STATUS_BASE + i for i in node_ids]
+        # Kernel-side filtering on SocketCAN only: there error frames bypass the id
+        # filters; python-can's software filters elsewhere would drop them.
+        if type(bus).__name__ == "SocketcanBus":
+            bus.set_filters([{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in ids])
+
+    # ------------------------------------------------------------------ send
+    def _send(self, msg: can.Message) -> None:
+        try:
+            self.bus.send(msg, timeout=0.005)
+        except can.CanError as e:
+            self.tx_failures += 1
+            code = getattr(e, "error_code", None)
+            kind = "TX queue full (ENOBUFS)" if code == errno.ENOBUFS else str(e)
+            log.warning("CAN send failed: %s", kind)
+            if self.tx_failures >= self.bus_error_limit:
+                raise BusFault(f"{self.tx_failures} failed sends, last: {kind}") from e
+
+    def send_command(self, modes: Sequence[int], forces: Sequence[float]) -> None:
+        """One CMD for all nodes (index = node id - 1): the cycle's SYNC."""
+        self._cmd_counter = (self._cmd_counter + 1) & 0xF
+        self.cycle += 1
+        self._send(make_cmd(self._cmd_counter, modes, forces))
+
+    def send_ctrl(self, command: int, node: int = 0) -> None:
+        self._ctrl_counter = (self._ctrl_counter + 1) & 0xF
+        self._send(make_node_ctrl(self._ctrl_counter, command, node))
+
+    def enable(self, node: int = 0) -> None:
+        self.send_ctrl(CTRL_ENABLE, node)
+
+    def disable(self, node: int = 0) -> None:
+        self.send_ctrl(CTRL_DISABLE, node)
+
+    def clear_fault(self, node: int = 0) -> None:
+        self.send_ctrl(CTRL_CLEAR_FAULT, node)
+
+    def estop(self, reason: int = 0, repeats: int = 3) -> None:
+        """ESTOP (highest priority id), sent ``repeats`` times so one lost frame does not matter."""
+        for _ in range(repeats):
+            self._estop_counter = (self._estop_counter + 1) & 0xF
+            try:
+                self.bus.send(make_estop(self._estop_counter, reason), timeout=0.005)
+            except can.CanError as e:  # keep trying the others; the nodes' watchdogs are the backstop
+                log.error("ESTOP send failed: %s", e)
+
+    # --------------------------------------------------------------- receive
+    def handle(self, msg: can.Message) -> None:
+        """Account one received frame (feedback, status or reject)."""
+        now = self.clock()
+        if msg.is_error_frame:
+            self.bus_errors += 1
+            self.rejects["error_frame"] += 1
+            if self.bus_errors >= self.bus_error_limit:
+                raise BusFault(f"{self.bus_errors} CAN error frames")
+            return
+        if msg.arbitration_id == CMD_ID:  # our own echo on a bus with receive_own_messages
+            return
+        try:
+            frame = parse(msg)
+        except FrameError as e:
+            self.rejects[e.reason] += 1
+            return
+        view = self.nodes.get(getattr(frame, "node", -1))
+        if view is None:
+            self.rejects["unknown_id"] += 1
+            return
+        if isinstance(frame, Feedback):
+            bad = view.fb_counter.check(frame.counter)
+            if bad:
+                self.rejects[bad] += 1
+                return
+            view.feedback, view.last_feedback, view.feedback_cycle = frame, now, self.cycle
+        elif isinstance(frame, Status):
+            bad = view.st_counter.check(frame.counter)
+            if bad:
+                self.rejects[bad] += 1
+                return
+            view.state, view.fault, view.force = frame.state, frame.fault, frame.force
+            view.velocity, view.node_rejects, view.last_status = frame.velocity, frame.rejects, now
+
+    def collect(self, deadline: float) -> bool:
+        """Receive until every node answered the current cycle or ``deadline`` (clock time).
+        True if all feedback of this cycle arrived."""
+        while True:
+            if all(v.feedback_cycle == self.cycle for v in self.nodes.values()):
+                return True
+            remaining = deadline - self.clock()
+            if remaining <= 0:
+                return False
+            msg = self.bus.recv(timeout=remaining)
+            if msg is None:
+                return all(v.feedback_cycle == self.cycle for v in self.nodes.values())
+            self.handle(msg)
+
+    def drain(self) -> None:
+        """Handle whatever is already queued, without waiting."""
+        while (msg := self.bus.recv(timeout=0.0)) is not None:
+            self.handle(msg)
+
+    def wait_for(self, predicate: Callable[[], bool], timeout: float, what: str) -> None:
+        """Receive until ``predicate()``; raises TimeoutError naming ``what``."""
+        end = self.clock() + timeout
+        while not predicate():
+            remaining = end - self.clock()
+            if remaining <= 0:
+                raise TimeoutError(f"timed out after {timeout:g} s waiting for {what}")
+            msg = self.bus.recv(timeout=min(remaining, 0.01))
+            if msg is not None:
+                self.handle(msg)
+
+    # ---------------------------------------------------------------- health
+    def stale_nodes(self) -> list[int]:
+        """Nodes whose heartbeat (STATUS) is older than ``heartbeat_timeout``."""
+        now = self.clock()
+        return [i for i, v in self.nodes.items()
+                if v.last_status is None or now - v.last_status > self.heartbeat_timeout]
+
+    def all_in(self, state: State) -> bool:
+        return all(v.state is state for v in self.nodes.values())
+
+    def faults(self) -> dict[int, Fault]:
+        return {i: v.fault for i, v in self.nodes.items() if v.state is State.FAULT}
+
+    def modes(self, mode: Mode) -> list[Mode]:
+        """A mode per CMD slot: ``mode`` for our nodes, DISABLED elsewhere."""
+        return [mode if (i + 1) in self.nodes else Mode.DISABLED for i in range(3)]

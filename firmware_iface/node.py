@@ -1,0 +1,138 @@
+"""The actuator node's protocol logic, as firmware must implement it.
+
+Pure logic with the clock passed in: the simulator's virtual nodes run this
+class unchanged; firmware authors port it (PROTOCOL.md is its prose form).
+
+Rules:
+- Only a *valid* CMD (CRC, DLC, ranges, fresh counter) is applied and feeds the
+  watchdog; it is also the SYNC: the node samples and answers with FBn.
+- ENABLED and no valid CMD for ``command_timeout`` → FAULT/COMMAND_TIMEOUT.
+- An ESTOP frame (id 0) is obeyed whatever its content: any doubt → safe state.
+- FAULT is left only by NODE_CTRL clear_fault, and then to READY.
+- STATUSn every ``status_period`` and at once on every state change.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import can
+
+from firmware_iface.codec import ESTOP_ID, FrameError, RejectCounter
+from firmware_iface.e2e import CounterCheck
+from firmware_iface.frames import (CTRL_CLEAR_FAULT, CTRL_DISABLE, CTRL_ENABLE, Command, Estop, NodeCtrl,
+                                   make_feedback, make_status, parse)
+from firmware_iface.states import SAFE_STATES, Event, Fault, Mode, State, next_state
+
+__all__ = ["NodeLogic"]
+
+
+@dataclass
+class NodeLogic:
+    """Protocol state of one node. Times in s on the caller's clock."""
+
+    node: int
+    command_timeout: float = 0.020
+    status_period: float = 0.050
+    state: State = State.BOOT
+    fault: Fault = Fault.NONE
+    mode: Mode = Mode.DISABLED
+    force_setpoint: float = 0.0
+    rejects: RejectCounter = field(default_factory=RejectCounter)
+    last_valid_cmd: float | None = None
+    _cmd_counter: CounterCheck = field(default_factory=CounterCheck)
+    _ctrl_counter: CounterCheck = field(default_factory=CounterCheck)
+    _fb_counter: int = 0
+    _status_counter: int = 0
+    _last_status: float | None = None
+    _state_changed: bool = True
+
+    # ---------------------------------------------------------------- events
+    def _event(self, ev: Event, fault: Fault = Fault.NONE) -> None:
+        new = next_state(self.state, ev)
+        if new is State.FAULT and self.state is not State.FAULT:
+            self.fault = fault
+        if ev is Event.CLEAR_FAULT and new is State.READY:
+            self.fault = Fault.NONE
+        if new is not self.state:
+            self.state = new
+            self._state_changed = True
+            if new is not State.ENABLED:
+                self.mode, self.force_setpoint = Mode.DISABLED, 0.0
+
+    def boot(self) -> None:
+        self._event(Event.BOOTED)
+
+    def raise_fault(self, fault: Fault) -> None:
+        """A local fault (over-force, stroke, sensor, bus): FAULT at once."""
+        self._event(Event.FAULT, fault)
+
+    def on_frame(self, msg: can.Message, now: float) -> bool:
+        """Handle one received frame; True if it was a valid CMD (sample and send FBn now)."""
+        if msg.arbitration_id == ESTOP_ID and not msg.is_extended_id and not msg.is_error_frame:
+            try:
+                parse(msg)
+            except FrameError as e:
+                self.rejects[e.reason] += 1  # counted, but obeyed all the same
+            self._event(Event.ESTOP, Fault.ESTOP)
+            return False
+        try:
+            frame = parse(msg)
+        except FrameError as e:
+            self.rejects[e.reason] += 1
+            return False
+        if isinstance(frame, Command):
+            bad = self._cmd_counter.check(frame.counter)
+            if bad:
+                self.rejects[bad] += 1
+                return False
+            self.last_valid_cmd = now
+            if self.state is State.ENABLED:
+                self.mode = frame.modes[self.node - 1]
+                self.force_setpoint = frame.forces[self.node - 1]
+            return True
+        if isinstance(frame, NodeCtrl) and frame.node in (0, self.node):
+            bad = self._ctrl_counter.check(frame.counter)
+            if bad:
+                self.rejects[bad] += 1
+                return False
+            if frame.command == CTRL_ENABLE and self.state is State.READY:
+                self.last_valid_cmd = now  # the watchdog starts at enable
+                self._event(Event.ENABLE)
+            elif frame.command == CTRL_DISABLE:
+                self._event(Event.DISABLE)
+            elif frame.command == CTRL_CLEAR_FAULT:
+                self._event(Event.CLEAR_FAULT)
+            return False
+        if isinstance(frame, Estop):  # pragma: no cover - handled above
+            return False
+        return False  # other nodes' FB/STATUS: not for us
+
+    def tick(self, now: float) -> None:
+        """Watchdog: call at least every millisecond."""
+        if self.state is State.ENABLED and (self.last_valid_cmd is None
+                                            or now - self.last_valid_cmd > self.command_timeout):
+            self._event(Event.FAULT, Fault.COMMAND_TIMEOUT)
+
+    # ---------------------------------------------------------------- outputs
+    @property
+    def applies_force(self) -> bool:
+        """True when the actuator follows ``force_setpoint``; else it holds position (safe state)."""
+        return self.state is State.ENABLED and self.mode is Mode.FORCE
+
+    @property
+    def in_safe_state(self) -> bool:
+        return self.state in SAFE_STATES or self.mode is not Mode.FORCE
+
+    def feedback(self, position: float, deflection: float) -> can.Message:
+        self._fb_counter = (self._fb_counter + 1) & 0xF
+        return make_feedback(self.node, self._fb_counter, position, deflection)
+
+    def status_due(self, now: float) -> bool:
+        return self._state_changed or self._last_status is None or now - self._last_status >= self.status_period
+
+    def status(self, now: float, force: float, velocity: float) -> can.Message:
+        self._last_status, self._state_changed = now, False
+        self._status_counter = (self._status_counter + 1) & 0xF
+        return make_status(self.node, self._status_counter, self.state, self.fault, force, velocity,
+                           sum(self.rejects.values()))

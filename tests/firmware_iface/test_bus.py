@@ -1,0 +1,148 @@
+"""Controller (BusMaster) against node logic over a real python-can bus:
+virtual always, SocketCAN vcan where available (the VM lane requires it)."""
+
+import json
+import subprocess
+import sys
+import threading
+import time
+
+import can
+import pytest
+
+from firmware_iface.canlog import TapBus, read_log
+from firmware_iface.codec import RejectCounter
+from firmware_iface.frames import make_cmd, make_feedback
+from firmware_iface.master import BusFault, BusMaster
+from firmware_iface.node import NodeLogic
+from firmware_iface.states import Fault, Mode, State
+
+from tests.conftest import ROOT
+
+
+class NodeServer(threading.Thread):
+    """Runs NodeLogic peers on one bus: feedback on each valid CMD, STATUS as due."""
+
+    def __init__(self, bus, ids, command_timeout=0.2):
+        super().__init__(daemon=True)
+        self.bus = bus
+        self.nodes = {i: NodeLogic(i, command_timeout=command_timeout, status_period=0.02) for i in ids}
+        self.silent: set[int] = set()
+        self.stop_ev = threading.Event()
+        for n in self.nodes.values():
+            n.boot()
+
+    def run(self):
+        while not self.stop_ev.is_set():
+            msg = self.bus.recv(timeout=0.002)
+            now = time.monotonic()
+            for i, n in self.nodes.items():
+                if msg is not None and n.on_frame(msg, now) and i not in self.silent:
+                    self.bus.send(n.feedback(0.001 * i + n.force_setpoint * 1e-4, 0.002))
+                n.tick(now)
+                if n.status_due(now) and i not in self.silent:
+                    self.bus.send(n.status(now, n.force_setpoint, 0.0))
+
+    def __enter__(self):
+        self.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.stop_ev.set()
+        self.join(2)
+
+
+def test_enable_and_cycle(bus_factory):
+    ids = [1, 2, 3]
+    with NodeServer(bus_factory(), ids) as srv:
+        m = BusMaster(bus_factory(), ids, heartbeat_timeout=0.2)
+        m.wait_for(lambda: m.all_in(State.READY), 2.0, "nodes READY")
+        m.enable()
+        m.wait_for(lambda: m.all_in(State.ENABLED), 2.0, "nodes ENABLED")
+        complete = 0
+        for k in range(200):
+            forces = [0.5 * k % 100, -1.0, 2.25]
+            m.send_command(m.modes(Mode.FORCE), forces)
+            complete += m.collect(time.monotonic() + 0.05)
+        assert complete >= 195
+        assert srv.nodes[1].force_setpoint == pytest.approx(forces[0])
+        assert m.nodes[3].feedback.position == pytest.approx(0.003 + 2.25e-4, abs=1e-6)
+        assert sum(m.rejects.values()) == 0
+        assert all(sum(n.rejects.values()) == 0 for n in srv.nodes.values())
+
+
+def test_lost_heartbeat_is_detected(bus_factory):
+    with NodeServer(bus_factory(), [1, 2]) as srv:
+        m = BusMaster(bus_factory(), [1, 2], heartbeat_timeout=0.1)
+        m.wait_for(lambda: m.all_in(State.READY), 2.0, "nodes READY")
+        assert m.stale_nodes() == []
+        srv.silent.add(2)
+        t0 = time.monotonic()
+        m.wait_for(lambda: m.stale_nodes() == [2], 2.0, "node 2 to go stale")
+        assert time.monotonic() - t0 < 0.1 + 0.2
+
+
+def test_node_watchdog_over_the_bus(bus_factory):
+    with NodeServer(bus_factory(), [1], command_timeout=0.03) as srv:
+        m = BusMaster(bus_factory(), [1], heartbeat_timeout=0.5)
+        m.wait_for(lambda: m.all_in(State.READY), 2.0, "READY")
+        m.enable()
+        m.wait_for(lambda: m.all_in(State.ENABLED), 2.0, "ENABLED")
+        m.wait_for(lambda: m.all_in(State.FAULT), 1.0, "watchdog fault")  # no CMD sent
+        assert m.nodes[1].fault is Fault.COMMAND_TIMEOUT
+        assert srv.nodes[1].in_safe_state
+
+
+def test_rejects_counted_per_reason(bus_factory):
+    m = BusMaster(bus_factory(), [1, 2])
+    rogue = bus_factory()
+    good = make_feedback(1, 1, 0.1, 0.0)
+    bad_crc = make_feedback(1, 2, 0.1, 0.0)
+    bad_crc.data[2] ^= 0x01
+    short = can.Message(arbitration_id=0x102, data=b"\x00\x01", is_extended_id=False)
+    for msg in (good, good, bad_crc, short, make_feedback(2, 5, 0.0, 0.0)):
+        rogue.send(msg)
+    end = time.monotonic() + 1.0
+    while time.monotonic() < end and sum(m.rejects.values()) < 3:
+        m.drain()
+        time.sleep(0.005)
+    m.drain()
+    assert m.rejects["repeated"] == 1 and m.rejects["crc"] == 1 and m.rejects["dlc"] == 1
+    assert m.nodes[2].feedback is not None and m.nodes[1].feedback.position == pytest.approx(0.1)
+
+
+def test_error_frames_raise_bus_fault():
+    class ErrorBus(can.BusABC):
+        def __init__(self):
+            super().__init__(channel="err")
+
+        def send(self, msg, timeout=None):
+            raise can.CanOperationError("Transmit buffer full", error_code=105)
+
+        def _recv_internal(self, timeout):
+            return can.Message(is_error_frame=True), False
+
+    bus = ErrorBus()
+    m = BusMaster(bus, [1], bus_error_limit=3)
+    with pytest.raises(BusFault, match="error frames"):
+        for _ in range(5):
+            m.drain() if False else m.handle(bus.recv(0))
+    with pytest.raises(BusFault, match="ENOBUFS"):
+        for _ in range(5):
+            m.send_command([1, 0, 0], [0, 0, 0])
+    bus.shutdown()
+
+
+def test_can_log_roundtrip_and_decode(bus_factory, tmp_path):
+    log = tmp_path / "run.log"
+    other = bus_factory()
+    with TapBus(bus_factory(), log) as tap:
+        tap.send(make_cmd(1, [1, 1, 0], [1.0, 2.0, 0.0]))
+        other.send(make_feedback(1, 1, 0.01, 0.002))
+        assert tap.recv(1.0) is not None
+    msgs = read_log(log)
+    assert [m.arbitration_id for m in msgs] == [0x010, 0x101]
+    r = subprocess.run([sys.executable, "-m", "cableloop", "can", "decode", str(log), "--json"],
+                       capture_output=True, text=True, cwd=ROOT)
+    lines = [json.loads(x) for x in r.stdout.splitlines()]
+    assert lines[1]["frame"] == "Feedback" and lines[1]["position"] == pytest.approx(0.01)
