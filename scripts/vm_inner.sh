@@ -1,0 +1,14 @@
+#!/usr/bin/env bash
+# Runs inside the VM (see vm_lane.sh): vcan0, then pytest over SocketCAN.
+OUT=$1; shift
+cd "$(dirname "$0")/.."
+{
+  modprobe vcan && ip link add dev vcan0 type vcan && ip link set up vcan0
+  ip -details link show vcan0
+  uname -r
+} >"$OUT/setup.log" 2>&1
+export CABLELOOP_REQUIRE_SOCKETCAN=1 CABLELOOP_SOCKETCAN=vcan0 PYTHONDONTWRITEBYTECODE=1
+export HYPOTHESIS_STORAGE_DIRECTORY="$OUT/hypothesis"
+cat "$OUT/setup.log" >"$OUT/pytest.log"
+.venv/bin/python -m pytest -v -p no:cacheprovider --basetemp="$OUT/tmp" "$@" >>"$OUT/pytest.log" 2>&1
+echo $? >"$OUT/rc"

@@ -1,0 +1,42 @@
+#!/usr/bin/env bash
+# SocketCAN test lane: boots a VM (virtme-ng, TCG) with Debian's kernel, creates
+# vcan0 inside it and runs the bus tests over real SocketCAN. For hosts whose
+# kernel has no CAN (this CI machine, WSL2, containers). On a host that has
+# vcan0 already, `CABLELOOP_REQUIRE_SOCKETCAN=1 pytest tests/firmware_iface` does the same directly.
+#
+# usage: scripts/vm_lane.sh [pytest args...]   (default: the bus tests)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+ROOT=$PWD
+VNG=$ROOT/.venv/bin/vng
+export PATH="$ROOT/.venv/bin:$PATH"
+
+need=()
+ls /boot/vmlinuz-* >/dev/null 2>&1 || need+=(linux-image-amd64)
+command -v qemu-system-x86_64 >/dev/null || need+=(qemu-system-x86)
+command -v busybox >/dev/null || need+=(busybox-static)
+command -v ip >/dev/null || need+=(iproute2)
+command -v modprobe >/dev/null || need+=(kmod)
+if [ ${#need[@]} -gt 0 ]; then
+  echo "vm_lane: installing ${need[*]} (Debian packages)" >&2
+  if [ "$(id -u)" -ne 0 ]; then echo "vm_lane: need root to apt-get install ${need[*]}" >&2; exit 2; fi
+  apt-get update -q >/dev/null
+  DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends "${need[@]}" >/dev/null
+fi
+[ -x "$VNG" ] || "$ROOT/.venv/bin/python" -m pip install -q 'virtme-ng>=1.30'
+
+KERNEL=$(ls -1 /boot/vmlinuz-* | sort -V | tail -n 1)
+OUT=$(mktemp -d /tmp/cableloop-vm.XXXXXX)
+chmod 777 "$OUT"
+ARGS=${*:-tests/firmware_iface/test_bus.py}
+echo "vm_lane: booting $KERNEL (TCG, this takes ~30-60 s)" >&2
+set +e
+timeout 900 "$VNG" --disable-kvm -r "$KERNEL" --memory 2G --cpus 2 --rwdir "$OUT" \
+  --exec "bash $ROOT/scripts/vm_inner.sh $OUT $ARGS" </dev/null >"$OUT/vng.log" 2>&1
+vrc=$?
+set -e
+cat "$OUT/pytest.log" 2>/dev/null || { echo "vm_lane: no pytest log; VM output:" >&2; tail -50 "$OUT/vng.log" >&2; }
+rc=$(cat "$OUT/rc" 2>/dev/null || echo 99)
+echo "vm_lane: vng exit $vrc, pytest exit $rc, SocketCAN tests passed: $(grep -c 'socketcan\] PASSED' "$OUT/pytest.log" 2>/dev/null || echo 0)"
+[ "$rc" -eq 0 ] || exit 1
+grep -q 'socketcan\] PASSED' "$OUT/pytest.log" || { echo "vm_lane: no test ran over socketcan" >&2; exit 1; }
