@@ -1,0 +1,49 @@
+"""``cableloop sim``: the HIL simulator as its own process on any python-can bus."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+
+from cableloop.cli import emit
+from cableloop.config import load_config
+
+__all__ = ["register"]
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("sim", help="run the HIL plant simulator behind virtual actuator nodes")
+    p.add_argument("config")
+    p.add_argument("--interface", default=None, help="python-can interface (default: [can] interface)")
+    p.add_argument("--channel", default=None, help="channel, e.g. vcan0 (default: [can] channel)")
+    p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--duration", type=float, default=None, help="s of wall clock (default: until SIGTERM)")
+    p.add_argument("--fault", action="append", default=[], help="fault spec, repeatable (see hil_sim/faults.py)")
+    p.add_argument("--json", action="store_true", help="print a summary object at exit")
+    p.set_defaults(func=_sim)
+
+
+def _sim(args: argparse.Namespace) -> int:
+    from firmware_iface.bus import open_bus
+    from hil_sim.faults import parse_faults
+    from hil_sim.sim import Simulator
+
+    cfg = load_config(args.config)
+    parse_faults(args.fault)  # validated before anything opens
+    stopping = []
+    signal.signal(signal.SIGTERM, lambda *_: stopping.append(1))
+    with open_bus(cfg.can, args.interface, args.channel) as bus:
+        sim = Simulator(cfg, bus, mode=args.mode, extra_faults=tuple(args.fault))
+        try:
+            sim.run(args.duration, stop=lambda: bool(stopping))
+        except KeyboardInterrupt:
+            pass
+    tr = sim.truth()
+    s = sim.stats
+    out = {"sim_time": tr.t, "cmds": s.cmds, "frames_in": s.frames_in, "frames_out": s.frames_out,
+           "dropped": s.dropped, "corrupted": s.corrupted, "slack_events": tr.slack_events,
+           "node_states": {n.node: n.state.name for n in sim.nodes},
+           "node_faults": {n.node: n.fault.name for n in sim.nodes}, "p": tr.p.tolist()}
+    emit(out, args.json, f"simulated {tr.t:.3f} s, {s.cmds} commands, nodes "
+         + ", ".join(f"{n.node}:{n.state.name}/{n.fault.name}" for n in sim.nodes))
+    return 0

@@ -1,0 +1,333 @@
+"""The plant: cable loops as built (Fig. 2), elastic unilateral cables, RK4.
+
+Independent of the controller's model (``mechanism.dynamics`` is not used):
+it shares only the pulley geometry. Per loop ``i`` the coordinates are the
+carriage position ``x_i`` (the actuator displacement, encoder ``lm``), the
+moving-pulley/spring-end position ``h_i`` (spring deformation ``δ``) and the
+end-effector ``p``. Geometric path lengths of the two sides, from the
+end-effector to the carriage, relative to the reference configuration:
+
+    ℓa_i = |P A_i| - |Po A_i| - 2 h_i + x_i      ℓb_i = |P B_i| - |Po B_i| - 2 h_i - x_i
+
+(both zero for inextensible cables: Eqs. 1-2). A side is a linear elastic
+cable of stiffness ``kc = EA / L`` (``L`` its length at the reference) with
+damping, that carries no compression: ``T = max(0, kc·s + c·ṡ)`` for stretch
+``s = ℓ - ℓ0 > 0``, else 0 (slack). The natural length ``ℓ0`` gives tension
+``fo/4`` at the reference. Equations of motion (generalised forces ``-T ∂ℓ/∂q``):
+
+    mp p̈  = Σ Ta_i sa_i + Tb_i sb_i + f_ext + mp g
+    mh ḧ_i = 2 Ta_i + 2 Tb_i - (fo + k h_i)           (pulleys + spring end, mass mh)
+    mm ẍ_i = fm_i + Tb_i - Ta_i - friction - stroke stop   (force mode)
+           = brake: stiff PD to the held position      (safe state)
+
+Integrated with classical RK4 at a fixed step (numba-compiled): explicit but
+well inside its stability limit for these stiffnesses (checked at start-up).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from cableloop.errors import ConfigError
+from mechanism.geometry import Mechanism
+
+__all__ = ["PlantParams", "Plant", "Truth"]
+
+HOLD_STIFFNESS = 2.0e4  # N/m, brake/position-hold servo of a carriage in safe state
+STOP_STIFFNESS = 1.0e5  # N/m, end stops beyond the stroke
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    cable_ea: float = 2.0e4  # N
+    cable_damping: float = 0.02  # damping ratio of a segment against the pulley mass
+    pulley_mass: float = 0.01  # kg
+    friction: float = 0.0  # N, Coulomb, on each carriage
+    viscous: float = 0.0  # N·s/m
+    force_max: float = 150.0  # N
+    stroke: float = 0.45  # m
+    dt: float = 1e-4  # s
+
+
+@dataclass(frozen=True)
+class Truth:
+    """Ground truth at time ``t`` (SI)."""
+
+    t: float
+    p: np.ndarray
+    v: np.ndarray
+    lm: np.ndarray
+    delta: np.ndarray
+    tension_a: np.ndarray
+    tension_b: np.ndarray
+    min_tension: float  # over the last advance
+    slack_events: int  # taut → slack transitions so far
+
+
+@njit(cache=True)
+def _tensions(y, n, d, A, B, la0, lb0, kc, cc, l0a, l0b, broken, ta, tb, sa, sb):
+    for i in range(n):
+        La = 0.0
+        Lb = 0.0
+        for j in range(d):
+            da = A[i, j] - y[j]
+            db = B[i, j] - y[j]
+            La += da * da
+            Lb += db * db
+        La = math.sqrt(La)
+        Lb = math.sqrt(Lb)
+        dLa = 0.0
+        dLb = 0.0
+        for j in range(d):
+            sa[i, j] = (A[i, j] - y[j]) / La
+            sb[i, j] = (B[i, j] - y[j]) / Lb
+            dLa -= sa[i, j] * y[d + j]
+            dLb -= sb[i, j] * y[d + j]
+        x = y[2 * d + i]
+        xd = y[2 * d + n + i]
+        h = y[2 * d + 2 * n + i]
+        hd = y[2 * d + 3 * n + i]
+        s_a = (La - la0[i] - 2.0 * h + x) - l0a[i]
+        s_b = (Lb - lb0[i] - 2.0 * h - x) - l0b[i]
+        v_a = dLa - 2.0 * hd + xd
+        v_b = dLb - 2.0 * hd - xd
+        t_a = kc * s_a + cc * v_a if s_a > 0.0 else 0.0
+        t_b = kc * s_b + cc * v_b if s_b > 0.0 else 0.0
+        ta[i] = t_a if (t_a > 0.0 and broken[i] == 0) else 0.0
+        tb[i] = t_b if (t_b > 0.0 and broken[n + i] == 0) else 0.0
+
+
+@njit(cache=True)
+def _deriv(y, dy, n, d, A, B, la0, lb0, mp, mm, mh, fo, ks, kc, cc, l0a, l0b, broken, fm, hold, xhold,
+           kh, dh, fric, visc, stroke, kstop, fext, ta, tb, sa, sb):
+    _tensions(y, n, d, A, B, la0, lb0, kc, cc, l0a, l0b, broken, ta, tb, sa, sb)
+    for j in range(d):
+        f = fext[j]
+        for i in range(n):
+            f += ta[i] * sa[i, j] + tb[i] * sb[i, j]
+        dy[j] = y[d + j]
+        dy[d + j] = f / mp
+    for i in range(n):
+        x = y[2 * d + i]
+        xd = y[2 * d + n + i]
+        h = y[2 * d + 2 * n + i]
+        hd = y[2 * d + 3 * n + i]
+        if hold[i] != 0:
+            fa = -kh * (x - xhold[i]) - dh * xd
+        else:
+            fa = fm[i] - fric * math.tanh(xd / 1e-3) - visc * xd
+        if x > stroke:
+            fa -= kstop * (x - stroke) + 2.0 * math.sqrt(kstop * mm) * xd
+        elif x < -stroke:
+            fa -= kstop * (x + stroke) + 2.0 * math.sqrt(kstop * mm) * xd
+        dy[2 * d + i] = xd
+        dy[2 * d + n + i] = (fa + tb[i] - ta[i]) / mm
+        dy[2 * d + 2 * n + i] = hd
+        dy[2 * d + 3 * n + i] = (2.0 * ta[i] + 2.0 * tb[i] - (fo + ks * h)) / mh
+
+
+@njit(cache=True)
+def _advance(y, steps, dt, n, d, A, B, la0, lb0, mp, mm, mh, fo, ks, kc, cc, l0a, l0b, broken, fm, hold,
+             xhold, kh, dh, fric, visc, stroke, kstop, fext, taut, stats):
+    """RK4 ``steps`` times; stats = [min tension, slack events]; taut: per-segment flags."""
+    m = y.shape[0]
+    k1 = np.empty(m)
+    k2 = np.empty(m)
+    k3 = np.empty(m)
+    k4 = np.empty(m)
+    yt = np.empty(m)
+    ta = np.empty(n)
+    tb = np.empty(n)
+    sa = np.empty((n, d))
+    sb = np.empty((n, d))
+    for _ in range(steps):
+        _deriv(y, k1, n, d, A, B, la0, lb0, mp, mm, mh, fo, ks, kc, cc, l0a, l0b, broken, fm, hold, xhold,
+               kh, dh, fric, visc, stroke, kstop, fext, ta, tb, sa, sb)
+        for q in range(m):
+            yt[q] = y[q] + 0.5 * dt * k1[q]
+        _deriv(yt, k2, n, d, A, B, la0, lb0, mp, mm, mh, fo, ks, kc, cc, l0a, l0b, broken, fm, hold, xhold,
+               kh, dh, fric, visc, stroke, kstop, fext, ta, tb, sa, sb)
+        for q in range(m):
+            yt[q] = y[q] + 0.5 * dt * k2[q]
+        _deriv(yt, k3, n, d, A, B, la0, lb0, mp, mm, mh, fo, ks, kc, cc, l0a, l0b, broken, fm, hold, xhold,
+               kh, dh, fric, visc, stroke, kstop, fext, ta, tb, sa, sb)
+        for q in range(m):
+            yt[q] = y[q] + dt * k3[q]
+        _deriv(yt, k4, n, d, A, B, la0, lb0, mp, mm, mh, fo, ks, kc, cc, l0a, l0b, broken, fm, hold, xhold,
+               kh, dh, fric, visc, stroke, kstop, fext, ta, tb, sa, sb)
+        for q in range(m):
+            y[q] += dt / 6.0 * (k1[q] + 2.0 * k2[q] + 2.0 * k3[q] + k4[q])
+        _tensions(y, n, d, A, B, la0, lb0, kc, cc, l0a, l0b, broken, ta, tb, sa, sb)
+        for i in range(n):
+            for side in range(2):
+                t = ta[i] if side == 0 else tb[i]
+                if t < stats[0]:
+                    stats[0] = t
+                k = side * n + i
+                if t > 0.0:
+                    taut[k] = 1
+                elif taut[k] == 1 and broken[k] == 0:
+                    taut[k] = 0
+                    stats[1] += 1
+
+
+class Plant:
+    """The physical mechanism; ``advance(duration)`` with the current inputs.
+
+    Inputs: ``fm`` (N, saturated at ``force_max``), ``hold`` flags (safe
+    state per carriage), ``f_ext`` (N), ``broken`` (per segment a1..an, b1..bn).
+    """
+
+    def __init__(self, mech: Mechanism, params: PlantParams, gravity: np.ndarray | None = None) -> None:
+        self.mech, self.params = mech, params
+        n, d = mech.n, mech.d
+        self.n, self.d = n, d
+        L = np.concatenate([mech.la0, mech.lb0]) + mech.size  # cable length incl. routing to the carriage
+        self.kc = params.cable_ea / float(np.mean(L))
+        self.cc = 2.0 * params.cable_damping * math.sqrt(self.kc * params.pulley_mass)
+        # Natural lengths: tension fo/4 in every segment at the reference (h = x = 0).
+        self.l0a = np.full(n, -mech.fo / 4 / self.kc)
+        self.l0b = np.full(n, -mech.fo / 4 / self.kc)
+        self.kh = HOLD_STIFFNESS
+        self.dh = 2.0 * math.sqrt(HOLD_STIFFNESS * mech.mm)
+        w_max = math.sqrt(8 * self.kc / params.pulley_mass)  # fastest mode: a pulley between 4 segments
+        if w_max * params.dt > 2.0:
+            raise ConfigError(f"sim.physics_rate: step {params.dt:g} s is too long for cables of "
+                              f"{self.kc:.3g} N/m and pulley mass {params.pulley_mass:g} kg "
+                              f"(RK4 needs ω·dt < 2.8; here ω = {w_max:.4g} rad/s): raise physics_rate")
+        self.y = np.zeros(4 * n + 2 * d)
+        self.t = 0.0
+        self.fm = np.zeros(n)
+        self.force_max = np.full(n, params.force_max)
+        self.hold = np.ones(n, dtype=np.int64)
+        self.xhold = np.zeros(n)
+        self.broken = np.zeros(2 * n, dtype=np.int64)
+        self.f_ext = np.zeros(d) if gravity is None else mech.mp * np.asarray(gravity, dtype=float)
+        self._gravity_force = self.f_ext.copy()
+        self.taut = np.ones(2 * n, dtype=np.int64)
+        self.stats = np.array([np.inf, 0.0])
+        self.slack_events = 0
+        self.settle()
+
+    # ------------------------------------------------------------ state views
+    @property
+    def p(self) -> np.ndarray:
+        return self.y[: self.d]
+
+    @property
+    def v(self) -> np.ndarray:
+        return self.y[self.d: 2 * self.d]
+
+    @property
+    def x(self) -> np.ndarray:
+        return self.y[2 * self.d: 2 * self.d + self.n]
+
+    @property
+    def xd(self) -> np.ndarray:
+        return self.y[2 * self.d + self.n: 2 * self.d + 2 * self.n]
+
+    @property
+    def h(self) -> np.ndarray:
+        return self.y[2 * self.d + 2 * self.n: 2 * self.d + 3 * self.n]
+
+    def tensions(self) -> tuple[np.ndarray, np.ndarray]:
+        n, d = self.n, self.d
+        ta, tb = np.empty(n), np.empty(n)
+        _tensions(self.y, n, d, self.mech.a, self.mech.b, self.mech.la0, self.mech.lb0, self.kc, self.cc,
+                  self.l0a, self.l0b, self.broken, ta, tb, np.empty((n, d)), np.empty((n, d)))
+        return ta, tb
+
+    # ---------------------------------------------------------------- inputs
+    def set_forces(self, fm: np.ndarray, hold: np.ndarray) -> None:
+        """Force setpoints (saturated) and per-carriage hold flags; a carriage that
+        enters hold keeps the position it has at that instant."""
+        fm = np.asarray(fm, dtype=float)
+        self.fm = np.clip(fm, -self.force_max, self.force_max)
+        hold = np.asarray(hold, dtype=np.int64)
+        entering = (hold == 1) & (self.hold == 0)
+        self.xhold[entering] = self.x[entering]
+        self.hold = hold.copy()
+
+    def advance(self, duration: float) -> None:
+        steps = max(0, int(round(duration / self.params.dt)))
+        if steps == 0:
+            return
+        self.stats[0] = np.inf
+        m, pr = self.mech, self.params
+        before = self.stats[1]
+        _advance(self.y, steps, pr.dt, self.n, self.d, m.a, m.b, m.la0, m.lb0, m.mp, m.mm, pr.pulley_mass,
+                 m.fo, m.k, self.kc, self.cc, self.l0a, self.l0b, self.broken, self.fm, self.hold, self.xhold,
+                 self.kh, self.dh, pr.friction, pr.viscous, pr.stroke, STOP_STIFFNESS, self.f_ext, self.taut,
+                 self.stats)
+        self.slack_events += int(self.stats[1] - before)
+        self.t += steps * pr.dt
+
+    # ---------------------------------------------------------- initialising
+    def _residual(self, z: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """Static equilibrium at EE position p: unknowns x, h, fm."""
+        n, d = self.n, self.d
+        y = np.concatenate([p, np.zeros(d), z[:n], np.zeros(n), z[n:2 * n], np.zeros(n)])
+        dy = np.empty_like(y)
+        m, pr = self.mech, self.params
+        _deriv(y, dy, n, d, m.a, m.b, m.la0, m.lb0, m.mp, m.mm, pr.pulley_mass, m.fo, m.k, self.kc, self.cc,
+               self.l0a, self.l0b, self.broken, z[2 * n:], np.zeros(n, dtype=np.int64), np.zeros(n), 0.0, 0.0,
+               0.0, 0.0, pr.stroke, STOP_STIFFNESS, self.f_ext, np.empty(n), np.empty(n), np.empty((n, d)),
+               np.empty((n, d)))
+        return np.concatenate([dy[d:2 * d] * m.mp, dy[2 * d + n: 2 * d + 2 * n] * m.mm,
+                               dy[2 * d + 3 * n:] * pr.pulley_mass])[: 3 * n]
+
+    def settle(self, p: np.ndarray | None = None) -> np.ndarray:
+        """Put the plant at rest in static equilibrium with the end-effector at ``p``
+        (default: reference), carriages holding. Returns the actuator forces that hold it."""
+        from scipy.optimize import fsolve
+
+        n, d = self.n, self.d
+        p = self.mech.p_ref if p is None else np.asarray(p, dtype=float)
+        # Initial guess from the inextensible geometry: x = (nb - na)/2, h = (na + nb)/4.
+        na = np.linalg.norm(self.mech.a - p, axis=1) - self.mech.la0
+        nb = np.linalg.norm(self.mech.b - p, axis=1) - self.mech.lb0
+        scale = np.concatenate([np.full(2 * n, self.mech.size), np.full(n, self.mech.fo)])
+        z0 = np.concatenate([(nb - na) / 2, (na + nb) / 4, np.zeros(n)]) / scale
+        zs, info, ok, msg = fsolve(lambda q: self._residual(q * scale, p) / self.mech.fo, z0,
+                                   full_output=True, xtol=1e-14)
+        z = zs * scale
+        if np.max(np.abs(self._residual(z, p))) > 1e-6 * self.mech.fo:  # judged by the residual itself
+            raise ConfigError(f"plant: no static equilibrium at p = {p.tolist()} ({msg})")
+        self.y[:] = 0.0
+        self.y[:d] = p
+        self.y[2 * d: 2 * d + n] = z[:n]
+        self.y[2 * d + 2 * n: 2 * d + 3 * n] = z[n:2 * n]
+        self.xhold[:] = z[:n]
+        self.hold[:] = 1
+        self.fm = z[2 * n:].copy()
+        self.taut[:] = 1
+        return self.fm.copy()
+
+    def set_state(self, p: np.ndarray, v: np.ndarray, x: np.ndarray, xd: np.ndarray, h: np.ndarray,
+                  hd: np.ndarray) -> None:
+        n, d = self.n, self.d
+        self.y[:d], self.y[d:2 * d] = p, v
+        self.y[2 * d: 2 * d + n], self.y[2 * d + n: 2 * d + 2 * n] = x, xd
+        self.y[2 * d + 2 * n: 2 * d + 3 * n], self.y[2 * d + 3 * n:] = h, hd
+        self.taut[:] = 1
+
+    def truth(self) -> Truth:
+        ta, tb = self.tensions()
+        mt = float(self.stats[0]) if np.isfinite(self.stats[0]) else float(min(ta.min(), tb.min()))
+        return Truth(self.t, self.p.copy(), self.v.copy(), self.x.copy(), self.h.copy(), ta, tb, mt,
+                     self.slack_events)
+
+    def energy(self) -> float:
+        """Kinetic + spring + cable elastic energy - work potential of constant fm (force mode)."""
+        m, pr = self.mech, self.params
+        ke = 0.5 * m.mp * self.v @ self.v + 0.5 * m.mm * self.xd @ self.xd + 0.5 * pr.pulley_mass * (
+            self.y[2 * self.d + 3 * self.n:] @ self.y[2 * self.d + 3 * self.n:])
+        h = self.h
+        spring = float(np.sum(m.fo * h + 0.5 * m.k * h * h))
+        ta, tb = self.tensions()
+        cable = float(np.sum(ta * ta + tb * tb) / (2 * self.kc))
+        return float(ke + spring + cable - self.fm @ self.x - self.f_ext @ self.p)
