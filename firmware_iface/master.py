@@ -28,6 +28,11 @@ __all__ = ["BusFault", "NodeView", "BusMaster"]
 log = logging.getLogger(__name__)
 
 
+CAN_ERR_CRTL = 0x004  # controller problems, details in data[1]
+CAN_ERR_BUSOFF = 0x040
+CAN_ERR_CRTL_PASSIVE = 0x30  # RX or TX error-passive
+
+
 class BusFault(can.CanError):
     """The bus cannot be trusted any more (bus-off, errors above the limit)."""
 
@@ -63,6 +68,7 @@ class BusMaster:
         self.rejects = RejectCounter()
         self.bus_errors = 0
         self.tx_failures = 0
+        self.error_passive = False
         self.cycle = 0
         self._cmd_counter = 0
         self._ctrl_counter = 0
@@ -120,6 +126,12 @@ class BusMaster:
         if msg.is_error_frame:
             self.bus_errors += 1
             self.rejects["error_frame"] += 1
+            cls = msg.arbitration_id  # SocketCAN error class (linux/can/error.h)
+            if cls & CAN_ERR_BUSOFF:
+                raise BusFault("controller is bus-off")
+            if cls & CAN_ERR_CRTL and len(msg.data) > 1 and msg.data[1] & CAN_ERR_CRTL_PASSIVE:
+                self.error_passive = True
+                log.warning("CAN controller error-passive (data[1]=0x%02X)", msg.data[1])
             if self.bus_errors >= self.bus_error_limit:
                 raise BusFault(f"{self.bus_errors} CAN error frames")
             return

@@ -126,7 +126,7 @@ def test_error_frames_raise_bus_fault():
     m = BusMaster(bus, [1], bus_error_limit=3)
     with pytest.raises(BusFault, match="error frames"):
         for _ in range(5):
-            m.drain() if False else m.handle(bus.recv(0))
+            m.handle(bus.recv(0))
     with pytest.raises(BusFault, match="ENOBUFS"):
         for _ in range(5):
             m.send_command([1, 0, 0], [0, 0, 0])
@@ -146,3 +146,12 @@ def test_can_log_roundtrip_and_decode(bus_factory, tmp_path):
                        capture_output=True, text=True, cwd=ROOT)
     lines = [json.loads(x) for x in r.stdout.splitlines()]
     assert lines[1]["frame"] == "Feedback" and lines[1]["position"] == pytest.approx(0.01)
+
+
+def test_bus_off_and_error_passive_are_surfaced():
+    m = BusMaster(can.Bus(interface="virtual", channel="errstate"), [1])
+    m.handle(can.Message(is_error_frame=True, arbitration_id=0x004, data=bytes([0, 0x20, 0, 0, 0, 0, 0, 0])))
+    assert m.error_passive
+    with pytest.raises(BusFault, match="bus-off"):
+        m.handle(can.Message(is_error_frame=True, arbitration_id=0x040, data=bytes(8)))
+    m.bus.shutdown()
