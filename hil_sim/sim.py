@@ -174,7 +174,6 @@ class Simulator:
         if is_cmd:
             self._last_cmd_wall = self.clock()
             self.stats.cmds += int(any(sampled))
-        self._apply_plant_inputs()
         if any(sampled):
             lm, de = self._sensors()
             for i, n in enumerate(self.nodes):
@@ -187,7 +186,6 @@ class Simulator:
             n.tick(now)
         self._local_faults()
         self._apply_plant_inputs()
-        ta, tb = self.plant.tensions()
         for i, n in enumerate(self.nodes):
             if n.status_due(now):
                 self._send(n.status(now, float(np.clip(self.plant.fm[i] if n.applies_force else 0.0, -320, 320)),

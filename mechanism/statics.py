@@ -63,8 +63,7 @@ def in_workspace(mech: Mechanism, p: np.ndarray, margin: float = 0.0,
 def workspace_grid(mech: Mechanism, n: int = 101, z: float = 0.0, margin: float = 0.0
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A planar slice (z = ``z`` for the spatial mechanism): grid X, Y and the mask."""
-    s = mech.size * (1.0 if mech.kind == "spatial" else 1.0)
-    xs = np.linspace(-s, s, n)
+    xs = np.linspace(-mech.size, mech.size, n)
     X, Y = np.meshgrid(xs, xs, indexing="xy")
     pts = np.stack([X, Y], axis=-1) if mech.d == 2 else np.stack([X, Y, np.full_like(X, z)], axis=-1)
     return X, Y, in_workspace(mech, pts, margin)
