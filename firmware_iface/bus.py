@@ -52,6 +52,10 @@ def open_bus(sec: CanSection, interface: str | None = None, channel: str | None 
     """A python-can bus for ``[can]`` (overridable); raises BusOpenError with a remedy."""
     kw = bus_kwargs(sec, interface, channel)
     try:
+        if kw["interface"] == "virtual":  # same channels as python-can's, without its per-frame deepcopy
+            from firmware_iface.leanbus import LeanVirtualBus
+
+            return LeanVirtualBus(channel=kw["channel"], receive_own_messages=kw["receive_own_messages"])
         return can.Bus(**kw)
     except (OSError, can.CanError, ImportError, ValueError) as e:
         ch = kw["channel"]

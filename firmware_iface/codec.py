@@ -17,7 +17,7 @@ import functools
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 import cantools
 
@@ -129,6 +129,32 @@ class Codec:
         data = bytearray(word.to_bytes(msg.length, "little"))
         data[0] = frame_crc(msg.frame_id, data)
         return bytes(data)
+
+    def packer(self, name: str) -> Callable[..., bytes]:
+        """A fast ``encode`` for message ``name`` taking the non-CRC signals positionally,
+        in DBC order (same scaling, range errors and CRC as :meth:`encode`)."""
+        msg = self.by_name[name]
+        table = tuple((s.name, s.start, (1 << s.length) - 1, s.scale, s.offset, s.minimum, s.maximum)
+                      for s in msg.signals if s.name != "Crc")
+        length, fid = msg.length, msg.frame_id
+
+        def pack(*values: float) -> bytes:
+            if len(values) != len(table):
+                raise ValueError(f"{name}: {len(values)} values, expected {len(table)} ({[t[0] for t in table]})")
+            word = 0
+            for (sig, start, mask, scale, offset, lo, hi), v in zip(table, values):
+                if not (lo <= v <= hi):
+                    raise ValueError(f"{name}.{sig}: {v!r} outside [{lo}, {hi}]")
+                word |= (round((v - offset) / scale) & mask) << start
+            data = bytearray(word.to_bytes(length, "little"))
+            data[0] = frame_crc(fid, data)
+            return bytes(data)
+
+        return pack
+
+    def signal_order(self, name: str) -> tuple[str, ...]:
+        """Names of the non-CRC signals of ``name`` in the order :meth:`packer` takes them."""
+        return tuple(s.name for s in self.by_name[name].signals if s.name != "Crc")
 
     def decode(self, arbitration_id: int, data: bytes | bytearray) -> tuple[str, dict[str, Any]]:
         """(message name, physical values) of a received frame; raises FrameError."""

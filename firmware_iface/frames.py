@@ -7,8 +7,9 @@ message into one of the dataclasses or raises :class:`FrameError`.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Callable, Sequence
 
 import can
 
@@ -86,27 +87,37 @@ def _msg(arbitration_id: int, data: bytes) -> can.Message:
     return can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False)
 
 
+_ORDER = {"CMD": ("Counter", "Mode1", "Mode2", "Mode3", "Force1", "Force2", "Force3"),
+          "FB": ("Counter", "Position", "Deflection"),
+          "STATUS": ("Counter", "State", "Fault", "Force", "Velocity", "Rejects")}
+
+
+@functools.lru_cache(maxsize=None)
+def _packer(name: str) -> Callable[..., bytes]:
+    """Positional packer of ``name``; the argument order below is checked against the DBC."""
+    expected = _ORDER[name.rstrip("0123456789")]
+    got = codec().signal_order(name)
+    if got != expected:
+        raise RuntimeError(f"cableloop.dbc: {name} signals are {got}, frames.py packs {expected}")
+    return codec().packer(name)
+
+
 def make_cmd(counter: int, modes: Sequence[int], forces: Sequence[float]) -> can.Message:
     """CMD for up to three nodes (missing slots: disabled, 0 N)."""
-    modes = list(modes) + [Mode.DISABLED] * (MAX_NODES - len(modes))
-    forces = list(forces) + [0.0] * (MAX_NODES - len(forces))
-    vals = {"Counter": counter & 0xF}
-    for i in range(MAX_NODES):
-        vals[f"Mode{i + 1}"] = int(modes[i])
-        vals[f"Force{i + 1}"] = float(forces[i])
-    return _msg(CMD_ID, codec().encode("CMD", vals))
+    m = list(modes) + [Mode.DISABLED] * (MAX_NODES - len(modes))
+    f = list(forces) + [0.0] * (MAX_NODES - len(forces))
+    return _msg(CMD_ID, _packer("CMD")(counter & 0xF, int(m[0]), int(m[1]), int(m[2]),
+                                       float(f[0]), float(f[1]), float(f[2])))
 
 
 def make_feedback(node: int, counter: int, position: float, deflection: float) -> can.Message:
-    return _msg(fb_id(node), codec().encode(f"FB{node}", {"Counter": counter & 0xF, "Position": position,
-                                                           "Deflection": deflection}))
+    return _msg(fb_id(node), _packer(f"FB{node}")(counter & 0xF, position, deflection))
 
 
 def make_status(node: int, counter: int, state: State, fault: Fault, force: float, velocity: float,
                 rejects: int) -> can.Message:
-    return _msg(status_id(node), codec().encode(f"STATUS{node}", {
-        "Counter": counter & 0xF, "State": int(state), "Fault": int(fault), "Force": force,
-        "Velocity": velocity, "Rejects": min(int(rejects), 255)}))
+    return _msg(status_id(node), _packer(f"STATUS{node}")(counter & 0xF, int(state), int(fault), force, velocity,
+                                                          min(int(rejects), 255)))
 
 
 def make_node_ctrl(counter: int, command: int, node: int = 0) -> can.Message:
@@ -116,6 +127,9 @@ def make_node_ctrl(counter: int, command: int, node: int = 0) -> can.Message:
 
 def make_estop(counter: int, reason: int = 0) -> can.Message:
     return _msg(ESTOP_ID, codec().encode("ESTOP", {"Counter": counter & 0xF, "Reason": reason}))
+
+
+_MODES = {int(m): m for m in Mode}  # Mode(raw) is an order of magnitude slower than a dict
 
 
 def parse(msg: can.Message) -> Frame:
@@ -129,7 +143,7 @@ def parse(msg: can.Message) -> Frame:
     name, v = codec().decode(msg.arbitration_id, msg.data)
     aid = msg.arbitration_id
     if aid == CMD_ID:
-        return Command(v["Counter"], (Mode(v["Mode1"]), Mode(v["Mode2"]), Mode(v["Mode3"])),
+        return Command(v["Counter"], (_MODES[v["Mode1"]], _MODES[v["Mode2"]], _MODES[v["Mode3"]]),
                        (v["Force1"], v["Force2"], v["Force3"]))
     if FB_BASE < aid <= FB_BASE + MAX_NODES:
         return Feedback(aid - FB_BASE, v["Counter"], v["Position"], v["Deflection"])

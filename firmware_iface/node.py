@@ -20,8 +20,8 @@ import can
 
 from firmware_iface.codec import ESTOP_ID, FrameError, RejectCounter
 from firmware_iface.e2e import CounterCheck
-from firmware_iface.frames import (CTRL_CLEAR_FAULT, CTRL_DISABLE, CTRL_ENABLE, Command, Estop, NodeCtrl,
-                                   make_feedback, make_status, parse)
+from firmware_iface.frames import (CTRL_CLEAR_FAULT, CTRL_DISABLE, CTRL_ENABLE, Command, Estop, Frame,
+                                   NodeCtrl, make_feedback, make_status, parse)
 from firmware_iface.states import SAFE_STATES, Event, Fault, Mode, State, next_state
 
 __all__ = ["NodeLogic"]
@@ -67,20 +67,25 @@ class NodeLogic:
         """A local fault (over-force, stroke, sensor, bus): FAULT at once."""
         self._event(Event.FAULT, fault)
 
-    def on_frame(self, msg: can.Message, now: float) -> bool:
-        """Handle one received frame; True if it was a valid CMD (sample and send FBn now)."""
-        if msg.arbitration_id == ESTOP_ID and not msg.is_extended_id and not msg.is_error_frame:
+    def on_frame(self, msg: can.Message, now: float, parsed: Frame | FrameError | None = None) -> bool:
+        """Handle one received frame; True if it was a valid CMD (sample and send FBn now).
+
+        ``parsed``: the result of ``frames.parse(msg)`` (a frame or the FrameError it
+        raised) when the caller has parsed it already (one parse for several nodes)."""
+        if parsed is None:
             try:
-                parse(msg)
+                parsed = parse(msg)
             except FrameError as e:
-                self.rejects[e.reason] += 1  # counted, but obeyed all the same
+                parsed = e
+        if msg.arbitration_id == ESTOP_ID and not msg.is_extended_id and not msg.is_error_frame:
+            if isinstance(parsed, FrameError):
+                self.rejects[parsed.reason] += 1  # counted, but obeyed all the same
             self._event(Event.ESTOP, Fault.ESTOP)
             return False
-        try:
-            frame = parse(msg)
-        except FrameError as e:
-            self.rejects[e.reason] += 1
+        if isinstance(parsed, FrameError):
+            self.rejects[parsed.reason] += 1
             return False
+        frame = parsed
         if isinstance(frame, Command):
             bad = self._cmd_counter.check(frame.counter)
             if bad:

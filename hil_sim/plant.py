@@ -68,7 +68,7 @@ class Truth:
     slack_events: int  # taut → slack transitions so far
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
 def _tensions(y, n, d, A, B, la0, lb0, kc, cc, l0a, l0b, broken, ta, tb, sa, sb):
     for i in range(n):
         La = 0.0
@@ -101,7 +101,7 @@ def _tensions(y, n, d, A, B, la0, lb0, kc, cc, l0a, l0b, broken, ta, tb, sa, sb)
         tb[i] = t_b if (t_b > 0.0 and broken[n + i] == 0) else 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=True, error_model="numpy")
 def _deriv(y, dy, n, d, A, B, la0, lb0, mp, mm, mh, fo, ks, kc, cc, l0a, l0b, broken, fm, hold, xhold,
            kh, dh, fric, visc, stroke, kstop, fext, ta, tb, sa, sb):
     _tensions(y, n, d, A, B, la0, lb0, kc, cc, l0a, l0b, broken, ta, tb, sa, sb)
@@ -119,7 +119,9 @@ def _deriv(y, dy, n, d, A, B, la0, lb0, mp, mm, mh, fo, ks, kc, cc, l0a, l0b, br
         if hold[i] != 0:
             fa = -kh * (x - xhold[i]) - dh * xd
         else:
-            fa = fm[i] - fric * math.tanh(xd / 1e-3) - visc * xd
+            fa = fm[i] - visc * xd
+            if fric != 0.0:  # Coulomb friction, smoothed over 1 mm/s
+                fa -= fric * math.tanh(xd / 1e-3)
         if x > stroke:
             fa -= kstop * (x - stroke) + 2.0 * math.sqrt(kstop * mm) * xd
         elif x < -stroke:
@@ -130,7 +132,23 @@ def _deriv(y, dy, n, d, A, B, la0, lb0, mp, mm, mh, fo, ks, kc, cc, l0a, l0b, br
         dy[2 * d + 3 * n + i] = (2.0 * ta[i] + 2.0 * tb[i] - (fo + ks * h)) / mh
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+def _tension_stats(ta, tb, n, broken, taut, stats):
+    """Track the minimum tension and count taut → slack transitions (after each step)."""
+    for i in range(n):
+        for side in range(2):
+            t = ta[i] if side == 0 else tb[i]
+            if t < stats[0]:
+                stats[0] = t
+            k = side * n + i
+            if t > 0.0:
+                taut[k] = 1
+            elif taut[k] == 1 and broken[k] == 0:
+                taut[k] = 0
+                stats[1] += 1
+
+
+@njit(cache=True, fastmath=True, error_model="numpy")
 def _advance(y, steps, dt, n, d, A, B, la0, lb0, mp, mm, mh, fo, ks, kc, cc, l0a, l0b, broken, fm, hold,
              xhold, kh, dh, fric, visc, stroke, kstop, fext, taut, stats):
     """RK4 ``steps`` times; stats = [min tension, slack events]; taut: per-segment flags."""
@@ -144,9 +162,11 @@ def _advance(y, steps, dt, n, d, A, B, la0, lb0, mp, mm, mh, fo, ks, kc, cc, l0a
     tb = np.empty(n)
     sa = np.empty((n, d))
     sb = np.empty((n, d))
-    for _ in range(steps):
+    for step in range(steps):
         _deriv(y, k1, n, d, A, B, la0, lb0, mp, mm, mh, fo, ks, kc, cc, l0a, l0b, broken, fm, hold, xhold,
                kh, dh, fric, visc, stroke, kstop, fext, ta, tb, sa, sb)
+        if step > 0:  # k1's tensions are those at the end of the previous step
+            _tension_stats(ta, tb, n, broken, taut, stats)
         for q in range(m):
             yt[q] = y[q] + 0.5 * dt * k1[q]
         _deriv(yt, k2, n, d, A, B, la0, lb0, mp, mm, mh, fo, ks, kc, cc, l0a, l0b, broken, fm, hold, xhold,
@@ -161,18 +181,9 @@ def _advance(y, steps, dt, n, d, A, B, la0, lb0, mp, mm, mh, fo, ks, kc, cc, l0a
                kh, dh, fric, visc, stroke, kstop, fext, ta, tb, sa, sb)
         for q in range(m):
             y[q] += dt / 6.0 * (k1[q] + 2.0 * k2[q] + 2.0 * k3[q] + k4[q])
-        _tensions(y, n, d, A, B, la0, lb0, kc, cc, l0a, l0b, broken, ta, tb, sa, sb)
-        for i in range(n):
-            for side in range(2):
-                t = ta[i] if side == 0 else tb[i]
-                if t < stats[0]:
-                    stats[0] = t
-                k = side * n + i
-                if t > 0.0:
-                    taut[k] = 1
-                elif taut[k] == 1 and broken[k] == 0:
-                    taut[k] = 0
-                    stats[1] += 1
+    _tensions(y, n, d, A, B, la0, lb0, kc, cc, l0a, l0b, broken, ta, tb, sa, sb)
+    _tension_stats(ta, tb, n, broken, taut, stats)
+
 
 
 class Plant:
@@ -180,6 +191,8 @@ class Plant:
 
     Inputs: ``fm`` (N, saturated at ``force_max``), ``hold`` flags (safe
     state per carriage), ``f_ext`` (N), ``broken`` (per segment a1..an, b1..bn).
+    The input arrays are bound to the compiled kernel once: change them in
+    place (``plant.f_ext[:] = …``), never rebind them.
     """
 
     def __init__(self, mech: Mechanism, params: PlantParams, gravity: np.ndarray | None = None) -> None:
@@ -211,6 +224,12 @@ class Plant:
         self.taut = np.ones(2 * n, dtype=np.int64)
         self.stats = np.array([np.inf, 0.0])
         self.slack_events = 0
+        # The kernel's arguments, bound once: every array is updated in place from here on.
+        m, pr = mech, params
+        self._kernel_args = (pr.dt, n, d, m.a, m.b, m.la0, m.lb0, m.mp, m.mm, pr.pulley_mass, m.fo, m.k, self.kc,
+                             self.cc, self.l0a, self.l0b, self.broken, self.fm, self.hold, self.xhold, self.kh,
+                             self.dh, pr.friction, pr.viscous, pr.stroke, STOP_STIFFNESS, self.f_ext, self.taut,
+                             self.stats)
         self.settle()
 
     # ------------------------------------------------------------ state views
@@ -246,25 +265,21 @@ class Plant:
         """Force setpoints (saturated) and per-carriage hold flags; a carriage that
         enters hold keeps the position it has at that instant."""
         fm = np.asarray(fm, dtype=float)
-        self.fm = np.clip(fm, -self.force_max, self.force_max)
+        self.fm[:] = np.clip(fm, -self.force_max, self.force_max)
         hold = np.asarray(hold, dtype=np.int64)
         entering = (hold == 1) & (self.hold == 0)
         self.xhold[entering] = self.x[entering]
-        self.hold = hold.copy()
+        self.hold[:] = hold
 
     def advance(self, duration: float) -> None:
         steps = max(0, int(round(duration / self.params.dt)))
         if steps == 0:
             return
         self.stats[0] = np.inf
-        m, pr = self.mech, self.params
         before = self.stats[1]
-        _advance(self.y, steps, pr.dt, self.n, self.d, m.a, m.b, m.la0, m.lb0, m.mp, m.mm, pr.pulley_mass,
-                 m.fo, m.k, self.kc, self.cc, self.l0a, self.l0b, self.broken, self.fm, self.hold, self.xhold,
-                 self.kh, self.dh, pr.friction, pr.viscous, pr.stroke, STOP_STIFFNESS, self.f_ext, self.taut,
-                 self.stats)
+        _advance(self.y, steps, *self._kernel_args)
         self.slack_events += int(self.stats[1] - before)
-        self.t += steps * pr.dt
+        self.t += steps * self.params.dt
 
     # ---------------------------------------------------------- initialising
     def _residual(self, z: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -303,7 +318,7 @@ class Plant:
         self.y[2 * d + 2 * n: 2 * d + 3 * n] = z[n:2 * n]
         self.xhold[:] = z[:n]
         self.hold[:] = 1
-        self.fm = z[2 * n:].copy()
+        self.fm[:] = z[2 * n:]
         self.taut[:] = 1
         return self.fm.copy()
 

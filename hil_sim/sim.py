@@ -23,7 +23,8 @@ import can
 import numpy as np
 
 from cableloop.config import Config
-from firmware_iface.codec import CMD_ID
+from firmware_iface.codec import CMD_ID, FrameError
+from firmware_iface.frames import parse
 from firmware_iface.node import NodeLogic
 from firmware_iface.states import Fault, State
 from hil_sim.faults import FaultSpec, parse_faults
@@ -70,33 +71,43 @@ class Simulator:
         self.rng = np.random.default_rng(s.seed)
         self.stats = SimStats()
         self.on_truth = on_truth
-        self._history: list[tuple[np.ndarray, np.ndarray]] = []
+        self._history: list[tuple[list[float], list[float]]] = []
+        self._z: list[float] = []
+        self._zi = 0
+        self._inputs: tuple[list[float], list[int]] | None = None
         self._frozen: dict[tuple[int, str], float] = {}
         self._delayed: list[tuple[float, can.Message]] = []
         self._last_cmd_wall = clock()
         self._idle_wall = 0.0
         self._wall0 = clock()
         self._sim0 = 0.0
+        self._rates = {name: max((float(f["rate"]) for f in self.faults if f.name == name), default=0.0)
+                       for name in ("drop", "corrupt", "delay")}
+        self._timed = any(f.name in ("silent", "jump", "freeze", "break") for f in self.faults)
         for f in self.faults:
             if f.name == "saturate":
                 self.plant.force_max[int(f["node"]) - 1] = float(f["force"])
+        self._force_max = self.plant.force_max.tolist()
 
     # ----------------------------------------------------------------- faults
     def _active(self, name: str) -> list[FaultSpec]:
+        if not self._timed:
+            return []
         return [f for f in self.faults if f.name == name and self.plant.t >= float(f.params.get("at", 0.0))]
 
     def _rate(self, name: str) -> float:
-        return max((float(f["rate"]) for f in self.faults if f.name == name), default=0.0)
+        return self._rates[name]
 
     def _send(self, msg: can.Message, node: int) -> None:
         if any(int(f["node"]) == node for f in self._active("silent")):
             return
-        if self.rng.random() < self._rate("drop"):
+        r = self._rates
+        if r["drop"] and self.rng.random() < r["drop"]:
             self.stats.dropped += 1
             return
-        if self.rng.random() < self._rate("corrupt"):
+        if r["corrupt"] and self.rng.random() < r["corrupt"]:
             self._flip(msg)
-        if self.rng.random() < self._rate("delay"):
+        if r["delay"] and self.rng.random() < r["delay"]:
             by = max(float(f["by"]) for f in self.faults if f.name == "delay")
             self.stats.delayed += 1
             self._delayed.append((self.clock() + by, msg))
@@ -110,44 +121,59 @@ class Simulator:
         self.stats.corrupted += 1
 
     # ---------------------------------------------------------------- sensors
-    def _sensors(self) -> tuple[np.ndarray, np.ndarray]:
-        """Encoder lm (quantised, noisy) and spring deflection δ (noisy), with latency."""
+    def _normals(self, k: int) -> list[float]:
+        """``k`` standard normal draws, from a block drawn ahead (one rng call per 4096)."""
+        if self._zi + k > len(self._z):
+            self._z, self._zi = self.rng.standard_normal(max(4096, k)).tolist(), 0
+        self._zi += k
+        return self._z[self._zi - k: self._zi]
+
+    def _sensors(self) -> tuple[list[float], list[float]]:
+        """Encoder lm (quantised, noisy) and spring deflection δ (noisy), with latency.
+
+        Scalar Python on purpose: for three values numpy's per-call overhead dominates."""
         s = self.cfg.sim
-        lm = self.plant.x.copy()
-        de = self.plant.h.copy()
-        self._history.append((lm, de))
-        lag = s.latency_cycles
-        if len(self._history) > lag + 1:
+        self._history.append((self.plant.x.tolist(), self.plant.h.tolist()))
+        if len(self._history) > s.latency_cycles + 1:
             self._history.pop(0)
-        lm, de = self._history[0]
-        lm = np.round((lm + self.rng.normal(0, s.noise_lm, lm.shape)) / s.encoder_resolution) * s.encoder_resolution
-        de = de + self.rng.normal(0, s.noise_delta, de.shape)
-        for f in self._active("jump"):
-            i = int(f["node"]) - 1
-            (lm if f["sensor"] == "lm" else de)[i] += float(f["size"])
-        for f in self._active("freeze"):
-            i, which = int(f["node"]) - 1, str(f["sensor"])
-            arr = lm if which == "lm" else de
-            arr[i] = self._frozen.setdefault((i, which), float(arr[i]))
-        return np.clip(lm, -0.5, 0.5), np.clip(de, -0.1, 0.13)
+        lm0, de0 = self._history[0]
+        n = len(lm0)
+        z = self._normals(2 * n)
+        q, sl, sd = s.encoder_resolution, s.noise_lm, s.noise_delta
+        lm = [round((lm0[i] + sl * z[i]) / q) * q for i in range(n)]
+        de = [de0[i] + sd * z[n + i] for i in range(n)]
+        if self._timed:
+            for f in self._active("jump"):
+                i = int(f["node"]) - 1
+                (lm if f["sensor"] == "lm" else de)[i] += float(f["size"])
+            for f in self._active("freeze"):
+                i, which = int(f["node"]) - 1, str(f["sensor"])
+                arr = lm if which == "lm" else de
+                arr[i] = self._frozen.setdefault((i, which), float(arr[i]))
+        # The FB signal ranges (DBC): a sensor at its end stop reads its end value.
+        return [-0.5 if v < -0.5 else 0.5 if v > 0.5 else v for v in lm], \
+            [-0.1 if v < -0.1 else 0.13 if v > 0.13 else v for v in de]
 
     # ------------------------------------------------------------------ core
     def _apply_plant_inputs(self) -> None:
-        fm = np.array([n.force_setpoint for n in self.nodes])
-        hold = np.array([0 if n.applies_force else 1 for n in self.nodes])
-        self.plant.set_forces(fm, hold)
+        fm = [n.force_setpoint for n in self.nodes]
+        hold = [0 if n.applies_force else 1 for n in self.nodes]
+        if (fm, hold) != self._inputs:
+            self.plant.set_forces(np.array(fm), np.array(hold))
+            self._inputs = (fm, hold)
         for f in self._active("break"):
             c = str(f["cable"])
             k = (0 if c[0] == "a" else self.mech.n) + int(c[1]) - 1
             self.plant.broken[k] = 1
 
     def _local_faults(self) -> None:
+        x = self.plant.x.tolist()
         for i, n in enumerate(self.nodes):
             if n.state is State.FAULT:
                 continue
-            if abs(self.plant.x[i]) > self.cfg.sim.stroke:
+            if abs(x[i]) > self.cfg.sim.stroke:
                 n.raise_fault(Fault.STROKE_LIMIT)
-            elif n.applies_force and abs(n.force_setpoint) > self.plant.force_max[i] + 1e-9:
+            elif n.applies_force and abs(n.force_setpoint) > self._force_max[i] + 1e-9:
                 n.raise_fault(Fault.OVER_FORCE)
             if n.state is State.FAULT:
                 self.stats.node_faults[n.node] = n.fault.name
@@ -159,10 +185,11 @@ class Simulator:
 
     def _handle(self, msg: can.Message) -> None:
         self.stats.frames_in += 1
-        if self.rng.random() < self._rate("drop"):
+        r = self._rates
+        if r["drop"] and self.rng.random() < r["drop"]:
             self.stats.dropped += 1
             return
-        if self.rng.random() < self._rate("corrupt"):
+        if r["corrupt"] and self.rng.random() < r["corrupt"]:
             msg = can.Message(arbitration_id=msg.arbitration_id, data=bytearray(msg.data),
                               is_extended_id=msg.is_extended_id)
             self._flip(msg)
@@ -170,7 +197,11 @@ class Simulator:
         if is_cmd and self.mode == "lockstep":
             self._advance_to(self.plant.t + self.period if self.stats.cmds else self.plant.t)
         now = self.plant.t if self.mode == "lockstep" else self.clock() - self._wall0
-        sampled = [n.on_frame(msg, now) for n in self.nodes]
+        try:
+            parsed: object = parse(msg)  # once for all nodes
+        except FrameError as e:
+            parsed = e
+        sampled = [n.on_frame(msg, now, parsed) for n in self.nodes]  # type: ignore[arg-type]
         if is_cmd:
             self._last_cmd_wall = self.clock()
             self.stats.cmds += int(any(sampled))
@@ -178,7 +209,7 @@ class Simulator:
             lm, de = self._sensors()
             for i, n in enumerate(self.nodes):
                 if sampled[i]:
-                    self._send(n.feedback(float(lm[i]), float(de[i])), n.node)
+                    self._send(n.feedback(lm[i], de[i]), n.node)
         self._housekeeping(now)
 
     def _housekeeping(self, now: float) -> None:
@@ -188,8 +219,9 @@ class Simulator:
         self._apply_plant_inputs()
         for i, n in enumerate(self.nodes):
             if n.status_due(now):
-                self._send(n.status(now, float(np.clip(self.plant.fm[i] if n.applies_force else 0.0, -320, 320)),
-                                    float(np.clip(self.plant.xd[i], -3.2, 3.2))), n.node)
+                force = float(self.plant.fm[i]) if n.applies_force else 0.0
+                self._send(n.status(now, min(max(force, -320.0), 320.0),
+                                    min(max(float(self.plant.xd[i]), -3.2), 3.2)), n.node)
         wall = self.clock()
         while self._delayed and self._delayed[0][0] <= wall:
             self.bus.send(self._delayed.pop(0)[1])

@@ -34,6 +34,17 @@ def test_fast_codec_matches_cantools_byte_for_byte(name, data):
     ref_dec = msg.decode(ours, decode_choices=False)
     assert got_name == name
     assert dec == pytest.approx(ref_dec, abs=0)
+    # The positional packer (the per-cycle path) against cantools too.
+    packed = codec().packer(name)(*(vals[k] for k in codec().signal_order(name)))
+    assert packed == bytes(ref)
+
+
+def test_packer_checks_ranges_and_arity():
+    pack = codec().packer("FB1")
+    with pytest.raises(ValueError, match=r"FB1\.Position: 0.7 outside"):
+        pack(1, 0.7, 0.0)
+    with pytest.raises(ValueError, match="FB1: 2 values, expected 3"):
+        pack(1, 0.0)
 
 
 def test_crc8_check_value():

@@ -1,0 +1,65 @@
+"""python-can's in-process ``virtual`` bus, without its per-frame deep copy.
+
+``can.interfaces.virtual.VirtualBus.send`` deep-copies every frame for every
+receiver and queues it through a locking ``queue.Queue``: about 27 µs per
+frame on this machine, which is most of a lockstep HIL cycle (four frames per
+millisecond). :class:`LeanVirtualBus` is the same bus (same channel registry:
+it talks to stock ``VirtualBus`` instances on the same channel) with
+
+- a shallow copy per receiver (``Message`` fields are immutable values; the
+  payload is copied into a fresh ``bytearray``), and
+- an unbounded C ``queue.SimpleQueue`` as its own receive queue.
+
+``scripts/bench_sim.py`` prints both buses side by side.
+"""
+
+from __future__ import annotations
+
+import queue
+import time
+from typing import Any
+
+from can import CanOperationError, Message
+from can.interfaces.virtual import VirtualBus, channels_lock
+
+__all__ = ["LeanVirtualBus"]
+
+
+class LeanVirtualBus(VirtualBus):
+    """A ``virtual`` bus channel with cheap frame copies; see the module docstring."""
+
+    def __init__(self, channel: Any = None, receive_own_messages: bool = False, **kwargs: Any) -> None:
+        super().__init__(channel=channel, receive_own_messages=receive_own_messages, **kwargs)
+        with channels_lock:
+            lean: queue.SimpleQueue[Message] = queue.SimpleQueue()
+            self.channel[self.channel.index(self.queue)] = lean  # type: ignore[call-overload]
+            self.queue = lean  # type: ignore[assignment]
+
+    def _recv_internal(self, timeout: float | None) -> tuple[Message | None, bool]:
+        self._check_if_open()
+        try:
+            if timeout == 0:
+                return self.queue.get_nowait(), False
+            return self.queue.get(block=True, timeout=timeout), False
+        except queue.Empty:
+            return None, False
+
+    def send(self, msg: Message, timeout: float | None = None) -> None:
+        self._check_if_open()
+        ts = msg.timestamp if self.preserve_timestamps else time.time()
+        data = bytes(msg.data)
+        all_sent = True
+        for q in self.channel:
+            if q is self.queue and not self.receive_own_messages:
+                continue
+            copy = Message(timestamp=ts, arbitration_id=msg.arbitration_id, is_extended_id=msg.is_extended_id,
+                           is_remote_frame=msg.is_remote_frame, is_error_frame=msg.is_error_frame,
+                           channel=self.channel_id, dlc=msg.dlc, data=bytearray(data), is_fd=msg.is_fd,
+                           is_rx=q is not self.queue, bitrate_switch=msg.bitrate_switch,
+                           error_state_indicator=msg.error_state_indicator)
+            try:
+                q.put(copy, block=True, timeout=timeout)
+            except queue.Full:  # a stock VirtualBus receiver with a bounded queue
+                all_sent = False
+        if not all_sent:
+            raise CanOperationError("Could not send message to one or more recipients")
