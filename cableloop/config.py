@@ -119,6 +119,12 @@ class ControlSection:
     sigma_delta: float = _spec("float", default=2e-5, check=positive, doc="m, spring sensor noise for the KF")
     process_accel: float = _spec("float", default=5.0, check=positive, doc="m/s^2, KF process noise")
     realtime: bool = _spec("bool", default=False, doc="try SCHED_FIFO + mlockall")
+    cpu: int | None = _spec("int", default=None, check=non_negative, doc="pin the loop to this CPU")
+    cable_stiffness: float = _spec("float", default=0.0, check=non_negative,
+                                   doc="N/m, EA/L of one cable segment for the estimator (0: rigid)")
+    guard_decel: float = _spec("float", default=2.0, check=positive, doc="1/s, tension guard slow-down rate")
+    enable_timeout: float = _spec("float", default=2.0, check=positive, doc="s, wait for nodes READY/ENABLED")
+    hold_after: float = _spec("float", default=0.1, check=non_negative, doc="s, hold at the end before disable")
 
 
 @dataclass(frozen=True)

@@ -53,8 +53,11 @@ class Simulator:
 
     def __init__(self, cfg: Config, bus: can.BusABC, mode: str = "lockstep",
                  extra_faults: tuple[str, ...] = (), clock: Callable[[], float] = time.monotonic,
-                 on_truth: Callable[[Truth], None] | None = None) -> None:
+                 on_truth: Callable[[Truth], None] | None = None, wall_fallback: bool = True) -> None:
         self.cfg, self.bus, self.mode, self.clock = cfg, bus, mode, clock
+        # Lockstep without CMDs for command_timeout of wall clock: follow the wall clock (a dead
+        # controller in another process). Off when the caller pumps the simulator itself.
+        self.wall_fallback = wall_fallback
         self.mech = Mechanism.from_config(cfg)
         s = cfg.sim
         self.plant = Plant(self.mech, PlantParams(s.cable_ea, s.cable_damping, s.pulley_mass,
@@ -188,6 +191,13 @@ class Simulator:
         r = self._rates
         if r["drop"] and self.rng.random() < r["drop"]:
             self.stats.dropped += 1
+            if msg.arbitration_id == CMD_ID:
+                self._last_cmd_wall = self.clock()  # the controller is alive, the frame was lost
+            if msg.arbitration_id == CMD_ID and self.mode == "lockstep" and self.stats.cmds:
+                # A lost frame loses its data, not the time it marked: the plant still
+                # advances one period (the nodes just never see this CMD).
+                self._advance_to(self.plant.t + self.period)
+                self._housekeeping(self.plant.t)
             return
         if r["corrupt"] and self.rng.random() < r["corrupt"]:
             msg = can.Message(arbitration_id=msg.arbitration_id, data=bytearray(msg.data),
@@ -228,6 +238,14 @@ class Simulator:
         if self.on_truth is not None:
             self.on_truth(self.plant.truth())
 
+    def idle_step(self, dt: float) -> None:
+        """Let ``dt`` of simulated time pass with no frame (the caller's pump between runs):
+        handles queued frames first, then advances the physics and runs the nodes' housekeeping."""
+        while self.step(0.0):
+            pass
+        self._advance_to(self.plant.t + dt)
+        self._housekeeping(self.plant.t)
+
     def step(self, timeout: float = 0.0) -> bool:
         """Handle at most one frame (waiting up to ``timeout``); advance time when idle.
         Returns True if a frame was handled."""
@@ -239,7 +257,7 @@ class Simulator:
         if self.mode == "realtime":
             self._advance_to(wall - self._wall0)
             self._housekeeping(self.plant.t)
-        elif wall - self._last_cmd_wall > self.cfg.can.command_timeout:
+        elif self.wall_fallback and wall - self._last_cmd_wall > self.cfg.can.command_timeout:
             # Lockstep without SYNCs: simulated time follows the wall clock 1:1.
             last = max(self._last_cmd_wall + self.cfg.can.command_timeout, self._idle_wall)
             self._advance_to(self.plant.t + (wall - last))

@@ -12,7 +12,7 @@ import numpy as np
 from cableloop.errors import WorkspaceError
 from mechanism.geometry import Mechanism
 
-__all__ = ["unit_vectors", "inverse", "jacobian", "kl_pdot", "kl_matrix", "forward"]
+__all__ = ["unit_vectors", "inverse", "jacobian", "kl_pdot", "kl_matrix", "forward", "forward_batch"]
 
 
 def unit_vectors(mech: Mechanism, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -110,3 +110,23 @@ def forward(mech: Mechanism, lm: np.ndarray, p0: np.ndarray | None = None,
     if np.max(np.abs(lm_p - lm)) < 1e-9:
         return p
     raise WorkspaceError(f"forward kinematics did not converge for lm={lm.tolist()}")
+
+
+def forward_batch(mech: Mechanism, lm: np.ndarray, p0: np.ndarray, tol: float = 1e-12,
+                  max_iter: int = 30) -> np.ndarray:
+    """:func:`forward` for many readings at once: ``lm`` (m, n), initial guesses ``p0`` (m, d).
+
+    Plain (undamped) Newton, vectorised; rows that do not converge are NaN.
+    """
+    lm = np.asarray(lm, dtype=float)
+    p = np.array(p0, dtype=float)
+    for _ in range(max_iter):
+        _, lm_p = inverse(mech, p)
+        r = lm_p - lm
+        if np.all(np.abs(r) < tol):
+            break
+        p = p - np.linalg.solve(jacobian(mech, p), r[..., None])[..., 0]
+    _, lm_p = inverse(mech, p)
+    bad = ~np.all(np.abs(lm_p - lm) < 1e-9, axis=-1)
+    p[bad] = np.nan
+    return p

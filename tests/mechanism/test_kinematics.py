@@ -68,3 +68,17 @@ def test_forward_inverts_inverse(name, u):
         return
     _, lm = inverse(mech, p)
     np.testing.assert_allclose(forward(mech, lm), p, atol=1e-10)
+
+
+def test_forward_batch_matches_forward(mech):
+    from mechanism.kinematics import forward, forward_batch
+    from tests.mechanism.helpers import workspace_points
+
+    rng = np.random.default_rng(11)
+    pts = workspace_points(mech, rng, 30)
+    _, lm = inverse(mech, pts)
+    guess = pts + rng.normal(0, 0.01 * mech.size, pts.shape)
+    got = forward_batch(mech, lm, guess)
+    np.testing.assert_allclose(got, pts, atol=1e-10)
+    for i in range(5):
+        np.testing.assert_allclose(got[i], forward(mech, lm[i]), atol=1e-10)

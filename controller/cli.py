@@ -1,0 +1,188 @@
+"""``cableloop run`` (real time, on a bus) and ``cableloop hil`` (with the simulator)."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cableloop.cli import emit
+from cableloop.config import Config, load_config
+from cableloop.errors import EXIT_ESTOP, EXIT_GUARD, ConfigError
+
+__all__ = ["register", "build_trajectory", "parse_can"]
+
+
+def _traj_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("trajectory (one of: the paper's sinusoid, --to, --csv)")
+    g.add_argument("--direction", choices=("centre", "diagonal"), default=None,
+                   help="the paper's sinusoid p = A sin(ωt) e along this direction (default: centre)")
+    g.add_argument("--amplitude", type=float, default=None,
+                   help="m (default: half the paper's amplitude: planar r/2, spatial a/(2√3))")
+    g.add_argument("--omega", type=float, default=None,
+                   help="rad/s (default: half the section-5 maximum feasible ω)")
+    g.add_argument("--periods", type=int, default=5, help="steady periods between the ramps (default 5)")
+    g.add_argument("--ramp-periods", type=int, default=2, help="periods of each amplitude ramp (default 2)")
+    g.add_argument("--to", default=None, help="point-to-point move from the reference to X,Y[,Z] (m)")
+    g.add_argument("--move-time", type=float, default=2.0, help="s, duration of the --to move")
+    g.add_argument("--csv", default=None, help="waypoints file with header t,x,y[,z] (s, m)")
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("config", help="TOML config file")
+    _traj_args(p)
+    p.add_argument("--can", default=None, metavar="INTERFACE[:CHANNEL]",
+                   help="python-can bus, e.g. socketcan:vcan0 or udp_multicast (default: [can])")
+    p.add_argument("--force", action="store_true", help="run a trajectory the pre-flight check refuses")
+    p.add_argument("--duration", type=float, default=None, help="s: stop the run after this many seconds")
+    p.add_argument("--can-log", default=None, metavar="FILE", help="write every frame (candump .log)")
+    p.add_argument("--plot", default=None, metavar="PNG", help="plot plan, estimate (and truth), tensions")
+    p.add_argument("--dry-run", action="store_true", help="pre-flight only: print the report and exit")
+    p.add_argument("--json", action="store_true", help="one JSON summary object on stdout at the end")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    r = sub.add_parser("run", help="drive the nodes in real time over CAN (hardware or a `cableloop sim`)")
+    _common(r)
+    r.set_defaults(func=_run)
+    h = sub.add_parser("hil", help="controller + simulator together (in-process virtual CAN, lockstep)")
+    _common(h)
+    h.add_argument("--fault", action="append", default=[], help="simulator fault spec, repeatable")
+    h.set_defaults(func=_hil)
+
+
+def parse_can(text: str | None) -> tuple[str | None, str | None]:
+    if not text:
+        return None, None
+    iface, _, ch = text.partition(":")
+    return iface, (ch or None)
+
+
+def build_trajectory(cfg: Config, args: argparse.Namespace):
+    """The trajectory the options describe (validated; errors name the option)."""
+    from controller.trajectory import Quintic, Sinusoid, load_waypoints
+    from mechanism.cli import parse_position
+    from mechanism.frequency import default_amplitude, direction_vector, feasible_frequency
+    from mechanism.geometry import Mechanism
+
+    mech = Mechanism.from_config(cfg)
+    chosen = [x for x in ("to", "csv") if getattr(args, x)] + (["direction"] if args.direction else [])
+    if len(chosen) > 1:
+        raise ConfigError(f"trajectory: give one of --direction/--to/--csv, got {', '.join('--' + c for c in chosen)}")
+    if args.to:
+        try:
+            end = parse_position(args.to, mech.d)
+        except Exception as e:
+            raise ConfigError(str(e).replace("--at", "--to")) from None
+        return Quintic(mech.p_ref, end, args.move_time)
+    if args.csv:
+        return load_waypoints(Path(args.csv), mech.d)
+    name = args.direction or "centre"
+    e = direction_vector(mech, name)
+    amp = args.amplitude if args.amplitude is not None else 0.5 * default_amplitude(mech, "centre")
+    omega = args.omega
+    if omega is None:
+        lim = feasible_frequency(mech, e, amp, margin=cfg.control.tension_margin)
+        if not math.isfinite(lim.omega_max):
+            raise ConfigError("--omega: required (no cable force decreases with ω on this path)")
+        omega = 0.5 * lim.omega_max
+    return Sinusoid(e, amp, omega, periods=args.periods, ramp_periods=args.ramp_periods)
+
+
+def _text(s: dict[str, Any]) -> str:
+    tr, rel = s["tracking_rms"], s.get("tracking_rms_rel") or {}
+    lines = [f"cycles {s['cycles']}, e-stop: {s['estop']['reason'] + ' (' + s['estop']['detail'] + ')' if s['estop'] else 'none'}"]
+    for k in ("estimate", "truth"):
+        if tr.get(k) is not None:
+            extra = f" ({100 * rel[k]:.3f} % of A)" if rel.get(k) is not None else ""
+            lines.append(f"tracking RMS ({k} vs plan): {tr[k] * 1e6:.1f} µm{extra}")
+    if s.get("estimator_rms") is not None:
+        lines.append(f"estimator RMS {s['estimator_rms'] * 1e6:.2f} µm vs plain FK {s['fk_rms'] * 1e6:.2f} µm")
+    if s.get("min_tension") is not None:
+        lines.append(f"min cable tension (truth) {s['min_tension']:.3f} N, slack events {s['slack_events']}")
+    lines.append(f"period p50/p99/max {s['period_p50_us']:.0f}/{s['period_p99_us']:.0f}/{s['period_max_us']:.0f} µs, "
+                 f"compute p99 {s['compute_p99_us']:.0f} µs, deadline misses {s['deadline_misses']}")
+    if s.get("bus_load") is not None:
+        lines.append(f"bus load {100 * s['bus_load']:.1f} %, frames rejected {s['frames_rejected']}")
+    if s["guard"]["tripped_at"] is not None:
+        lines.append(f"tension guard acted at plan t = {s['guard']['tripped_at']:.3f} s"
+                     + (" and stopped the run" if s["guard"]["stopped"] else ""))
+    return "\n".join(lines)
+
+
+def _exit_code(s: dict[str, Any]) -> int:
+    if s["estop"]:
+        return EXIT_ESTOP
+    if not s["completed"] or s["guard"]["stopped"]:
+        return EXIT_GUARD
+    return 0
+
+
+def _preflight_only(cfg: Config, traj, args: argparse.Namespace) -> int:
+    from controller.preflight import preflight, require_feasible
+    from mechanism.geometry import Mechanism
+
+    rep = preflight(Mechanism.from_config(cfg), cfg.control, traj)
+    text = "\n".join([f"pre-flight: {'ok' if rep.ok else 'REFUSED'}; min cable force {rep.min_cable_force:.3f} N "
+                      f"({rep.min_cable}), max |fm| {rep.max_actuator_force:.2f} N, max |lm| {rep.max_stroke:.4f} m, "
+                      f"dominant ω {rep.dominant_omega:.3g} rad/s vs smallest natural ω {rep.min_natural_omega:.3g}"
+                      + (f", ω_max {rep.omega_max:.4g} rad/s" if rep.omega_max else "")]
+                     + [f"  problem: {p}" for p in rep.problems] + [f"  warning: {w}" for w in rep.warnings])
+    emit(rep.as_dict(), args.json, text)
+    require_feasible(rep, args.force)
+    return 0
+
+
+def _max_cycles(cfg: Config, args: argparse.Namespace) -> int | None:
+    if args.duration is None:
+        return None
+    if not args.duration > 0:
+        raise ConfigError(f"--duration: expected a positive number of seconds, got {args.duration}")
+    return int(round(args.duration * cfg.control.rate))
+
+
+def _run(args: argparse.Namespace) -> int:
+    from controller.run import run_realtime
+
+    cfg = load_config(args.config)
+    traj = build_trajectory(cfg, args)
+    if args.dry_run:
+        return _preflight_only(cfg, traj, args)
+    iface, ch = parse_can(args.can)
+    s, ctrl = run_realtime(cfg, traj, force=args.force, interface=iface, channel=ch, can_log=args.can_log,
+                           max_cycles=_max_cycles(cfg, args))
+    if args.plot:
+        from controller.plots import plot_run
+
+        plot_run(ctrl, None, Path(args.plot))
+    emit(s, args.json, _text(s))
+    if s["estop"]:
+        print(f"cableloop run: e-stop: {s['estop']['reason']}: {s['estop']['detail']}", file=sys.stderr)
+    return _exit_code(s)
+
+
+def _hil(args: argparse.Namespace) -> int:
+    from controller.hil import run_hil
+    from hil_sim.faults import parse_faults
+
+    cfg = load_config(args.config)
+    parse_faults(args.fault)
+    traj = build_trajectory(cfg, args)
+    if args.dry_run:
+        return _preflight_only(cfg, traj, args)
+    iface, ch = parse_can(args.can)
+    res = run_hil(cfg, traj, force=args.force, faults=tuple(args.fault), interface=iface, channel=ch,
+                  can_log=args.can_log, max_cycles=_max_cycles(cfg, args))
+    s = res.summary
+    if args.plot:
+        from controller.plots import plot_run
+
+        plot_run(res.controller, res.truth_p, Path(args.plot))
+    emit(s, args.json, _text(s))
+    if s["estop"]:
+        print(f"cableloop hil: e-stop: {s['estop']['reason']}: {s['estop']['detail']}", file=sys.stderr)
+    return _exit_code(s)

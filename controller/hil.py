@@ -1,0 +1,88 @@
+"""Controller and simulator together: the embedded HIL run (``cableloop hil``).
+
+Default: both on one in-process virtual bus channel (``LeanVirtualBus``),
+lockstep. With ``interface``/``channel`` (e.g. ``socketcan``/``vcan0``) both
+open that bus instead; still lockstep, the simulator pumped between SYNC and
+collect, so the run is deterministic on any bus.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from cableloop.config import Config
+from controller.loop import Controller
+from controller.preflight import PreflightReport, preflight, require_feasible
+from controller.session import LockstepDriver, run_session
+from controller.summary import summarise
+from controller.trajectory import Sinusoid, Trajectory
+from firmware_iface.bus import open_bus
+from firmware_iface.canlog import TapBus
+from firmware_iface.master import BusMaster
+from hil_sim.sim import Simulator
+from mechanism.geometry import Mechanism
+
+__all__ = ["HilResult", "run_hil"]
+
+_channels = itertools.count()
+
+
+@dataclass
+class HilResult:
+    summary: dict[str, Any]
+    preflight: PreflightReport
+    controller: Controller
+    simulator: Simulator
+    truth_p: np.ndarray
+
+
+def run_hil(cfg: Config, traj: Trajectory, *, force: bool = False, faults: tuple[str, ...] = (),
+            interface: str | None = None, channel: str | None = None, can_log: str | Path | None = None,
+            max_cycles: int | None = None, on_event: Callable[[str, dict], None] | None = None,
+            on_cycle: Callable[[Controller, Any], None] | None = None) -> HilResult:
+    """Pre-flight ``traj`` (refused with InfeasibleError unless ``force``), then run it in HIL."""
+    mech = Mechanism.from_config(cfg)
+    rep = preflight(mech, cfg.control, traj)
+    require_feasible(rep, force)
+    if interface is None and channel is None:
+        channel = f"cableloop-hil-{os.getpid()}-{next(_channels)}"  # private in-process channel
+    sim_bus = open_bus(cfg.can, interface, channel)
+    raw = open_bus(cfg.can, interface, channel)
+    ctl_bus = TapBus(raw, can_log)
+    try:
+        # Pumped by the driver, in this thread: a slow cycle (GC, a VM stall) is not a dead controller.
+        sim = Simulator(cfg, sim_bus, mode="lockstep", extra_faults=faults, wall_fallback=False)
+        master = BusMaster(ctl_bus, list(cfg.can.node_ids or range(1, mech.n + 1)), cfg.can.heartbeat_timeout,
+                           clock=lambda: sim.plant.t)
+        ctrl = Controller(cfg, master, traj, clock=lambda: sim.plant.t, on_event=on_event)
+        driver = LockstepDriver(sim, frame_wait=0.0 if interface in (None, "virtual") else 0.02)
+        if on_cycle is not None:
+            driver.on_truth = lambda tr: on_cycle(ctrl, tr)
+        t0 = sim.plant.t
+        wall0 = time.perf_counter()
+        run_session(ctrl, driver, max_cycles=max_cycles)
+        elapsed = sim.plant.t - t0
+        wall = time.perf_counter() - wall0
+        truth = np.asarray(driver.truth_p)
+        s = summarise(ctrl, truth, driver.min_tension, sim.truth().slack_events, ctl_bus.bits, elapsed,
+                      cfg.can.bitrate, amplitude=traj.amplitude if isinstance(traj, Sinusoid) else None)
+        s["mode"] = "lockstep"
+        s["simulated_s"] = elapsed
+        s["wall_s"] = wall
+        s["real_time_factor"] = elapsed / wall if wall > 0 else None
+        s["sim"] = {"dropped": sim.stats.dropped, "corrupted": sim.stats.corrupted, "delayed": sim.stats.delayed,
+                    "node_faults": dict(sim.stats.node_faults),
+                    "node_states": {n.node: n.state.name for n in sim.nodes}}
+        s["preflight"] = rep.as_dict()
+        return HilResult(s, rep, ctrl, sim, truth)
+    finally:
+        ctl_bus.shutdown()
+        raw.shutdown()
+        sim_bus.shutdown()

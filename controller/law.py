@@ -1,0 +1,44 @@
+"""The control law of one cycle, compiled (numba): Eq. 11 feedforward + feedback.
+
+    p1, v1 = state predicted at the next SYNC under the forces applied now
+    a_cmd  = p̈_d + kp (p_d - p1) + kd (ṗ_d - v1)
+    fm     = fm_ff(plan, mid-interval) + Bm (kp e + kd ė)      (Eq. 11; Bm = ∂fm/∂p̈)
+    fa, fb = Eq. 10 at (p1, a_cmd): the tensions this command is predicted to produce
+
+The plan enters time-scaled by the tension guard (``τ̇ = s``): ṗ = p'(τ) s,
+p̈ = p''(τ) s² + p'(τ) ṡ. Same arithmetic as the reference functions of
+:mod:`mechanism.dynamics`; ``tests/controller/test_law.py`` checks it there.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from mechanism.fast import PointModel, _forward_accel, _terms
+
+__all__ = ["control_law"]
+
+
+@njit(cache=True)
+def _law(A, B, la0, lb0, mp, mm, fo, k, p_hat, v_hat, fm_now, T, r_p, r_v, r_a, m_p, m_v, m_a, s, sdot,
+         kp, kd):
+    a_now = _forward_accel(A, B, la0, lb0, mp, mm, fo, k, p_hat, v_hat, fm_now, np.zeros(p_hat.shape[0]))
+    p1 = p_hat + v_hat * T + 0.5 * a_now * T * T
+    v1 = v_hat + a_now * T
+    v_d = r_v * s
+    a_d = r_a * s * s + r_v * sdot
+    corr = kp * (r_p - p1) + kd * (v_d - v1)
+    fm_ff, _, _, Bm, _, _, _ = _terms(A, B, la0, lb0, mp, mm, fo, k, m_p, m_v * s, m_a * s * s + m_v * sdot)
+    fm = fm_ff + Bm @ corr
+    _, fa, fb, _, _, _, _ = _terms(A, B, la0, lb0, mp, mm, fo, k, p1, v1, a_d + corr)
+    return fm, fa, fb
+
+
+def control_law(model: PointModel, p_hat: np.ndarray, v_hat: np.ndarray, fm_now: np.ndarray, T: float,
+                ref: tuple[np.ndarray, np.ndarray, np.ndarray], mid: tuple[np.ndarray, np.ndarray, np.ndarray],
+                s: float, sdot: float, kp: float, kd: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(fm, fa, fb) for this cycle; ``ref`` = plan (p, p', p'') at the next SYNC, ``mid`` at
+    the middle of the period the force will be held (zero-order hold)."""
+    return _law(*model._g, *model._c, p_hat, v_hat, fm_now, float(T), ref[0], ref[1], ref[2], mid[0], mid[1],
+                mid[2], float(s), float(sdot), float(kp), float(kd))

@@ -1,0 +1,258 @@
+"""The control cycle: SYNC (= CMD), collect, estimate, compute, command.
+
+One :class:`Controller` per run. Each cycle ``k`` (period ``T``):
+
+1. :meth:`sync` sends the CMD with the forces computed in cycle ``k-1``; it is
+   the nodes' SYNC: they apply it and sample ``lm``, ``δ`` at once.
+2. The driver collects the FBn frames (:meth:`BusMaster.collect`).
+3. :meth:`compute`: health checks; EKF predict over ``[t_{k-1}, t_k]`` with the
+   forces applied there (CMD ``k-1``) and update with the feedback that
+   arrived; the plan at the next SYNC (time-scaled by the tension guard);
+   ``fm = fm_ff + Bm (kp e + kd ė)``: Eq. 11 for the planned motion plus the
+   error through ``Bm = ∂fm/∂p̈`` of Eq. 11 (computed-torque style) at the
+   state predicted for ``t_{k+1}``; the predicted cable forces (Eq. 10) feed
+   the guard; forces are limited to ``force_limit`` (counted).
+
+Drivers: :func:`controller.run.run_realtime` (wall clock, a Pacer) and
+:func:`controller.hil.run_lockstep` (the simulator pumped between sync and
+collect). Everything on the cycle's path uses :class:`PointModel` (µs).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from cableloop.config import Config
+from controller.estimator import CableEKF
+from controller.law import control_law
+from controller.safety import EstopReason, SafetyStop, TensionGuard
+from controller.timing import CycleStats
+from controller.trajectory import Trajectory, sample1
+from firmware_iface.master import BusMaster
+from firmware_iface.states import Fault, Mode, State
+from mechanism.fast import PointModel
+from mechanism.geometry import Mechanism
+from mechanism.kinematics import forward
+
+__all__ = ["Controller", "CycleRecord", "E2E_REASONS"]
+
+log = logging.getLogger(__name__)
+
+E2E_REASONS = ("crc", "dlc", "range", "repeated", "out_of_order")
+
+
+@dataclass
+class CycleRecord:
+    """What one run did, cycle by cycle (arrays filled by the controller)."""
+
+    t: list[float] = field(default_factory=list)  # s, controller clock at SYNC
+    tau: list[float] = field(default_factory=list)  # s, plan time of the SYNC
+    p_plan: list[np.ndarray] = field(default_factory=list)
+    p_est: list[np.ndarray] = field(default_factory=list)
+    v_est: list[np.ndarray] = field(default_factory=list)
+    lm: list[np.ndarray] = field(default_factory=list)  # m, encoders as received (FK after the run)
+    lm_valid: list[np.ndarray] = field(default_factory=list)
+    fm: list[np.ndarray] = field(default_factory=list)
+    tension_pred: list[np.ndarray] = field(default_factory=list)  # [fa, fb] of Eq. 10
+    force: list[bool] = field(default_factory=list)  # FORCE mode (the plan is running)
+
+
+class Controller:
+    """Cycle logic for ``traj`` on ``master``'s nodes; the driver owns the clock."""
+
+    def __init__(self, cfg: Config, master: BusMaster, traj: Trajectory,
+                 clock: Callable[[], float] = time.perf_counter,
+                 on_event: Callable[[str, dict], None] | None = None) -> None:
+        self.cfg, self.master, self.traj, self.clock = cfg, master, traj, clock
+        self.mech = Mechanism.from_config(cfg)
+        c = cfg.control
+        self.T = 1.0 / c.rate
+        self.model = PointModel(self.mech)
+        z = np.zeros(self.mech.d)
+        control_law(self.model, z, z, np.zeros(self.mech.n), self.T, (z, z, z), (z, z, z), 1.0, 0.0, 0.0, 0.0)  # JIT
+        self.ekf = CableEKF(self.mech, self.T, c.sigma_lm, c.sigma_delta, c.process_accel, self.model,
+                            c.cable_stiffness)
+        self.guard = TensionGuard(c.tension_margin, c.guard_decel)
+        self.stats = CycleStats(self.T, c.deadline_factor)
+        self.rec = CycleRecord()
+        self.on_event = on_event or (lambda kind, info: None)
+        self.node_ids = sorted(master.nodes)
+        n = self.mech.n
+        self.fm_next = np.zeros(n)  # to be sent at the next SYNC
+        self.fm_applied = np.zeros(n)  # sent at the last SYNC (applied during this period)
+        self.fm_prev = np.zeros(n)  # sent at the SYNC before (applied during the last period)
+        self.mode = Mode.HOLD
+        self.tau = 0.0  # plan time at the last SYNC
+        self.saturated = 0
+        self.missing = {i: 0 for i in self.node_ids}
+        self.cycles = 0
+        self._last_sync: float | None = None
+        self._t_sync = 0.0
+        self.finished = False
+        self.estop: SafetyStop | None = None
+        self._p_fk = np.array(self.mech.p_ref, dtype=float)
+        self.lm = np.zeros(n)
+        self.delta = np.zeros(n)
+        self._valid = np.zeros(n, dtype=bool)
+        self._plan_next: np.ndarray | None = None
+        # Credibility bound of the estimate: the ball around the reference holding every pulley.
+        self._r2 = float(max(np.max(np.sum(self.mech.a ** 2, axis=1)), np.max(np.sum(self.mech.b ** 2, axis=1))))
+
+    # ------------------------------------------------------------------ cycle
+    def sync(self) -> None:
+        """Send this cycle's CMD (the SYNC) with the forces computed last cycle."""
+        now = self.clock()
+        self._t_sync = now
+        period = None if self._last_sync is None else now - self._last_sync
+        self._last_sync = now
+        self._period = period
+        self.fm_prev, self.fm_applied = self.fm_applied, self.fm_next.copy()
+        forces = [0.0] * 3
+        for k, i in enumerate(self.node_ids):
+            forces[i - 1] = float(self.fm_applied[k]) if self.mode is Mode.FORCE else 0.0
+        self.master.send_command(self.master.modes(self.mode), forces)
+
+    def _health(self) -> None:
+        m, c = self.master, self.cfg.control
+        faults = m.faults()
+        if faults:
+            i, f = next(iter(faults.items()))
+            raise SafetyStop(EstopReason.NODE_FAULT, f"node {i} reports FAULT/{f.name}")
+        stale = m.stale_nodes()
+        if stale:
+            raise SafetyStop(EstopReason.HEARTBEAT, f"no STATUS from node(s) {stale} for more than "
+                                                    f"{m.heartbeat_timeout:g} s")
+        e2e = sum(m.rejects.get(r, 0) for r in E2E_REASONS)
+        if e2e > c.e2e_error_limit:
+            raise SafetyStop(EstopReason.E2E_ERRORS, f"{e2e} frames failed E2E checks "
+                                                     f"(limit {c.e2e_error_limit}): {dict(m.rejects)}")
+        if self.stats.misses > c.deadline_miss_limit:
+            raise SafetyStop(EstopReason.DEADLINE_MISSES, f"{self.stats.misses} cycles over "
+                                                          f"{c.deadline_factor:g}·T (limit {c.deadline_miss_limit})")
+        for i, k in self.missing.items():
+            if k >= c.feedback_timeout_cycles:
+                raise SafetyStop(EstopReason.FEEDBACK_TIMEOUT, f"no feedback from node {i} for {k} cycles")
+
+    def _measure(self) -> np.ndarray:
+        """Fill lm, δ from this cycle's feedback; returns the mask of nodes that answered."""
+        valid = np.zeros(self.mech.n, dtype=bool)
+        for k, i in enumerate(self.node_ids):
+            v = self.master.nodes[i]
+            if v.feedback_cycle == self.master.cycle and v.feedback is not None:
+                self.lm[k], self.delta[k] = v.feedback.position, v.feedback.deflection
+                valid[k] = True
+                self.missing[i] = 0
+            else:
+                self.missing[i] += 1
+        return valid
+
+    def compute(self) -> None:
+        """Everything after the feedback of this cycle arrived (or its deadline passed)."""
+        t0 = time.perf_counter()  # compute time is always wall time (the clock may be simulated)
+        c = self.cfg.control
+        self.cycles += 1
+        valid = self._valid = self._measure()
+        self.stats.add_period(self._period)
+        complete = bool(valid.all())
+        if not complete:
+            self.stats.late_feedback += 1
+        self._health()
+        worst = float(np.max(np.abs(self.lm) * valid))
+        if worst > c.stroke_limit:
+            k = int(np.argmax(np.abs(self.lm) * valid))
+            raise SafetyStop(EstopReason.STROKE, f"actuator {self.node_ids[k]} at {self.lm[k]:.4f} m, "
+                                                 f"beyond stroke_limit {c.stroke_limit:g} m")
+        if not self.ekf.initialised:
+            if valid.all():
+                self._p_fk = forward(self.mech, self.lm, self._p_fk)
+            if not valid.all():
+                nan = np.full(self.mech.d, np.nan)
+                self._record(self.tau, sample1(self.traj, self.tau)[0], nan, nan, None)
+                self._finish_compute(t0)
+                return
+            self.ekf.reset(self._p_fk)
+        else:
+            # fm_prev: the forces applied over the last period (in HOLD: the static forces
+            # at the estimate, which is what the position-holding actuators exert).
+            self.ekf.predict(self.fm_prev)
+            self.ekf.update(self.lm, self.delta, valid)
+        p_hat, v_hat = self.ekf.p.copy(), self.ekf.v.copy()
+        r2 = float(p_hat @ p_hat)
+        if not r2 < self._r2:  # also False for NaN
+            raise SafetyStop(EstopReason.ESTIMATE, f"estimate {np.round(p_hat, 4).tolist()} m is not credible")
+        zero = np.zeros(self.mech.d)
+        if self.mode is not Mode.FORCE:
+            self.fm_next = self.model.terms(p_hat, zero, zero).fm
+            self._record(self.tau, sample1(self.traj, self.tau)[0], p_hat, v_hat, None)
+            self._finish_compute(t0)
+            return
+        g = self.guard
+        s, sdot = g.s, g.sdot
+        tau_k = self.tau
+        tau1 = self.tau + s * self.T
+        plan_k = self._plan_next if self._plan_next is not None else sample1(self.traj, tau_k)[0]
+        ref = sample1(self.traj, tau1)
+        mid = sample1(self.traj, self.tau + 1.5 * s * self.T)
+        fm, fa, fb = control_law(self.model, p_hat, v_hat, self.fm_applied, self.T, ref, mid, s, sdot, c.kp, c.kd)
+        self._plan_next = ref[0]
+        tmin = float(min(fa.min(), fb.min()))
+        was_tripped = g.tripped_at is not None
+        g.update(tmin, self.T, self.tau)
+        if g.tripped_at is not None and not was_tripped:
+            self.on_event("guard", {"tau": self.tau, "predicted_min_tension": tmin, "margin": g.margin})
+            log.warning("tension guard: predicted %.3g N < margin %.3g N at plan t = %.3f s; slowing to a stop",
+                        tmin, g.margin, self.tau)
+        lim = c.force_limit
+        if float(np.max(np.abs(fm))) > lim:
+            self.saturated += 1
+            fm = np.clip(fm, -lim, lim)
+        self.fm_next = fm
+        self.tau = tau1
+        if self.tau >= self.traj.duration or g.stopped:
+            self.finished = True
+        self._record(tau_k, plan_k, p_hat, v_hat, np.concatenate([fa, fb]))
+        self._finish_compute(t0)
+
+    def _record(self, tau: float, plan: np.ndarray, p_hat: np.ndarray, v_hat: np.ndarray,
+                tension: np.ndarray | None) -> None:
+        r = self.rec
+        r.t.append(self._t_sync)
+        r.tau.append(tau)
+        r.force.append(self.mode is Mode.FORCE)
+        r.p_plan.append(plan)
+        r.p_est.append(p_hat)
+        r.v_est.append(v_hat)
+        r.lm.append(self.lm.copy())
+        r.lm_valid.append(self._valid.copy())
+        r.fm.append(self.fm_applied.copy())
+        r.tension_pred.append(np.full(2 * self.mech.n, np.nan) if tension is None else tension)
+
+    def _finish_compute(self, t0: float) -> None:
+        self.stats.computes.append(time.perf_counter() - t0)
+
+    # ---------------------------------------------------------------- phases
+    def start_force(self) -> None:
+        """Switch from HOLD to FORCE at the estimated pose (first forces: Eq. 11 at rest there)."""
+        self.mode = Mode.FORCE
+        self.tau = 0.0
+        self._plan_next = None
+        p = sample1(self.traj, 0.0)[0]
+        self.fm_next = self.model.terms(p, np.zeros(self.mech.d), np.zeros(self.mech.d)).fm
+        self.on_event("force", {"p": self.ekf.p.tolist()})
+
+    def do_estop(self, stop: SafetyStop) -> None:
+        self.estop = stop
+        self.master.estop(int(stop.reason))
+        self.on_event("estop", {"reason": stop.reason.name.lower(), "detail": stop.detail})
+        log.error("E-STOP: %s", stop)
+
+    def nodes_safe(self) -> bool:
+        return all(v.state in (State.READY, State.FAULT, State.BOOT) for v in self.master.nodes.values())
+
+    def fault_summary(self) -> dict[int, str]:
+        return {i: v.fault.name for i, v in self.master.nodes.items() if v.fault is not Fault.NONE}

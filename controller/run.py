@@ -1,0 +1,72 @@
+"""``cableloop run``: the controller in real time on a bus (hardware or a simulator process)."""
+
+from __future__ import annotations
+
+import gc
+import logging
+import signal
+import time
+from pathlib import Path
+from typing import Any
+
+from cableloop.config import Config
+from controller.loop import Controller
+from controller.preflight import preflight, require_feasible
+from controller.session import RealtimeDriver, run_session
+from controller.summary import summarise
+from controller.timing import Pacer, apply_realtime
+from controller.trajectory import Sinusoid, Trajectory
+from firmware_iface.bus import open_bus
+from firmware_iface.canlog import TapBus
+from firmware_iface.master import BusMaster
+from mechanism.geometry import Mechanism
+
+__all__ = ["run_realtime"]
+
+log = logging.getLogger(__name__)
+
+
+def run_realtime(cfg: Config, traj: Trajectory, *, force: bool = False, interface: str | None = None,
+                 channel: str | None = None, can_log: str | Path | None = None,
+                 max_cycles: int | None = None, on_event=None) -> tuple[dict[str, Any], Controller]:
+    """Pre-flight, then run ``traj`` on the bus of ``[can]`` (or the override) at ``[control] rate``.
+
+    SIGINT/SIGTERM run the plan down to a smooth stop, then disable; the GC is
+    frozen and disabled during the loop (collected between phases)."""
+    mech = Mechanism.from_config(cfg)
+    rep = preflight(mech, cfg.control, traj)
+    require_feasible(rep, force)
+    rt = apply_realtime(cfg.control.realtime, cfg.control.cpu)
+    for m in rt:
+        log.info("real-time: %s", m)
+    stop = []
+    old = {s: signal.signal(s, lambda *_: stop.append(1)) for s in (signal.SIGINT, signal.SIGTERM)}
+    raw = open_bus(cfg.can, interface, channel)
+    bus = TapBus(raw, can_log)
+    try:
+        master = BusMaster(bus, list(cfg.can.node_ids or range(1, mech.n + 1)), cfg.can.heartbeat_timeout,
+                           clock=time.perf_counter)
+        ctrl = Controller(cfg, master, traj, clock=time.perf_counter, on_event=on_event)
+        T = 1.0 / cfg.control.rate
+        driver = RealtimeDriver(Pacer(T, cfg.control.timing, cfg.control.spin_window), feedback_wait=0.6 * T)
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+        t0 = time.perf_counter()
+        try:
+            run_session(ctrl, driver, stop_requested=lambda: len(stop), max_cycles=max_cycles)
+        finally:
+            gc.enable()
+        elapsed = time.perf_counter() - t0
+        s = summarise(ctrl, None, None, None, bus.bits, elapsed, cfg.can.bitrate,
+                      amplitude=traj.amplitude if isinstance(traj, Sinusoid) else None)
+        s["mode"] = "realtime"
+        s["realtime_measures"] = rt
+        s["interrupted"] = bool(stop)
+        s["preflight"] = rep.as_dict()
+        return s, ctrl
+    finally:
+        for sig, h in old.items():
+            signal.signal(sig, h)
+        bus.shutdown()
+        raw.shutdown()

@@ -1,0 +1,73 @@
+"""In-flight safety: e-stop reasons, the health monitor and the tension guard.
+
+Health (checked every cycle, any hit → ESTOP frame and safe state):
+node in FAULT, a node's feedback missing ``feedback_timeout_cycles`` cycles in
+a row, a heartbeat (STATUS) older than ``[can] heartbeat_timeout``, E2E
+rejects (CRC, DLC, range, counters) above ``e2e_error_limit``, deadline
+misses above ``deadline_miss_limit``, an actuator beyond ``stroke_limit``,
+bus-off / TX failures (``BusFault``).
+
+Tension guard: the cable forces of Eq. 10 predicted for the commanded
+acceleration at the estimated pose. Below ``tension_margin`` the guard slows
+the trajectory's time scale ``s`` (``τ̇ = s``) at ``guard_decel`` per second
+and latches: the plan runs down smoothly to a stop and the run ends holding
+position, with the reason reported. It never speeds back up on its own.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+__all__ = ["EstopReason", "TensionGuard", "SafetyStop"]
+
+
+class EstopReason(enum.IntEnum):
+    """``Reason`` signal of the ESTOP frame (4 bits)."""
+
+    OPERATOR = 0
+    NODE_FAULT = 1
+    FEEDBACK_TIMEOUT = 2
+    E2E_ERRORS = 3
+    DEADLINE_MISSES = 4
+    HEARTBEAT = 5
+    BUS_FAULT = 6
+    STROKE = 7
+    ESTIMATE = 8
+    INTERRUPTED = 9
+
+
+class SafetyStop(Exception):
+    """Raised inside a cycle when the loop must e-stop; carries the reason."""
+
+    def __init__(self, reason: EstopReason, detail: str) -> None:
+        super().__init__(f"{reason.name.lower()}: {detail}")
+        self.reason = reason
+        self.detail = detail
+
+
+@dataclass
+class TensionGuard:
+    """Time scale ``s`` in [0, 1] of the plan, lowered when predicted tension is short."""
+
+    margin: float  # N
+    decel: float = 2.0  # 1/s: s goes 1 → 0 in 0.5 s
+    s: float = 1.0
+    sdot: float = 0.0
+    tripped_at: float | None = None  # plan time τ when it first acted
+    min_predicted: float = float("inf")
+
+    def update(self, predicted_min_tension: float, dt: float, tau: float) -> None:
+        self.min_predicted = min(self.min_predicted, predicted_min_tension)
+        if predicted_min_tension < self.margin and self.tripped_at is None:
+            self.tripped_at = tau
+        if self.tripped_at is not None:
+            s_new = max(0.0, self.s - self.decel * dt)
+            self.sdot = (s_new - self.s) / dt
+            self.s = s_new
+        else:
+            self.sdot = 0.0
+
+    @property
+    def stopped(self) -> bool:
+        return self.tripped_at is not None and self.s == 0.0

@@ -1,0 +1,85 @@
+"""The end-of-run summary (the ``--json`` object of ``cableloop run`` / ``hil``)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from controller.loop import Controller
+from mechanism.kinematics import forward_batch
+
+__all__ = ["summarise", "SUMMARY_KEYS"]
+
+SUMMARY_KEYS = ("tracking_rms", "tracking_max", "estimator_rms", "fk_rms", "min_tension", "slack_events",
+                "deadline_misses", "cycles", "period_p50_us", "period_p99_us", "period_max_us", "compute_p99_us",
+                "bus_load", "estop", "frames_rejected")
+
+
+def _rms(e: np.ndarray) -> float:
+    """RMS of the Euclidean norm over rows (rows with NaN, e.g. missing feedback, skipped)."""
+    e = e[np.all(np.isfinite(e), axis=-1)] if e.size else e
+    return float(np.sqrt(np.mean(np.sum(e * e, axis=-1)))) if e.size else float("nan")
+
+
+def _max(e: np.ndarray) -> float:
+    e = e[np.all(np.isfinite(e), axis=-1)] if e.size else e
+    return float(np.max(np.linalg.norm(e, axis=-1))) if e.size else float("nan")
+
+
+def summarise(ctrl: Controller, truth_p: np.ndarray | None = None, min_tension: float | None = None,
+              slack_events: int | None = None, bus_bits: int = 0, elapsed: float = 0.0,
+              bitrate: int = 1_000_000, amplitude: float | None = None) -> dict[str, Any]:
+    """Errors in m (Euclidean norm of the position error per cycle), over the cycles in FORCE mode.
+
+    ``truth_p`` (cycles, d): the simulator's true position at each SYNC (HIL only)."""
+    r = ctrl.rec
+    force = np.asarray(r.force, dtype=bool)
+    plan = np.asarray(r.p_plan)[force] if force.any() else np.zeros((0, ctrl.mech.d))
+    est = np.asarray(r.p_est)[force] if force.any() else np.zeros((0, ctrl.mech.d))
+    fk = np.zeros((0, ctrl.mech.d))
+    if force.any():
+        # Plain forward kinematics of the same encoder readings (the baseline), after the run.
+        lm = np.asarray(r.lm)[force]
+        ok = np.asarray(r.lm_valid)[force].all(axis=-1)
+        fk = np.full(plan.shape, np.nan)
+        if ok.any():
+            fk[ok] = forward_batch(ctrl.mech, lm[ok], plan[ok])
+    out: dict[str, Any] = {}
+    if truth_p is not None and len(truth_p) == len(force):
+        tru = np.asarray(truth_p)[force]
+        out["tracking_rms"] = {"estimate": _rms(est - plan), "truth": _rms(tru - plan)}
+        out["tracking_max"] = {"estimate": _max(est - plan), "truth": _max(tru - plan)}
+        out["estimator_rms"] = _rms(est - tru)
+        out["fk_rms"] = _rms(fk - tru)
+    else:
+        out["tracking_rms"] = {"estimate": _rms(est - plan), "truth": None}
+        out["tracking_max"] = {"estimate": _max(est - plan), "truth": None}
+        out["estimator_rms"] = None
+        out["fk_rms"] = None
+    if amplitude:
+        out["tracking_rms_rel"] = {k: (None if v is None else v / amplitude) for k, v in out["tracking_rms"].items()}
+    tp = np.asarray(r.tension_pred)[force] if force.any() else np.zeros((0, 2 * ctrl.mech.n))
+    out["min_tension"] = min_tension
+    out["min_predicted_tension"] = float(tp.min()) if tp.size else None
+    out["slack_events"] = slack_events
+    timing = ctrl.stats.summary()
+    out["deadline_misses"] = ctrl.stats.misses
+    out["cycles"] = ctrl.cycles
+    out.update({k: timing[k] for k in ("period_p50_us", "period_p99_us", "period_max_us", "compute_p99_us")})
+    out["timing"] = timing
+    out["bus_load"] = (bus_bits / (elapsed * bitrate)) if elapsed > 0 else None
+    out["estop"] = None if ctrl.estop is None else {"reason": ctrl.estop.reason.name.lower(),
+                                                    "detail": ctrl.estop.detail}
+    m = ctrl.master
+    node_rejects = {i: v.node_rejects for i, v in m.nodes.items()}
+    out["frames_rejected"] = int(sum(m.rejects.values()) + sum(node_rejects.values()))
+    out["rejects"] = {"controller": m.rejects.as_dict(), "nodes": node_rejects}
+    out["guard"] = {"tripped_at": ctrl.guard.tripped_at, "time_scale": ctrl.guard.s,
+                    "stopped": ctrl.guard.stopped}
+    out["force_saturations"] = ctrl.saturated
+    out["late_feedback_cycles"] = ctrl.stats.late_feedback
+    out["node_states"] = {i: v.state.name for i, v in m.nodes.items()}
+    out["node_faults"] = {i: v.fault.name for i, v in m.nodes.items()}
+    out["completed"] = bool(ctrl.finished and ctrl.estop is None and not ctrl.guard.stopped)
+    return out

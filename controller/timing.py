@@ -1,0 +1,130 @@
+"""Loop pacing, period/compute statistics and the OS real-time measures.
+
+Strategies (``[control] timing``):
+- ``sleep``: ``time.sleep`` to the next absolute deadline (cheap, coarse:
+  Python's sleep overshoots by p99 0.5-1 ms on this VM);
+- ``sleep_spin``: sleep until ``spin_window`` before the deadline, then spin
+  on ``perf_counter`` (default: accuracy of a spin loop, CPU of a sleep);
+- ``spin``: busy-wait the whole period (best timing, one core at 100 %).
+
+Deadlines are absolute (``t0 + k·T``): a late cycle does not shift the later
+ones. A cycle whose period exceeds ``deadline_factor·T`` counts as a miss.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import os
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+__all__ = ["Pacer", "CycleStats", "apply_realtime", "percentiles_us"]
+
+
+def percentiles_us(x: np.ndarray | list[float]) -> dict[str, float]:
+    """p50/p99/p99.9/max of durations given in s, in µs."""
+    a = np.asarray(x, dtype=float) * 1e6
+    if a.size == 0:
+        return {"p50": float("nan"), "p99": float("nan"), "p99_9": float("nan"), "max": float("nan")}
+    q = np.percentile(a, [50, 99, 99.9])
+    return {"p50": float(q[0]), "p99": float(q[1]), "p99_9": float(q[2]), "max": float(a.max())}
+
+
+@dataclass
+class CycleStats:
+    """Per-cycle periods and compute times (s), and deadline misses."""
+
+    period: float
+    deadline_factor: float
+    periods: list[float] = field(default_factory=list)
+    computes: list[float] = field(default_factory=list)
+    misses: int = 0
+    late_feedback: int = 0
+
+    def add_period(self, period: float | None) -> bool:
+        """Record one cycle's period (None: the first); True if it missed its deadline."""
+        if period is None:
+            return False
+        self.periods.append(period)
+        if period > self.deadline_factor * self.period:
+            self.misses += 1
+            return True
+        return False
+
+    def summary(self) -> dict[str, float]:
+        per = percentiles_us(self.periods)
+        err = percentiles_us(np.abs(np.asarray(self.periods) - self.period)) if self.periods else per
+        comp = percentiles_us(self.computes)
+        return {"period_p50_us": per["p50"], "period_p99_us": per["p99"], "period_max_us": per["max"],
+                "period_error_p50_us": err["p50"], "period_error_p99_us": err["p99"],
+                "period_error_p99_9_us": err["p99_9"], "period_error_max_us": err["max"],
+                "compute_p50_us": comp["p50"], "compute_p99_us": comp["p99"], "compute_max_us": comp["max"]}
+
+
+class Pacer:
+    """Wait for absolute deadlines ``t0 + k·period`` with one of the strategies."""
+
+    def __init__(self, period: float, strategy: str = "sleep_spin", spin_window: float = 0.0015,
+                 clock: Callable[[], float] = time.perf_counter) -> None:
+        if strategy not in ("sleep", "sleep_spin", "spin"):
+            raise ValueError(f"control.timing: expected sleep, sleep_spin or spin, got {strategy!r}")
+        self.period, self.strategy, self.spin_window, self.clock = period, strategy, spin_window, clock
+        self.t0: float | None = None
+        self.k = 0
+
+    def start(self) -> float:
+        self.t0 = self.clock()
+        self.k = 0
+        return self.t0
+
+    def wait(self) -> float:
+        """Block until the next deadline; returns the wake-up time."""
+        assert self.t0 is not None, "call start() first"
+        self.k += 1
+        deadline = self.t0 + self.k * self.period
+        clock = self.clock
+        if self.strategy == "sleep":
+            dt = deadline - clock()
+            if dt > 0:
+                time.sleep(dt)
+            return clock()
+        if self.strategy == "sleep_spin":
+            dt = deadline - clock() - self.spin_window
+            if dt > 0:
+                time.sleep(dt)
+        while (now := clock()) < deadline:
+            pass
+        return now
+
+
+def apply_realtime(enable: bool, cpu: int | None = None, priority: int = 50) -> list[str]:
+    """Try ``SCHED_FIFO``, ``mlockall`` and CPU affinity; returns one message per
+    measure saying what was done or why not (never raises: a lab PC without
+    the rights still runs, and says so)."""
+    msgs: list[str] = []
+    if not enable:
+        return ["real-time measures off ([control] realtime = false)"]
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        msgs.append(f"SCHED_FIFO priority {priority}")
+    except (AttributeError, PermissionError, OSError) as e:
+        msgs.append(f"SCHED_FIFO not available ({e}); needs root or CAP_SYS_NICE / rtprio in limits.conf")
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        MCL_CURRENT, MCL_FUTURE = 1, 2
+        if libc.mlockall(MCL_CURRENT | MCL_FUTURE) != 0:
+            raise OSError(ctypes.get_errno(), os.strerror(ctypes.get_errno()))
+        msgs.append("mlockall(MCL_CURRENT|MCL_FUTURE)")
+    except OSError as e:
+        msgs.append(f"mlockall failed ({e}); raise RLIMIT_MEMLOCK (ulimit -l)")
+    if cpu is not None:
+        try:
+            os.sched_setaffinity(0, {cpu})
+            msgs.append(f"pinned to CPU {cpu}")
+        except (AttributeError, OSError) as e:
+            msgs.append(f"CPU affinity to {cpu} failed ({e})")
+    return msgs

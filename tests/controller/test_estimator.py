@@ -1,0 +1,63 @@
+"""The EKF on data from an independent simulation of the rigid model (scipy ODE solver)."""
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from controller.estimator import CableEKF
+from mechanism.dynamics import actuator_force, forward_dynamics
+from mechanism.kinematics import forward, inverse
+from tests.conftest import MECHS
+
+
+def _simulate(mech, T=1e-3, n=1500):
+    """Forces from Eq. 11 for a sinusoid, applied zero-order-hold to the rigid dynamics (RK45)."""
+    e = np.ones(mech.d) / np.sqrt(mech.d)
+    ts = np.arange(n) * T
+    p_ref = 0.05 * np.sin(8 * ts)[:, None] * e
+    v_ref = 0.4 * np.cos(8 * ts)[:, None] * e
+    a_ref = -64 * p_ref
+    fm = actuator_force(mech, p_ref, v_ref, a_ref)
+    x = np.concatenate([p_ref[0], v_ref[0]])
+    states, d = [x], mech.d
+    for k in range(n - 1):
+        sol = solve_ivp(lambda t, y: np.concatenate([y[d:], forward_dynamics(mech, y[:d], y[d:], fm[k])]),
+                        (0, T), x, rtol=1e-10, atol=1e-12)
+        x = sol.y[:, -1]
+        states.append(x)
+    return np.array(states), fm
+
+
+def test_ekf_beats_forward_kinematics_and_tracks_velocity():
+    mech = MECHS["spatial"]
+    X, fm = _simulate(mech)
+    d = mech.d
+    rng = np.random.default_rng(1)
+    s_lm, s_d = 5e-6, 5e-5
+    ekf = CableEKF(mech, 1e-3, s_lm, s_d, process_accel=0.5)  # the model is exact here: small Q
+    ekf.reset(X[0, :d])
+    err_ekf, err_fk, err_v = [], [], []
+    for k in range(1, len(X)):
+        ekf.predict(fm[k - 1])
+        delta, lm = inverse(mech, X[k, :d])
+        lm_m = lm + rng.normal(0, s_lm, lm.shape)
+        ekf.update(lm_m, delta + rng.normal(0, s_d, delta.shape))
+        if k > 200:
+            err_ekf.append(np.linalg.norm(ekf.p - X[k, :d]))
+            err_fk.append(np.linalg.norm(forward(mech, lm_m, X[k, :d]) - X[k, :d]))
+            err_v.append(np.linalg.norm(ekf.v - X[k, d:]))
+    rms = lambda a: float(np.sqrt(np.mean(np.square(a))))  # noqa: E731
+    assert rms(err_ekf) < 0.7 * rms(err_fk)
+    assert rms(err_v) < 0.01 * 0.4  # velocity to 1 % of its amplitude (FK gives none)
+
+
+def test_missing_node_rows_are_skipped_not_zeroed():
+    mech = MECHS["planar"]
+    ekf = CableEKF(mech, 1e-3, 2e-6, 2e-5, 5.0)
+    p = np.array([0.02, -0.01])
+    ekf.reset(p + 1e-4)
+    delta, lm = inverse(mech, p)
+    for _ in range(200):
+        ekf.predict(actuator_force(mech, ekf.p, np.zeros(2), np.zeros(2)))
+        ekf.update(lm, delta, valid=np.array([True, False]))
+    # one node's lm and δ (2 equations) still pin the 2-D position
+    assert np.linalg.norm(ekf.p - p) < 1e-6

@@ -1,0 +1,67 @@
+"""In-process lockstep HIL: the controller against the independent plant."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cableloop.config import load_config
+from cableloop.errors import InfeasibleError
+from controller.hil import run_hil
+from controller.trajectory import Quintic, Sinusoid
+from mechanism.frequency import default_amplitude, direction_vector, feasible_frequency
+from mechanism.geometry import Mechanism
+from tests.conftest import CONFIGS
+
+
+def _sinusoid(cfg, direction: str, factor: float, periods: int = 3, margin: float | None = None):
+    mech = Mechanism.from_config(cfg)
+    e = direction_vector(mech, direction)
+    amp = 0.5 * default_amplitude(mech, "centre")
+    lim = feasible_frequency(mech, e, amp, margin=cfg.control.tension_margin if margin is None else margin)
+    return Sinusoid(e, amp, factor * lim.omega_max, periods=periods, ramp_periods=2), lim
+
+
+@pytest.mark.parametrize("name", ["planar", "spatial"])
+@pytest.mark.parametrize("direction", ["centre", "diagonal"])
+def test_papers_sinusoid_at_half_omega_max_tracks_within_1_percent(name, direction):
+    cfg = load_config(CONFIGS / f"{name}.toml")
+    assert cfg.sim.noise_lm > 0 and cfg.sim.noise_delta > 0  # sensor noise on
+    traj, _ = _sinusoid(cfg, direction, 0.5)
+    s = run_hil(cfg, traj).summary
+    assert s["estop"] is None and s["completed"]
+    assert s["slack_events"] == 0 and s["min_tension"] > 0
+    assert s["tracking_rms"]["truth"] < 0.01 * traj.amplitude
+    assert s["tracking_rms"]["estimate"] < 0.01 * traj.amplitude
+    # The EKF must beat plain forward kinematics of the same readings (truth from the plant).
+    assert s["estimator_rms"] < s["fk_rms"]
+    assert s["frames_rejected"] == 0 and s["deadline_misses"] == 0
+    assert set(s["node_states"].values()) == {"READY"}  # disabled at the end: safe state
+    # bus load of the run vs the DBC worst-case figure (busload.py: ≤ 48.8 % for 3 nodes)
+    assert 0.2 < s["bus_load"] < 0.5
+
+
+def test_above_omega_max_is_refused_without_force():
+    cfg = load_config(CONFIGS / "planar.toml")
+    traj, lim = _sinusoid(cfg, "centre", 1.3)
+    with pytest.raises(InfeasibleError, match=f"omega_max = {lim.omega_max:.4g} rad/s"):
+        run_hil(cfg, traj)
+
+
+def test_above_omega_max_with_force_goes_slack_and_the_guard_stops_it():
+    cfg = load_config(CONFIGS / "planar.toml")
+    traj, _ = _sinusoid(cfg, "centre", 1.3, margin=0.0)
+    s = run_hil(cfg, traj, force=True).summary
+    assert s["slack_events"] > 0 and s["min_tension"] == 0.0  # the plant's cables went slack
+    assert s["guard"]["tripped_at"] is not None and s["guard"]["stopped"]
+    assert s["min_predicted_tension"] < cfg.control.tension_margin
+    assert not s["completed"] and s["estop"] is None
+    assert set(s["node_states"].values()) == {"READY"}
+
+
+def test_point_to_point_from_the_reference():
+    cfg = load_config(CONFIGS / "spatial.toml")
+    traj = Quintic(np.zeros(3), np.array([0.05, -0.03, 0.02]), 1.0)
+    res = run_hil(cfg, traj)
+    assert res.summary["completed"]
+    np.testing.assert_allclose(res.truth_p[-1], traj.end, atol=2e-4)

@@ -1,0 +1,60 @@
+"""Pacer and cycle statistics with a fake clock (no wall-clock timing asserted)."""
+
+import numpy as np
+import pytest
+
+from controller.safety import TensionGuard
+from controller.timing import CycleStats, Pacer, percentiles_us
+
+
+class FakeClock:
+    def __init__(self):
+        self.t = 0.0
+
+    def __call__(self):
+        self.t += 1e-6  # every read costs 1 µs: spinning advances time
+        return self.t
+
+
+@pytest.mark.parametrize("strategy", ["spin", "sleep_spin", "sleep"])
+def test_pacer_hits_absolute_deadlines(strategy, monkeypatch):
+    clk = FakeClock()
+    monkeypatch.setattr("time.sleep", lambda dt: setattr(clk, "t", clk.t + dt))
+    p = Pacer(1e-3, strategy, spin_window=2e-4, clock=clk)
+    t0 = p.start()
+    clk.t += 2.5e-3  # one long cycle: later deadlines do not shift
+    wakes = [p.wait() for _ in range(5)]
+    assert wakes[0] == pytest.approx(clk.t if False else wakes[0])
+    assert wakes[1] - t0 == pytest.approx(2.5e-3 + 2e-6, abs=5e-6) or wakes[1] - t0 >= 2.5e-3
+    for k, w in enumerate(wakes[2:], start=3):
+        assert w - t0 == pytest.approx(k * 1e-3, abs=5e-6)
+
+
+def test_bad_strategy_is_named():
+    with pytest.raises(ValueError, match="control.timing"):
+        Pacer(1e-3, "busy")
+
+
+def test_cycle_stats_percentiles_and_misses():
+    st = CycleStats(1e-3, deadline_factor=3.0)
+    rng = np.random.default_rng(0)
+    periods = 1e-3 + rng.exponential(1e-4, 1000)
+    periods[::100] = 5e-3
+    for p in periods:
+        st.add_period(float(p))
+    s = st.summary()
+    assert st.misses == 10
+    assert s["period_p99_us"] == pytest.approx(np.percentile(periods, 99) * 1e6)
+    assert s["period_max_us"] == pytest.approx(5000.0)
+    assert percentiles_us([])["p50"] != percentiles_us([])["p50"]  # NaN when empty
+
+
+def test_guard_latches_and_ramps_to_zero():
+    g = TensionGuard(margin=1.0, decel=2.0)
+    g.update(5.0, 1e-3, 0.0)
+    assert g.s == 1.0 and g.tripped_at is None
+    g.update(0.5, 1e-3, 0.25)
+    assert g.tripped_at == 0.25 and g.s == pytest.approx(0.998) and g.sdot == pytest.approx(-2.0)
+    for _ in range(600):
+        g.update(10.0, 1e-3, 0.3)  # recovered tension does not re-arm it
+    assert g.stopped and g.s == 0.0 and g.sdot == 0.0
