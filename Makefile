@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml
 
 # Main job: a HIL run on the embedded default (in-process virtual CAN, lockstep).
 demo: $(STAMP)
-	$(BIN)/cableloop analyze report configs/planar.toml --out out/report
+	$(BIN)/cableloop hil configs/planar.toml --plot out/hil_planar.png
 
 # Whole test suite (pytest on the host, then the SocketCAN lane in a VM).
 test: $(STAMP)

@@ -148,6 +148,35 @@ class SimSection:
     faults: tuple[str, ...] = _spec("strs", default=())
 
 
+def _endpoint(v: tuple[str, ...]) -> str | None:
+    for e in v:
+        proto, _, rest = e.partition("/")
+        if proto not in ("tcp", "udp", "tls", "quic", "ws", "unixsock-stream") or not rest:
+            return f"expected zenoh endpoints like tcp/127.0.0.1:7447, got {e!r}"
+    return None
+
+
+def _robot_name(v: str) -> str | None:
+    ok = v and all(c.isalnum() or c in "-_." for c in v)
+    return None if ok else "expected a key-safe name (letters, digits, - _ .)"
+
+
+@dataclass(frozen=True)
+class TelemetrySection:
+    """zenoh telemetry (see telemetry/schema.py for the key space)."""
+
+    enabled: bool = _spec("bool", default=False, doc="publish telemetry over zenoh")
+    robot: str = _spec("str", default="robot1", check=_robot_name, doc="the <robot> part of every key")
+    mode: str = _spec("str", default="peer", choices=("peer", "client"))
+    listen: tuple[str, ...] = _spec("strs", default=(), check=_endpoint, doc="zenoh endpoints to listen on")
+    connect: tuple[str, ...] = _spec("strs", default=(), check=_endpoint,
+                                     doc="zenoh endpoints to connect to (a router, a peer)")
+    multicast_scouting: bool = _spec("bool", default=False, doc="zenoh multicast scouting (off: explicit endpoints)")
+    state_rate: float = _spec("float", default=100.0, check=positive, doc="Hz, state/cables/actuators")
+    timing_rate: float = _spec("float", default=10.0, check=positive, doc="Hz, loop timing")
+    queue: int = _spec("int", default=2048, check=positive, doc="samples buffered before the oldest are dropped")
+
+
 @dataclass(frozen=True)
 class Config:
     mechanism: MechanismSection
@@ -155,6 +184,7 @@ class Config:
     can: CanSection
     control: ControlSection
     sim: SimSection
+    telemetry: TelemetrySection = TelemetrySection()
     source: str = "<memory>"
 
 
@@ -164,6 +194,7 @@ _SECTIONS: dict[str, tuple[type, bool]] = {
     "can": (CanSection, False),
     "control": (ControlSection, False),
     "sim": (SimSection, False),
+    "telemetry": (TelemetrySection, False),
 }
 
 _TYPE_NAMES = {

@@ -43,6 +43,9 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--plot", default=None, metavar="PNG", help="plot plan, estimate (and truth), tensions")
     p.add_argument("--dry-run", action="store_true", help="pre-flight only: print the report and exit")
     p.add_argument("--json", action="store_true", help="one JSON summary object on stdout at the end")
+    from telemetry.session import add_zenoh_args
+
+    add_zenoh_args(p)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -153,8 +156,11 @@ def _run(args: argparse.Namespace) -> int:
     if args.dry_run:
         return _preflight_only(cfg, traj, args)
     iface, ch = parse_can(args.can)
+    from telemetry.session import apply_overrides
+
+    tel = apply_overrides(cfg.telemetry, args)
     s, ctrl = run_realtime(cfg, traj, force=args.force, interface=iface, channel=ch, can_log=args.can_log,
-                           max_cycles=_max_cycles(cfg, args))
+                           max_cycles=_max_cycles(cfg, args), telemetry=tel)
     if args.plot:
         from controller.plots import plot_run
 
@@ -175,8 +181,11 @@ def _hil(args: argparse.Namespace) -> int:
     if args.dry_run:
         return _preflight_only(cfg, traj, args)
     iface, ch = parse_can(args.can)
+    from telemetry.session import apply_overrides
+
+    tel = apply_overrides(cfg.telemetry, args)
     res = run_hil(cfg, traj, force=args.force, faults=tuple(args.fault), interface=iface, channel=ch,
-                  can_log=args.can_log, max_cycles=_max_cycles(cfg, args))
+                  can_log=args.can_log, max_cycles=_max_cycles(cfg, args), telemetry=tel)
     s = res.summary
     if args.plot:
         from controller.plots import plot_run

@@ -62,10 +62,8 @@ class CableEKF:
         self.d, self.n = d, n
         self.kf = _EKF(2 * d, 2 * n, self.model, dt)
         self.kf.x = np.zeros(2 * d)
-        self.kf.F = np.block([[np.eye(d), dt * np.eye(d)], [np.zeros((d, d)), np.eye(d)]])
-        q = process_accel ** 2
-        self.kf.Q = q * np.block([[dt ** 4 / 4 * np.eye(d), dt ** 3 / 2 * np.eye(d)],
-                                  [dt ** 3 / 2 * np.eye(d), dt ** 2 * np.eye(d)]])
+        self._q = process_accel ** 2
+        self._set_dt(dt)
         self._r = np.concatenate([np.full(n, sigma_lm ** 2), np.full(n, sigma_delta ** 2)])
         self.kf.R = np.diag(self._r)
         self._H = np.zeros((2 * n, 2 * d))
@@ -86,9 +84,23 @@ class CableEKF:
     def v(self) -> np.ndarray:
         return self.kf.x[self.d:]
 
-    def predict(self, fm: np.ndarray) -> None:
-        """Propagate one period under the forces ``fm`` (N) applied during it."""
+    def _set_dt(self, dt: float) -> None:
+        """Constant-velocity Jacobian and white-noise-acceleration Q for a step of ``dt``."""
+        d = self.d
+        self.kf.dt = self._dt = dt
+        self.kf.F = np.block([[np.eye(d), dt * np.eye(d)], [np.zeros((d, d)), np.eye(d)]])
+        self.kf.Q = self._q * np.block([[dt ** 4 / 4 * np.eye(d), dt ** 3 / 2 * np.eye(d)],
+                                        [dt ** 3 / 2 * np.eye(d), dt ** 2 * np.eye(d)]])
+
+    def predict(self, fm: np.ndarray, dt: float | None = None) -> None:
+        """Propagate under the forces ``fm`` (N) applied since the last sample, over ``dt``
+        (s; default the nominal period). On a real bus ``dt`` is the measured time between
+        SYNCs: a late cycle must not be integrated as a short one."""
         self._u = np.asarray(fm, dtype=float)
+        if dt is not None and abs(dt - self._dt) > 0.02 * self.dt:
+            self._set_dt(dt)
+        elif dt is None and self._dt != self.dt:
+            self._set_dt(self.dt)
         self.kf.predict(u=self._u)
 
     def update(self, lm: np.ndarray, delta: np.ndarray, valid: np.ndarray | None = None) -> None:

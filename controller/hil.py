@@ -8,6 +8,7 @@ collect, so the run is deterministic on any bus.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import os
 import time
@@ -17,7 +18,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from cableloop.config import Config
+from cableloop.config import Config, TelemetrySection
 from controller.loop import Controller
 from controller.preflight import PreflightReport, preflight, require_feasible
 from controller.session import LockstepDriver, run_session
@@ -46,7 +47,8 @@ class HilResult:
 def run_hil(cfg: Config, traj: Trajectory, *, force: bool = False, faults: tuple[str, ...] = (),
             interface: str | None = None, channel: str | None = None, can_log: str | Path | None = None,
             max_cycles: int | None = None, on_event: Callable[[str, dict], None] | None = None,
-            on_cycle: Callable[[Controller, Any], None] | None = None) -> HilResult:
+            on_cycle: Callable[[Controller, Any], None] | None = None,
+            telemetry: TelemetrySection | None = None) -> HilResult:
     """Pre-flight ``traj`` (refused with InfeasibleError unless ``force``), then run it in HIL."""
     mech = Mechanism.from_config(cfg)
     rep = preflight(mech, cfg.control, traj)
@@ -56,15 +58,32 @@ def run_hil(cfg: Config, traj: Trajectory, *, force: bool = False, faults: tuple
     sim_bus = open_bus(cfg.can, interface, channel)
     raw = open_bus(cfg.can, interface, channel)
     ctl_bus = TapBus(raw, can_log)
+    stack = contextlib.ExitStack()
     try:
         # Pumped by the driver, in this thread: a slow cycle (GC, a VM stall) is not a dead controller.
         sim = Simulator(cfg, sim_bus, mode="lockstep", extra_faults=faults, wall_fallback=False)
         master = BusMaster(ctl_bus, list(cfg.can.node_ids or range(1, mech.n + 1)), cfg.can.heartbeat_timeout,
                            clock=lambda: sim.plant.t)
-        ctrl = Controller(cfg, master, traj, clock=lambda: sim.plant.t, on_event=on_event)
+        tel = None
+        if telemetry is not None and telemetry.enabled:
+            from telemetry.publisher import Telemetry
+
+            tel = Telemetry(cfg, telemetry, role="hil")
+            tel.start()
+            stack.callback(tel.close)
+        events = _fan_out(on_event, tel, lambda: sim.plant.t)
+        ctrl = Controller(cfg, master, traj, clock=lambda: sim.plant.t, on_event=events)
         driver = LockstepDriver(sim, frame_wait=0.0 if interface in (None, "virtual") else 0.02)
-        if on_cycle is not None:
-            driver.on_truth = lambda tr: on_cycle(ctrl, tr)
+        if tel is not None:
+            ctrl.tap = tel.controller_tap
+        if on_cycle is not None or tel is not None:
+            def _on_truth(tr: Any) -> None:
+                if tel is not None:
+                    tel.truth_tap(tr)
+                if on_cycle is not None:
+                    on_cycle(ctrl, tr)
+
+            driver.on_truth = _on_truth
         t0 = sim.plant.t
         wall0 = time.perf_counter()
         run_session(ctrl, driver, max_cycles=max_cycles)
@@ -81,8 +100,21 @@ def run_hil(cfg: Config, traj: Trajectory, *, force: bool = False, faults: tuple
                     "node_faults": dict(sim.stats.node_faults),
                     "node_states": {n.node: n.state.name for n in sim.nodes}}
         s["preflight"] = rep.as_dict()
+        if tel is not None:
+            s["telemetry"] = {"published": tel.published, "dropped": tel.dropped, "robot": tel.robot}
         return HilResult(s, rep, ctrl, sim, truth)
     finally:
+        stack.close()
         ctl_bus.shutdown()
         raw.shutdown()
         sim_bus.shutdown()
+
+
+def _fan_out(on_event, tel, clock):
+    """One event callback feeding the caller's and the telemetry's."""
+    def events(kind: str, info: dict) -> None:
+        if on_event is not None:
+            on_event(kind, info)
+        if tel is not None:
+            tel.event(kind, info, clock())
+    return events

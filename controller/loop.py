@@ -81,6 +81,7 @@ class Controller:
         self.stats = CycleStats(self.T, c.deadline_factor)
         self.rec = CycleRecord()
         self.on_event = on_event or (lambda kind, info: None)
+        self.tap: Callable[[Controller], None] | None = None
         self.node_ids = sorted(master.nodes)
         n = self.mech.n
         self.fm_next = np.zeros(n)  # to be sent at the next SYNC
@@ -105,7 +106,11 @@ class Controller:
 
     # ------------------------------------------------------------------ cycle
     def sync(self) -> None:
-        """Send this cycle's CMD (the SYNC) with the forces computed last cycle."""
+        """Send this cycle's CMD (the SYNC) with the forces computed last cycle.
+
+        Frames still queued answer the previous SYNC: handled (heartbeats, rejects)
+        before the cycle number advances, so a late FB is never fused as this cycle's."""
+        self.master.drain()
         now = self.clock()
         self._t_sync = now
         period = None if self._last_sync is None else now - self._last_sync
@@ -179,7 +184,8 @@ class Controller:
         else:
             # fm_prev: the forces applied over the last period (in HOLD: the static forces
             # at the estimate, which is what the position-holding actuators exert).
-            self.ekf.predict(self.fm_prev)
+            dt = self.T if self._period is None else min(max(self._period, 0.2 * self.T), 10 * self.T)
+            self.ekf.predict(self.fm_prev, dt)
             self.ekf.update(self.lm, self.delta, valid)
         p_hat, v_hat = self.ekf.p.copy(), self.ekf.v.copy()
         r2 = float(p_hat @ p_hat)
@@ -234,6 +240,8 @@ class Controller:
 
     def _finish_compute(self, t0: float) -> None:
         self.stats.computes.append(time.perf_counter() - t0)
+        if self.tap is not None:
+            self.tap(self)  # telemetry: O(1), never I/O (telemetry/publisher.py)
 
     # ---------------------------------------------------------------- phases
     def start_force(self) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import logging
 import signal
@@ -9,7 +10,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from cableloop.config import Config
+from cableloop.config import Config, TelemetrySection
 from controller.loop import Controller
 from controller.preflight import preflight, require_feasible
 from controller.session import RealtimeDriver, run_session
@@ -28,7 +29,8 @@ log = logging.getLogger(__name__)
 
 def run_realtime(cfg: Config, traj: Trajectory, *, force: bool = False, interface: str | None = None,
                  channel: str | None = None, can_log: str | Path | None = None,
-                 max_cycles: int | None = None, on_event=None) -> tuple[dict[str, Any], Controller]:
+                 max_cycles: int | None = None, on_event=None,
+                 telemetry: TelemetrySection | None = None) -> tuple[dict[str, Any], Controller]:
     """Pre-flight, then run ``traj`` on the bus of ``[can]`` (or the override) at ``[control] rate``.
 
     SIGINT/SIGTERM run the plan down to a smooth stop, then disable; the GC is
@@ -43,10 +45,23 @@ def run_realtime(cfg: Config, traj: Trajectory, *, force: bool = False, interfac
     old = {s: signal.signal(s, lambda *_: stop.append(1)) for s in (signal.SIGINT, signal.SIGTERM)}
     raw = open_bus(cfg.can, interface, channel)
     bus = TapBus(raw, can_log)
+    stack = contextlib.ExitStack()
     try:
         master = BusMaster(bus, list(cfg.can.node_ids or range(1, mech.n + 1)), cfg.can.heartbeat_timeout,
                            clock=time.perf_counter)
-        ctrl = Controller(cfg, master, traj, clock=time.perf_counter, on_event=on_event)
+        tel = None
+        if telemetry is not None and telemetry.enabled:
+            from telemetry.publisher import Telemetry
+
+            tel = Telemetry(cfg, telemetry, role="controller")
+            tel.start()
+            stack.callback(tel.close)
+        from controller.hil import _fan_out
+
+        ctrl = Controller(cfg, master, traj, clock=time.perf_counter,
+                          on_event=_fan_out(on_event, tel, time.perf_counter))
+        if tel is not None:
+            ctrl.tap = tel.controller_tap
         T = 1.0 / cfg.control.rate
         driver = RealtimeDriver(Pacer(T, cfg.control.timing, cfg.control.spin_window), feedback_wait=0.6 * T)
         gc.collect()
@@ -64,8 +79,11 @@ def run_realtime(cfg: Config, traj: Trajectory, *, force: bool = False, interfac
         s["realtime_measures"] = rt
         s["interrupted"] = bool(stop)
         s["preflight"] = rep.as_dict()
+        if tel is not None:
+            s["telemetry"] = {"published": tel.published, "dropped": tel.dropped, "robot": tel.robot}
         return s, ctrl
     finally:
+        stack.close()
         for sig, h in old.items():
             signal.signal(sig, h)
         bus.shutdown()

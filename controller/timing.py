@@ -55,10 +55,13 @@ class CycleStats:
             return True
         return False
 
-    def summary(self) -> dict[str, float]:
-        per = percentiles_us(self.periods)
-        err = percentiles_us(np.abs(np.asarray(self.periods) - self.period)) if self.periods else per
-        comp = percentiles_us(self.computes)
+    def summary(self, window: int | None = None) -> dict[str, float]:
+        """Percentiles over all cycles, or the last ``window`` (telemetry: bounded cost)."""
+        periods = self.periods[-window:] if window else self.periods
+        computes = self.computes[-window:] if window else self.computes
+        per = percentiles_us(periods)
+        err = percentiles_us(np.abs(np.asarray(periods) - self.period)) if periods else per
+        comp = percentiles_us(computes)
         return {"period_p50_us": per["p50"], "period_p99_us": per["p99"], "period_max_us": per["max"],
                 "period_error_p50_us": err["p50"], "period_error_p99_us": err["p99"],
                 "period_error_p99_9_us": err["p99_9"], "period_error_max_us": err["max"],

@@ -17,7 +17,7 @@ from typing import Callable, Sequence
 
 import can
 
-from firmware_iface.codec import CMD_ID, FB_BASE, STATUS_BASE, FrameError, RejectCounter
+from firmware_iface.codec import CMD_ID, ESTOP_ID, FB_BASE, NODE_CTRL_ID, STATUS_BASE, FrameError, RejectCounter
 from firmware_iface.e2e import CounterCheck
 from firmware_iface.frames import (CTRL_CLEAR_FAULT, CTRL_DISABLE, CTRL_ENABLE, Feedback, Status, make_cmd,
                                    make_estop, make_node_ctrl, parse)
@@ -68,6 +68,7 @@ class BusMaster:
         self.rejects = RejectCounter()
         self.bus_errors = 0
         self.tx_failures = 0
+        self.late_feedback = 0
         self.error_passive = False
         self.cycle = 0
         self._cmd_counter = 0
@@ -135,8 +136,8 @@ class BusMaster:
             if self.bus_errors >= self.bus_error_limit:
                 raise BusFault(f"{self.bus_errors} CAN error frames")
             return
-        if msg.arbitration_id == CMD_ID:  # our own echo on a bus with receive_own_messages
-            return
+        if msg.arbitration_id in (CMD_ID, NODE_CTRL_ID, ESTOP_ID):
+            return  # our own frames echoed (receive_own_messages, udp_multicast's loopback)
         try:
             frame = parse(msg)
         except FrameError as e:
@@ -151,7 +152,11 @@ class BusMaster:
             if bad:
                 self.rejects[bad] += 1
                 return
-            view.feedback, view.last_feedback, view.feedback_cycle = frame, now, self.cycle
+            view.feedback, view.last_feedback = frame, now
+            if frame.counter == self._cmd_counter:  # FB echoes the Counter of the SYNC it answers
+                view.feedback_cycle = self.cycle
+            else:
+                self.late_feedback += 1  # answers an older SYNC: valid, but not this cycle's sample
         elif isinstance(frame, Status):
             bad = view.st_counter.check(frame.counter)
             if bad:

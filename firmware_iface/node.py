@@ -5,7 +5,8 @@ class unchanged; firmware authors port it (PROTOCOL.md is its prose form).
 
 Rules:
 - Only a *valid* CMD (CRC, DLC, ranges, fresh counter) is applied and feeds the
-  watchdog; it is also the SYNC: the node samples and answers with FBn.
+  watchdog; it is also the SYNC: the node samples and answers with FBn, whose
+  Counter echoes the CMD's (so a late answer is never taken for a newer SYNC's).
 - ENABLED and no valid CMD for ``command_timeout`` → FAULT/COMMAND_TIMEOUT.
 - An ESTOP frame (id 0) is obeyed whatever its content: any doubt → safe state.
 - FAULT is left only by NODE_CTRL clear_fault, and then to READY.
@@ -42,7 +43,7 @@ class NodeLogic:
     last_valid_cmd: float | None = None
     _cmd_counter: CounterCheck = field(default_factory=CounterCheck)
     _ctrl_counter: CounterCheck = field(default_factory=CounterCheck)
-    _fb_counter: int = 0
+    _sync_counter: int = 0
     _status_counter: int = 0
     _last_status: float | None = None
     _state_changed: bool = True
@@ -92,6 +93,7 @@ class NodeLogic:
                 self.rejects[bad] += 1
                 return False
             self.last_valid_cmd = now
+            self._sync_counter = frame.counter  # FBn echoes it: the controller matches answer to SYNC
             if self.state is State.ENABLED:
                 self.mode = frame.modes[self.node - 1]
                 self.force_setpoint = frame.forces[self.node - 1]
@@ -130,8 +132,8 @@ class NodeLogic:
         return self.state in SAFE_STATES or self.mode is not Mode.FORCE
 
     def feedback(self, position: float, deflection: float) -> can.Message:
-        self._fb_counter = (self._fb_counter + 1) & 0xF
-        return make_feedback(self.node, self._fb_counter, position, deflection)
+        """FBn answering the last valid CMD; its Counter is that CMD's Counter (the SYNC it sampled)."""
+        return make_feedback(self.node, self._sync_counter, position, deflection)
 
     def status_due(self, now: float) -> bool:
         return self._state_changed or self._last_status is None or now - self._last_status >= self.status_period

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import signal
 
 from cableloop.cli import emit
@@ -20,6 +21,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--duration", type=float, default=None, help="s of wall clock (default: until SIGTERM)")
     p.add_argument("--fault", action="append", default=[], help="fault spec, repeatable (see hil_sim/faults.py)")
     p.add_argument("--json", action="store_true", help="print a summary object at exit")
+    from telemetry.session import add_zenoh_args
+
+    add_zenoh_args(p)
     p.set_defaults(func=_sim)
 
 
@@ -32,8 +36,19 @@ def _sim(args: argparse.Namespace) -> int:
     parse_faults(args.fault)  # validated before anything opens
     stopping = []
     signal.signal(signal.SIGTERM, lambda *_: stopping.append(1))
-    with open_bus(cfg.can, args.interface, args.channel) as bus:
-        sim = Simulator(cfg, bus, mode=args.mode, extra_faults=tuple(args.fault))
+    from telemetry.session import apply_overrides
+
+    tsec = apply_overrides(cfg.telemetry, args)
+    with contextlib.ExitStack() as stack:
+        tel = None
+        if tsec.enabled:
+            from telemetry.publisher import Telemetry
+
+            tel = stack.enter_context(Telemetry(cfg, tsec, role="sim", rate=tsec.state_rate))
+        bus = stack.enter_context(open_bus(cfg.can, args.interface, args.channel))
+        sim = Simulator(cfg, bus, mode=args.mode, extra_faults=tuple(args.fault),
+                        on_truth=None if tel is None else tel.truth_tap,
+                        truth_period=1.0 / tsec.state_rate)
         try:
             sim.run(args.duration, stop=lambda: bool(stopping))
         except KeyboardInterrupt:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -23,7 +24,7 @@ import can
 import numpy as np
 
 from cableloop.config import Config
-from firmware_iface.codec import CMD_ID, FrameError
+from firmware_iface.codec import CMD_ID, FrameError, fb_id, status_id
 from firmware_iface.frames import parse
 from firmware_iface.node import NodeLogic
 from firmware_iface.states import Fault, State
@@ -44,6 +45,7 @@ class SimStats:
     dropped: int = 0
     corrupted: int = 0
     delayed: int = 0
+    echoes: int = 0
     node_faults: dict[int, str] = field(default_factory=dict)
 
 
@@ -53,7 +55,8 @@ class Simulator:
 
     def __init__(self, cfg: Config, bus: can.BusABC, mode: str = "lockstep",
                  extra_faults: tuple[str, ...] = (), clock: Callable[[], float] = time.monotonic,
-                 on_truth: Callable[[Truth], None] | None = None, wall_fallback: bool = True) -> None:
+                 on_truth: Callable[[Truth], None] | None = None, wall_fallback: bool = True,
+                 truth_period: float = 0.0) -> None:
         self.cfg, self.bus, self.mode, self.clock = cfg, bus, mode, clock
         # Lockstep without CMDs for command_timeout of wall clock: follow the wall clock (a dead
         # controller in another process). Off when the caller pumps the simulator itself.
@@ -66,6 +69,8 @@ class Simulator:
                            gravity=None if s.gravity is None else np.array(s.gravity))
         self.faults: tuple[FaultSpec, ...] = parse_faults(tuple(s.faults) + tuple(extra_faults))
         self.node_ids = list(cfg.can.node_ids or range(1, self.mech.n + 1))
+        self._sent: deque[tuple[int, bytes]] = deque(maxlen=64)  # recent frames, to recognise echoes
+        self._own_ids = frozenset([fb_id(i) for i in self.node_ids] + [status_id(i) for i in self.node_ids])
         self.nodes = [NodeLogic(i, command_timeout=cfg.can.command_timeout, status_period=cfg.can.status_period)
                       for i in self.node_ids]
         for n in self.nodes:
@@ -74,6 +79,8 @@ class Simulator:
         self.rng = np.random.default_rng(s.seed)
         self.stats = SimStats()
         self.on_truth = on_truth
+        self.truth_period = truth_period  # s of simulated time between on_truth calls (0: every frame)
+        self._last_truth = -float("inf")
         self._history: list[tuple[list[float], list[float]]] = []
         self._z: list[float] = []
         self._zi = 0
@@ -116,6 +123,7 @@ class Simulator:
             self._delayed.append((self.clock() + by, msg))
             return
         self.bus.send(msg)
+        self._sent.append((msg.arbitration_id, bytes(msg.data)))
         self.stats.frames_out += 1
 
     def _flip(self, msg: can.Message) -> None:
@@ -131,12 +139,23 @@ class Simulator:
         self._zi += k
         return self._z[self._zi - k: self._zi]
 
-    def _sensors(self) -> tuple[list[float], list[float]]:
+    def _sensors(self, back: float = 0.0) -> tuple[list[float], list[float]]:
         """Encoder lm (quantised, noisy) and spring deflection δ (noisy), with latency.
 
-        Scalar Python on purpose: for three values numpy's per-call overhead dominates."""
+        ``back`` (s): sample the state that long ago (first order), i.e. at the SYNC's
+        reception instant as firmware sampling in its RX interrupt does; the realtime
+        mode passes the kernel-timestamped latency so process scheduling does not jitter
+        the sampling instant. Scalar Python on purpose: numpy's per-call overhead dominates."""
         s = self.cfg.sim
-        self._history.append((self.plant.x.tolist(), self.plant.h.tolist()))
+        n, d = self.mech.n, self.mech.d
+        y = self.plant.y
+        if back > 0.0:
+            yl = y.tolist()
+            x = [yl[2 * d + i] - back * yl[2 * d + n + i] for i in range(n)]
+            h = [yl[2 * d + 2 * n + i] - back * yl[2 * d + 3 * n + i] for i in range(n)]
+            self._history.append((x, h))
+        else:
+            self._history.append((self.plant.x.tolist(), self.plant.h.tolist()))
         if len(self._history) > s.latency_cycles + 1:
             self._history.pop(0)
         lm0, de0 = self._history[0]
@@ -187,6 +206,12 @@ class Simulator:
             self.plant.advance(dt)
 
     def _handle(self, msg: can.Message) -> None:
+        if msg.arbitration_id in self._own_ids and (msg.arbitration_id, bytes(msg.data)) in self._sent:
+            # our own FB/STATUS looped back (udp_multicast delivers a sender its own frames);
+            # anything else on our ids (a duplicate node id, a forged frame) is handled and rejected
+            self._sent.remove((msg.arbitration_id, bytes(msg.data)))
+            self.stats.echoes += 1
+            return
         self.stats.frames_in += 1
         r = self._rates
         if r["drop"] and self.rng.random() < r["drop"]:
@@ -206,6 +231,8 @@ class Simulator:
         is_cmd = msg.arbitration_id == CMD_ID
         if is_cmd and self.mode == "lockstep":
             self._advance_to(self.plant.t + self.period if self.stats.cmds else self.plant.t)
+        elif self.mode == "realtime":
+            self._advance_to(self.clock() - self._wall0)  # the physics is at "now" when the nodes sample
         now = self.plant.t if self.mode == "lockstep" else self.clock() - self._wall0
         try:
             parsed: object = parse(msg)  # once for all nodes
@@ -216,7 +243,11 @@ class Simulator:
             self._last_cmd_wall = self.clock()
             self.stats.cmds += int(any(sampled))
         if any(sampled):
-            lm, de = self._sensors()
+            back = 0.0
+            if self.mode == "realtime" and msg.timestamp:
+                back = time.time() - msg.timestamp  # kernel RX timestamp (SocketCAN, udp_multicast)
+                back = back if 0.0 < back < 0.005 else 0.0
+            lm, de = self._sensors(back)
             for i, n in enumerate(self.nodes):
                 if sampled[i]:
                     self._send(n.feedback(lm[i], de[i]), n.node)
@@ -235,7 +266,8 @@ class Simulator:
         wall = self.clock()
         while self._delayed and self._delayed[0][0] <= wall:
             self.bus.send(self._delayed.pop(0)[1])
-        if self.on_truth is not None:
+        if self.on_truth is not None and self.plant.t - self._last_truth >= self.truth_period:
+            self._last_truth = self.plant.t
             self.on_truth(self.plant.truth())
 
     def idle_step(self, dt: float) -> None:

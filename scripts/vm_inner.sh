@@ -9,6 +9,7 @@ cd "$(dirname "$0")/.."
 } >"$OUT/setup.log" 2>&1
 export CABLELOOP_REQUIRE_SOCKETCAN=1 CABLELOOP_SOCKETCAN=vcan0 PYTHONDONTWRITEBYTECODE=1
 export HYPOTHESIS_STORAGE_DIRECTORY="$OUT/hypothesis"
+export NUMBA_CACHE_DIR="$OUT/numba"  # the host tree is read-only in the VM
 cat "$OUT/setup.log" >"$OUT/pytest.log"
 .venv/bin/python -m pytest -v -p no:cacheprovider --basetemp="$OUT/tmp" "$@" >>"$OUT/pytest.log" 2>&1
 echo $? >"$OUT/rc"

@@ -28,7 +28,7 @@ fi
 KERNEL=$(ls -1 /boot/vmlinuz-* | sort -V | tail -n 1)
 OUT=$(mktemp -d /tmp/cableloop-vm.XXXXXX)
 chmod 777 "$OUT"
-ARGS=${*:-tests/firmware_iface/test_bus.py}
+ARGS=${*:-tests/firmware_iface/test_bus.py tests/integration/test_socketcan_hil.py}
 echo "vm_lane: booting $KERNEL (TCG, this takes ~30-60 s)" >&2
 set +e
 timeout 900 "$VNG" --disable-kvm -r "$KERNEL" --memory 2G --cpus 2 --rwdir "$OUT" \

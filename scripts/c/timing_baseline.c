@@ -1,0 +1,74 @@
+/* Timing floor of this machine at a fixed rate: what the controller's loop is compared with.
+ *
+ *   timing_baseline sleep|spin RATE_HZ SECONDS DEADLINE_FACTOR
+ *
+ * sleep: clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME) to each absolute deadline t0 + k*T.
+ * spin:  busy-wait on clock_gettime to each deadline.
+ * Both do nothing else. Prints one JSON object: period error |period - T| percentiles (µs)
+ * and deadline misses (period > DEADLINE_FACTOR * T), the same statistics the controller reports.
+ */
+#define _GNU_SOURCE
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+static double now_s(void) {
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+static int cmp(const void *a, const void *b) {
+    double x = *(const double *)a, y = *(const double *)b;
+    return (x > y) - (x < y);
+}
+
+static double pct(const double *s, long n, double p) {
+    long i = (long)(p / 100.0 * (double)(n - 1) + 0.5);
+    return s[i < 0 ? 0 : (i >= n ? n - 1 : i)];
+}
+
+int main(int argc, char **argv) {
+    if (argc != 5 || (strcmp(argv[1], "sleep") && strcmp(argv[1], "spin"))) {
+        fprintf(stderr, "usage: %s sleep|spin RATE_HZ SECONDS DEADLINE_FACTOR\n", argv[0]);
+        return 2;
+    }
+    int spin = strcmp(argv[1], "spin") == 0;
+    double rate = atof(argv[2]), seconds = atof(argv[3]), factor = atof(argv[4]);
+    if (!(rate > 0) || !(seconds > 0) || !(factor > 1)) {
+        fprintf(stderr, "RATE_HZ, SECONDS > 0 and DEADLINE_FACTOR > 1 expected\n");
+        return 2;
+    }
+    double T = 1.0 / rate;
+    long n = (long)(seconds * rate);
+    double *err = malloc(sizeof(double) * (size_t)n);
+    if (!err) return 1;
+    struct timespec t0;
+    clock_gettime(CLOCK_MONOTONIC, &t0);
+    double base = (double)t0.tv_sec + 1e-9 * (double)t0.tv_nsec, last = base;
+    long misses = 0;
+    for (long k = 1; k <= n; k++) {
+        double deadline = base + (double)k * T;
+        if (spin) {
+            while (now_s() < deadline) {
+            }
+        } else {
+            struct timespec ts;
+            ts.tv_sec = (time_t)deadline;
+            ts.tv_nsec = (long)((deadline - (double)ts.tv_sec) * 1e9);
+            while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, NULL) != 0) {
+            }
+        }
+        double t = now_s(), period = t - last;
+        last = t;
+        err[k - 1] = (period > T ? period - T : T - period) * 1e6;
+        if (period > factor * T) misses++;
+    }
+    qsort(err, (size_t)n, sizeof(double), cmp);
+    printf("{\"mode\": \"%s\", \"cycles\": %ld, \"period_error_p50_us\": %.3f, \"period_error_p99_us\": %.3f, "
+           "\"period_error_p99_9_us\": %.3f, \"period_error_max_us\": %.3f, \"deadline_misses\": %ld}\n",
+           argv[1], n, pct(err, n, 50), pct(err, n, 99), pct(err, n, 99.9), err[n - 1], misses);
+    free(err);
+    return 0;
+}

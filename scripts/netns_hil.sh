@@ -1,0 +1,35 @@
+#!/usr/bin/env bash
+# Cross-process HIL over python-can udp_multicast inside a private network namespace:
+# `cableloop sim` and `cableloop run` as two processes; multicast never leaves the namespace.
+# Usage: unshare -n bash scripts/netns_hil.sh OUTDIR CONFIG [kill]
+#   kill: SIGKILL the controller mid-run; the simulator's summary then shows the nodes'
+#   watchdog faults (COMMAND_TIMEOUT).
+set -euo pipefail
+out=$1; cfg=$2; mode=${3:-normal}
+here=$(cd "$(dirname "$0")/.." && pwd)
+bin=${CABLELOOP_BIN:-$here/.venv/bin/cableloop}
+if [ "$(readlink /proc/self/ns/net)" = "$(readlink /proc/1/ns/net)" ]; then
+  echo "refusing: not in a private network namespace (run under: unshare -n)" >&2; exit 2
+fi
+ip link set lo up
+ip route add 224.0.0.0/4 dev lo
+mkdir -p "$out"
+"$bin" sim "$cfg" --interface udp_multicast --mode realtime --duration 60 --json > "$out/sim.json" 2> "$out/sim.err" &
+sim=$!
+sleep 1.5   # the simulator's first STATUS frames are what `run` waits for
+if [ "$mode" = kill ]; then
+  "$bin" run "$cfg" --can udp_multicast --periods 20 --json > "$out/run.json" 2> "$out/run.err" &
+  run=$!
+  sleep 3
+  kill -KILL $run
+  wait $run || true
+  sleep 0.5
+else
+  set +e
+  "$bin" run "$cfg" --can udp_multicast --periods 2 --ramp-periods 1 --json --can-log "$out/run.log" \
+      > "$out/run.json" 2> "$out/run.err"
+  echo $? > "$out/run.rc"
+  set -e
+fi
+kill -TERM $sim
+wait $sim || true

@@ -1,0 +1,194 @@
+"""``cableloop echo | record | replay | router | dash``: the telemetry tools."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+
+from cableloop.cli import emit
+from cableloop.config import TelemetrySection, load_config
+from cableloop.errors import ConfigError
+
+__all__ = ["register"]
+
+
+def _section(args: argparse.Namespace) -> TelemetrySection:
+    from telemetry.session import apply_overrides
+
+    base = load_config(args.config).telemetry if getattr(args, "config", None) else TelemetrySection()
+    return apply_overrides(base, args, enable=True)
+
+
+def _until_signal(duration: float | None) -> threading.Event:
+    stop = threading.Event()
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, lambda *_: stop.set())
+    if duration is not None:
+        timer = threading.Timer(duration, stop.set)
+        timer.daemon = True  # never keeps the process alive after a signal
+        timer.start()
+    return stop
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from telemetry.session import add_zenoh_args
+
+    e = sub.add_parser("echo", help="print decoded telemetry for a key expression")
+    e.add_argument("keyexpr", nargs="?", default="cableloop/**", help="zenoh key expression (default cableloop/**)")
+    e.add_argument("--config", default=None, help="take [telemetry] endpoints from this config")
+    e.add_argument("--duration", type=float, default=None, help="s, then exit (default: until Ctrl-C)")
+    e.add_argument("--count", type=int, default=None, help="exit after this many samples")
+    e.add_argument("--json", action="store_true", help="one JSON object per line: {key, msg}")
+    add_zenoh_args(e, robot=False)
+    e.set_defaults(func=_echo)
+
+    r = sub.add_parser("record", help="store telemetry (JSON lines) for replay and the dashboard")
+    r.add_argument("out", help="output file (.jsonl)")
+    r.add_argument("--keyexpr", default="cableloop/**")
+    r.add_argument("--config", default=None)
+    r.add_argument("--duration", type=float, default=None)
+    r.add_argument("--json", action="store_true", help="print a summary object at exit")
+    add_zenoh_args(r, robot=False)
+    r.set_defaults(func=_record)
+
+    p = sub.add_parser("replay", help="publish a recording again, with its timing (e.g. into the dashboard)")
+    p.add_argument("recording", help="a file written by `cableloop record`")
+    p.add_argument("--speed", type=float, default=1.0, help="time scale (2 = twice as fast)")
+    p.add_argument("--robot", default=None, help="publish under this robot name instead")
+    p.add_argument("--json", action="store_true", help="print a summary object at exit")
+    add_zenoh_args(p, robot=False)
+    p.set_defaults(func=_replay)
+
+    ro = sub.add_parser("router", help="a zenoh router (interchangeable with zenohd)")
+    ro.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
+                    help="endpoint(s) to listen on (default tcp/127.0.0.1:7447; use tcp/0.0.0.0:7447 for the lab)")
+    ro.add_argument("--duration", type=float, default=None)
+    ro.add_argument("--json", action="store_true", help="print a summary object at exit")
+    ro.set_defaults(func=_router)
+
+    d = sub.add_parser("dash", help="live web dashboard (served on 127.0.0.1) of every robot on zenoh")
+    d.add_argument("--port", type=int, default=8050)
+    d.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1: this machine only)")
+    d.add_argument("--config", default=None)
+    d.add_argument("--duration", type=float, default=None)
+    d.add_argument("--json", action="store_true", help="print a summary object at exit")
+    add_zenoh_args(d, robot=False)
+    d.set_defaults(func=_dash)
+
+
+def _echo(args: argparse.Namespace) -> int:
+    from telemetry.schema import decode
+    from telemetry.session import open_session
+
+    sec = _section(args)
+    stop = _until_signal(args.duration)
+    n = [0]
+
+    def on(sample) -> None:
+        k = str(sample.key_expr)
+        try:
+            msg = decode(sample.payload.to_bytes())
+        except ValueError as e:
+            print(f"{k}: (not decoded: {e})", file=sys.stderr)
+            return
+        print(json.dumps({"key": k, "msg": msg}) if args.json else f"{k} t={msg['t']:.4f} "
+              + " ".join(f"{a}={b}" for a, b in msg.items() if a not in ("v", "t", "wall", "robot")), flush=True)
+        n[0] += 1
+        if args.count is not None and n[0] >= args.count:
+            stop.set()
+
+    with open_session(sec) as s:
+        sub = s.declare_subscriber(args.keyexpr, on)
+        stop.wait()
+        sub.undeclare()
+    return 0
+
+
+def _record(args: argparse.Namespace) -> int:
+    from telemetry.session import open_session
+
+    sec = _section(args)
+    stop = _until_signal(args.duration)
+    n = [0]
+    lock = threading.Lock()
+    out = open(args.out, "w")
+
+    def on(sample) -> None:
+        line = json.dumps({"rx": time.time(), "key": str(sample.key_expr),
+                           "payload": sample.payload.to_bytes().decode("utf-8", "replace")})
+        with lock:
+            out.write(line + "\n")
+            n[0] += 1
+
+    try:
+        with open_session(sec) as s:
+            sub = s.declare_subscriber(args.keyexpr, on)
+            stop.wait()
+            sub.undeclare()
+    finally:
+        out.close()
+    emit({"recorded": n[0], "file": args.out}, args.json, f"recorded {n[0]} samples to {args.out}")
+    return 0
+
+
+def _replay(args: argparse.Namespace) -> int:
+    import zenoh
+
+    from telemetry.session import open_session
+
+    if not args.speed > 0:
+        raise ConfigError(f"--speed: expected a positive factor, got {args.speed}")
+    try:
+        rows = [json.loads(line) for line in Path(args.recording).read_text().splitlines() if line.strip()]
+    except (OSError, json.JSONDecodeError) as e:
+        raise ConfigError(f"replay: cannot read {args.recording}: {e}") from None
+    sec = _section(args)
+    stop = _until_signal(None)
+    with open_session(sec) as s:
+        time.sleep(0.5)  # let subscribers connect
+        t0, w0 = (rows[0]["rx"] if rows else 0.0), time.time()
+        for row in rows:
+            if stop.is_set():
+                break
+            delay = (row["rx"] - t0) / args.speed - (time.time() - w0)
+            if delay > 0:
+                time.sleep(delay)
+            k, payload = row["key"], row["payload"]
+            if args.robot:
+                parts = k.split("/")
+                if len(parts) > 2:
+                    parts[1] = args.robot
+                    k = "/".join(parts)
+                    m = json.loads(payload)
+                    m["robot"] = args.robot
+                    payload = json.dumps(m)
+            s.put(k, payload, encoding=zenoh.Encoding.APPLICATION_JSON)
+    emit({"replayed": len(rows)}, args.json, f"replayed {len(rows)} samples")
+    return 0
+
+
+def _router(args: argparse.Namespace) -> int:
+    from telemetry.session import open_session
+
+    sec = TelemetrySection(enabled=True, listen=tuple(args.listen or ["tcp/127.0.0.1:7447"]))
+    stop = _until_signal(args.duration)
+    with open_session(sec, mode="router") as s:
+        print(f"zenoh router {s.zid()} listening on {', '.join(sec.listen)}", file=sys.stderr, flush=True)
+        stop.wait()
+    emit({"listen": list(sec.listen)}, args.json, "router stopped")
+    return 0
+
+
+def _dash(args: argparse.Namespace) -> int:
+    from telemetry.dash import serve
+
+    sec = _section(args)
+    stop = _until_signal(args.duration)
+    stats = serve(sec, args.host, args.port, stop)
+    emit(stats, args.json, f"dashboard served {stats['samples']} samples to {stats['clients']} client(s)")
+    return 0

@@ -1,0 +1,195 @@
+"""Publishing that never blocks the control loop.
+
+The loop side (:meth:`Telemetry.controller_tap`, :meth:`truth_tap`,
+:meth:`event`) only appends a tuple of references to a bounded deque (O(1),
+no encoding, no I/O); when the deque is full the oldest sample is dropped and
+counted. A worker thread encodes (JSON) and puts with zenoh's
+``CongestionControl.DROP``, so a slow or stalled subscriber, a dead link or no
+network at all can only cost dropped telemetry, never a late cycle.
+Decimation to ``state_rate`` / ``timing_rate`` happens on the loop side (a
+counter), so at 1 kHz only one cycle in ten pays even the append.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import threading
+import time
+from collections import deque
+from typing import Any
+
+from cableloop.config import Config, TelemetrySection
+from telemetry.schema import encode, key, message
+from telemetry.session import open_session
+
+__all__ = ["Telemetry"]
+
+log = logging.getLogger(__name__)
+
+
+def _config_dict(cfg: Config) -> dict[str, Any]:
+    out = {}
+    for f in dataclasses.fields(cfg):
+        v = getattr(cfg, f.name)
+        out[f.name] = dataclasses.asdict(v) if dataclasses.is_dataclass(v) else v
+    return out
+
+
+class Telemetry:
+    """Telemetry of one robot: ``role`` = ``controller``, ``sim`` or ``hil`` (both, one session)."""
+
+    def __init__(self, cfg: Config, sec: TelemetrySection, role: str = "controller", rate: float | None = None) -> None:
+        self.cfg, self.sec, self.role = cfg, sec, role
+        self.robot = sec.robot
+        rate = rate or cfg.control.rate
+        self._every_state = max(1, int(round(rate / sec.state_rate)))
+        self._every_timing = max(1, int(round(rate / sec.timing_rate)))
+        self._q: deque[tuple[str, float, Any]] = deque(maxlen=sec.queue)
+        self.dropped = 0
+        self.published = 0
+        self._n_ctrl = 0
+        self._n_truth = 0
+        self._status: dict[str, Any] = {"role": role, "cycles": 0}
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._session = None
+        self._pubs: dict[str, Any] = {}
+        self._decl: list[Any] = []
+        self._node_tokens: dict[int, Any] = {}
+
+    # ------------------------------------------------------------- lifecycle
+    def __enter__(self) -> "Telemetry":
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def start(self) -> None:
+        import zenoh
+
+        self._session = open_session(self.sec)
+        s = self._session
+        enc, drop = zenoh.Encoding.APPLICATION_JSON, zenoh.CongestionControl.DROP
+
+        def pub(k: str) -> Any:
+            return s.declare_publisher(k, encoding=enc, congestion_control=drop)
+
+        r = self.robot
+        ctl, sim = self.role in ("controller", "hil"), self.role in ("sim", "hil")
+        if ctl:
+            self._pubs.update({"state": pub(key(r, "state")), "cables": pub(key(r, "cables")),
+                               "timing": pub(key(r, "timing")), "events": pub(key(r, "events"))})
+            for i in self.cfg.can.node_ids or range(1, 4):
+                self._pubs[f"actuators/{i}"] = pub(key(r, "actuators", i))
+            self._decl.append(s.liveliness().declare_token(key(r, "alive", "controller")))
+        if sim:
+            self._pubs["sim/truth"] = pub(key(r, "sim", "truth"))
+            self._decl.append(s.liveliness().declare_token(key(r, "alive", "sim")))
+        if ctl:
+            cfg_payload = encode(message(r, 0.0, config=_config_dict(self.cfg)))
+            self._decl.append(s.declare_queryable(
+                key(r, "config"), lambda q: q.reply(q.key_expr, cfg_payload, encoding=enc)))
+            self._decl.append(s.declare_queryable(key(r, "status"), lambda q: q.reply(
+                q.key_expr, encode(message(r, self._status.get("t", 0.0),
+                                           **{k: v for k, v in self._status.items() if k != "t"})), encoding=enc)))
+        self._thread = threading.Thread(target=self._work, name=f"telemetry-{self.role}", daemon=True)
+        self._thread.start()
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        for d in list(self._node_tokens.values()) + self._decl + list(self._pubs.values()):
+            try:
+                d.undeclare()
+            except Exception:  # pragma: no cover - already gone with the session
+                pass
+        self._node_tokens.clear()
+        if self._session is not None:
+            self._session.close()
+            self._session = None
+
+    # ------------------------------------------------------------- loop side
+    def _offer(self, kind: str, t: float, payload: Any) -> None:
+        if len(self._q) == self._q.maxlen:
+            self.dropped += 1
+        self._q.append((kind, t, payload))
+
+    def controller_tap(self, ctrl: Any) -> None:
+        """Called by the controller at the end of every cycle (decimated here)."""
+        self._n_ctrl += 1
+        n = self._n_ctrl
+        if n % self._every_state == 0 and ctrl.rec.t:
+            r = ctrl.rec
+            nodes = tuple((i, int(v.state), int(v.fault), v.last_status) for i, v in ctrl.master.nodes.items())
+            self._offer("ctrl", r.t[-1], (r.tau[-1], int(ctrl.mode), r.p_plan[-1], r.p_est[-1], r.v_est[-1],
+                                          ctrl.guard.s, r.fm[-1], ctrl.lm.copy(), ctrl.delta.copy(),
+                                          r.tension_pred[-1], nodes, ctrl.cycles, ctrl.master.clock()))
+        if n % self._every_timing == 0:
+            self._offer("timing", ctrl.rec.t[-1] if ctrl.rec.t else 0.0, ctrl.stats)
+
+    def event(self, kind: str, info: dict[str, Any], t: float = 0.0) -> None:
+        self._offer("event", t, (kind, dict(info)))
+
+    def truth_tap(self, tr: Any) -> None:
+        self._n_truth += 1
+        if self._n_truth % self._every_state == 0:
+            self._offer("truth", tr.t, tr)
+
+    # ----------------------------------------------------------- worker side
+    def _work(self) -> None:
+        while not self._stop.is_set() or self._q:
+            try:
+                kind, t, payload = self._q.popleft()
+            except IndexError:
+                time.sleep(0.002)
+                continue
+            try:
+                self._publish(kind, t, payload)
+            except Exception as e:  # never let telemetry take anything else down
+                log.warning("telemetry: %s sample not published: %s", kind, e)
+            # Give the GIL back after every sample: the loop thread waits at most one
+            # sample's encoding (tens of µs), never a whole switch interval (5 ms).
+            time.sleep(0)
+
+    def _put(self, name: str, msg: dict[str, Any]) -> None:
+        p = self._pubs.get(name)
+        if p is not None:
+            p.put(encode(msg))
+            self.published += 1
+
+    def _publish(self, kind: str, t: float, payload: Any) -> None:
+        r = self.robot
+        if kind == "ctrl":
+            tau, mode, plan, est, vest, s, fm, lm, delta, tens, nodes, cycles, now = payload
+            self._put("state", message(r, t, tau=tau, mode=mode, p_plan=plan, p_est=est, v_est=vest, guard_s=s))
+            n = len(fm)
+            self._put("cables", message(r, t, fa=tens[:n], fb=tens[n:], margin=self.cfg.control.tension_margin,
+                                        min=None if tens[0] != tens[0] else float(min(tens))))
+            for k, (i, st, fault, last) in enumerate(nodes):
+                self._put(f"actuators/{i}", message(r, t, node=i, fm=float(fm[k]), lm=float(lm[k]),
+                                                    delta=float(delta[k]), state=st, fault=fault))
+                fresh = last is not None and now - last <= self.cfg.can.heartbeat_timeout
+                if fresh and i not in self._node_tokens and self._session is not None:
+                    self._node_tokens[i] = self._session.liveliness().declare_token(key(r, "nodes", i, "alive"))
+                elif not fresh and i in self._node_tokens:
+                    self._node_tokens.pop(i).undeclare()
+            self._status.update(t=t, cycles=cycles, mode=mode, nodes={i: st for i, st, _, _ in nodes})
+        elif kind == "timing":
+            st = payload
+            summ = st.summary(window=1000) if st.periods else {}
+            self._put("timing", message(r, t, misses=st.misses, cycles=len(st.computes), window=1000, **summ,
+                                        telemetry_dropped=self.dropped))
+        elif kind == "event":
+            k, info = payload
+            self._status["last_event"] = k
+            if k == "estop":
+                self._status["estop"] = info
+            self._put("events", message(r, t, kind=k, info=info))
+        elif kind == "truth":
+            tr = payload
+            self._put("sim/truth", message(r, t, p=tr.p, pdot=tr.v, lm=tr.lm, delta=tr.delta, tension_a=tr.tension_a,
+                                           tension_b=tr.tension_b, min_tension=tr.min_tension,
+                                           slack_events=tr.slack_events))

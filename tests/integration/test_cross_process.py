@@ -1,0 +1,60 @@
+"""`cableloop sim` and `cableloop run` as separate processes over python-can
+udp_multicast, inside a private network namespace (the group never leaves it)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import CONFIGS, ROOT
+
+SCRIPT = ROOT / "scripts" / "netns_hil.sh"
+BIN = Path(sys.executable).with_name("cableloop")
+
+
+def _netns_ok() -> bool:
+    try:
+        return subprocess.run(["unshare", "-n", "true"], capture_output=True, timeout=10).returncode == 0
+    except (OSError, subprocess.TimeoutExpired):
+        return False
+
+
+pytestmark = pytest.mark.skipif(not _netns_ok(), reason="needs `unshare -n` (root or user namespaces)")
+
+
+def _run(tmp_path: Path, *extra: str) -> Path:
+    out = tmp_path / "out"
+    env = {"PATH": "/usr/sbin:/usr/bin:/sbin:/bin", "CABLELOOP_BIN": str(BIN)}
+    p = subprocess.run(["unshare", "-n", "bash", str(SCRIPT), str(out), str(CONFIGS / "planar.toml"), *extra],
+                       capture_output=True, text=True, timeout=180, env=env)
+    assert p.returncode == 0, p.stderr
+    return out
+
+
+def test_sim_and_run_as_two_processes(tmp_path):
+    out = _run(tmp_path)
+    run = json.loads((out / "run.json").read_text())
+    sim = json.loads((out / "sim.json").read_text())
+    assert (out / "run.rc").read_text().strip() == "0", (out / "run.err").read_text()
+    assert run["completed"] and run["estop"] is None
+    assert run["cycles"] == sim["cmds"]  # every SYNC crossed the process boundary and was applied
+    assert set(sim["node_states"].values()) == {"READY"} and set(sim["node_faults"].values()) == {"NONE"}
+    # Real time over UDP between two Python processes (the simulator in --mode realtime) on a
+    # shared 2-core VM: a stalled process shows up as tracking error, typically 0.2-1 % of the
+    # amplitude, up to ~6 % when the machine is busy. The bound says it tracked the motion at
+    # all; the 1 % tracking requirement is checked in lockstep (tests/controller/test_hil.py).
+    assert run["tracking_rms_rel"]["estimate"] < 0.10
+    assert sim["slack_events"] == 0
+    assert (out / "run.log").stat().st_size > 0
+
+
+def test_killed_controller_leaves_nodes_in_watchdog_safe_state(tmp_path):
+    out = _run(tmp_path, "kill")
+    sim = json.loads((out / "sim.json").read_text())
+    assert sim["cmds"] > 100  # it was running
+    assert set(sim["node_states"].values()) == {"FAULT"}
+    assert set(sim["node_faults"].values()) == {"COMMAND_TIMEOUT"}

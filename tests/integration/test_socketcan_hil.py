@@ -1,0 +1,69 @@
+"""HIL over real SocketCAN (vcan): runs in the VM lane (scripts/vm_lane.sh), or on any
+host with vcan0 (CABLELOOP_SOCKETCAN=vcan0). Skipped elsewhere, failed when
+CABLELOOP_REQUIRE_SOCKETCAN=1 and the interface is missing."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from cableloop.config import load_config
+from controller.hil import run_hil
+from controller.trajectory import Sinusoid
+from mechanism.frequency import direction_vector
+from mechanism.geometry import Mechanism
+from tests.conftest import CONFIGS, SOCKETCAN
+
+REQUIRED = os.environ.get("CABLELOOP_REQUIRE_SOCKETCAN") == "1"
+BIN = Path(sys.executable).with_name("cableloop")
+
+
+@pytest.fixture(params=["socketcan"])
+def vcan(request):
+    if SOCKETCAN is None:
+        if REQUIRED:
+            pytest.fail("CABLELOOP_REQUIRE_SOCKETCAN=1 but no SocketCAN interface could be opened")
+        pytest.skip("no SocketCAN interface (run scripts/vm_lane.sh)")
+    return SOCKETCAN
+
+
+def test_lockstep_hil_over_kernel_bus(vcan):
+    cfg = load_config(CONFIGS / "planar.toml")
+    mech = Mechanism.from_config(cfg)
+    traj = Sinusoid(direction_vector(mech, "centre"), 0.1, 10.0, periods=1, ramp_periods=1)
+    s = run_hil(cfg, traj, interface="socketcan", channel=vcan).summary
+    assert s["completed"] and s["estop"] is None, s["estop"]
+    assert s["tracking_rms"]["truth"] < 0.01 * traj.amplitude
+    assert s["estimator_rms"] < s["fk_rms"]
+
+
+def test_sim_and_run_processes_over_vcan(vcan, tmp_path):
+    """Two processes on vcan0. The VM is emulated (TCG, several times slower than the
+    host), so the loop runs at 200 Hz here; the protocol and the phases are the same."""
+    cfg = tmp_path / "slow.toml"
+    text = (CONFIGS / "planar.toml").read_text().replace("rate = 1000.0", "rate = 200.0")
+    text = text.replace("[can]", "[can]\ncommand_timeout = 0.1")
+    cfg.write_text(text)
+    sim = subprocess.Popen([str(BIN), "sim", str(cfg), "--interface", "socketcan", "--channel", vcan,
+                            "--mode", "lockstep", "--json"], stdout=subprocess.PIPE, text=True)
+    try:
+        time.sleep(3.0)
+        run = subprocess.run([str(BIN), "run", str(cfg), "--can", f"socketcan:{vcan}", "--omega", "6",
+                              "--amplitude", "0.05", "--periods", "1", "--ramp-periods", "1", "--json"],
+                             capture_output=True, text=True, timeout=300)
+    finally:
+        sim.send_signal(signal.SIGTERM)
+        out, _ = sim.communicate(timeout=60)
+    assert run.stdout.strip(), f"cableloop run printed nothing (exit {run.returncode}): {run.stderr[-3000:]}"
+    r = json.loads(run.stdout)
+    s = json.loads(out)
+    assert run.returncode == 0, run.stderr
+    assert r["completed"] and r["cycles"] == s["cmds"]
+    assert set(s["node_states"].values()) == {"READY"}

@@ -1,0 +1,144 @@
+"""Router with two robots and a viewer as zenoh clients; echo, record/replay; the
+dashboard in real headless Chromium. Subprocesses talk only to 127.0.0.1."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("zenoh")
+
+from tests.conftest import CONFIGS, ROOT  # noqa: E402
+from tests.telemetry.helpers import endpoint, free_port, wait_for  # noqa: E402
+
+BIN = str(Path(sys.executable).with_name("cableloop"))
+ARTIFACTS = ROOT / "out" / "test-artifacts"
+
+
+def _popen(*args: str) -> subprocess.Popen:
+    return subprocess.Popen([BIN, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _stop(p: subprocess.Popen, timeout: float = 20) -> tuple[str, str]:
+    if p.poll() is None:
+        p.terminate()
+    return p.communicate(timeout=timeout)
+
+
+def test_router_two_robots_and_a_viewer_each_under_its_own_keys(tmp_path):
+    port = free_port()
+    router = _popen("router", "--listen", endpoint(port))
+    try:
+        time.sleep(1.0)
+        client = ["--zenoh-connect", endpoint(port), "--zenoh-mode", "client"]
+        echo = _popen("echo", "cableloop/*/state", *client, "--json", "--duration", "25")
+        rec = _popen("record", str(tmp_path / "rec.jsonl"), "--keyexpr", "cableloop/**", *client, "--duration", "25")
+        time.sleep(1.5)
+        robots = [_popen("hil", str(CONFIGS / "planar.toml"), "--periods", "3", "--robot", "labA", *client, "--json"),
+                  _popen("hil", str(CONFIGS / "spatial.toml"), "--periods", "3", "--robot", "labB", *client, "--json")]
+        outs = [r.communicate(timeout=120) for r in robots]
+        for r, (o, e) in zip(robots, outs):
+            assert r.returncode == 0, e
+            assert json.loads(o)["telemetry"]["published"] > 100
+        time.sleep(1.0)
+        eo, ee = _stop(echo)
+        _stop(rec)
+    finally:
+        _stop(router)
+    lines = [json.loads(x) for x in eo.splitlines() if x.strip()]
+    by_robot: dict[str, set[int]] = {}
+    for x in lines:
+        robot = x["key"].split("/")[1]
+        assert x["msg"]["robot"] == robot  # the payload names the robot of its key
+        by_robot.setdefault(robot, set()).add(len(x["msg"]["p_est"]))
+    assert by_robot == {"labA": {2}, "labB": {3}}  # planar data under labA, spatial under labB
+    # The recording replays into a fresh viewer (here: an echo on a direct peer link).
+    rows = (tmp_path / "rec.jsonl").read_text().splitlines()
+    assert len(rows) > 500
+    short = tmp_path / "short.jsonl"
+    short.write_text("\n".join(rows[:200]) + "\n")
+    p2 = free_port()
+    echo2 = _popen("echo", "cableloop/**", "--zenoh-listen", endpoint(p2), "--json", "--duration", "20",
+                   "--count", "200")
+    time.sleep(1.0)
+    rep = subprocess.run([BIN, "replay", str(short), "--speed", "20", "--zenoh-connect", endpoint(p2), "--json"],
+                         capture_output=True, text=True, timeout=60)
+    assert rep.returncode == 0, rep.stderr
+    o2, _ = echo2.communicate(timeout=30)
+    assert len([x for x in o2.splitlines() if x.strip()]) == 200
+
+
+def _browser():
+    """Debian's chromium through its chromedriver (selenium), headless, no downloads."""
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+
+    chrome = shutil.which("chromium") or shutil.which("chromium-browser")
+    driver = shutil.which("chromedriver")
+    if chrome is None or driver is None:
+        pytest.fail("the dashboard test needs Debian's chromium and chromium-driver "
+                    "(scripts/test.sh installs them when run as root)")
+    opts = webdriver.ChromeOptions()
+    opts.binary_location = chrome
+    for f in ("--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+              "--disable-component-update", "--no-first-run", "--window-size=1400,1000"):
+        opts.add_argument(f)
+    return webdriver.Chrome(service=Service(driver), options=opts)
+
+
+def test_dashboard_shows_live_changing_data_in_headless_chromium():
+    from selenium.webdriver.common.by import By
+
+    zport, hport = free_port(), free_port()
+    dash = _popen("dash", "--port", str(hport), "--zenoh-listen", endpoint(zport), "--duration", "120")
+    url = f"http://127.0.0.1:{hport}/"
+    browser = None
+    try:
+        assert wait_for(lambda: _http_ok(url), 15)
+        browser = _browser()
+        browser.get(url)
+        hil = _popen("hil", str(CONFIGS / "spatial.toml"), "--periods", "60", "--robot", "labDash",
+                     "--zenoh-connect", endpoint(zport))
+        try:
+            def text(ident: str) -> str:
+                els = browser.find_elements(By.ID, ident)
+                return els[0].text if els else ""
+
+            assert wait_for(lambda: text("samples-labDash").isdigit() and int(text("samples-labDash")) > 300, 40)
+            s1, t1 = int(text("samples-labDash")), float(text("t-labDash"))
+            time.sleep(1.5)
+            s2, t2 = int(text("samples-labDash")), float(text("t-labDash"))
+            nodes = text("nodes-labDash")
+            conn = text("conn")
+            ARTIFACTS.mkdir(parents=True, exist_ok=True)
+            shot = ARTIFACTS / "dashboard.png"
+            browser.save_screenshot(str(shot))
+            drawn = browser.execute_script(
+                "const c = document.getElementById('cables-labDash');"
+                "const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;"
+                "let n = 0; for (let i = 3; i < d.length; i += 4) if (d[i]) n++; return n;")
+        finally:
+            _stop(hil)
+    finally:
+        if browser is not None:
+            browser.quit()
+        _stop(dash)
+    assert conn == "live"
+    assert s2 > s1 > 300 and t2 > t1 > 0  # live: samples keep arriving and the robot's clock moves
+    assert "node 1 ENABLED" in nodes
+    assert drawn > 1000  # the tension plot has pixels on it
+    assert shot.stat().st_size > 20_000
+
+
+def _http_ok(url: str) -> bool:
+    try:
+        return urllib.request.urlopen(url, timeout=1).status == 200
+    except OSError:
+        return False
