@@ -11,6 +11,7 @@ import argparse
 import importlib
 import json
 import logging
+import math
 import sys
 from typing import Sequence
 
@@ -23,10 +24,23 @@ __all__ = ["main", "emit"]
 _PACKAGES = ("mechanism.cli", "firmware_iface.cli", "hil_sim.cli", "controller.cli", "telemetry.cli")
 
 
+def _jsonable(x: object) -> object:
+    """Strict JSON: NaN/inf become null, numpy values plain numbers, keys strings."""
+    if hasattr(x, "tolist"):
+        x = x.tolist()  # type: ignore[union-attr]
+    if isinstance(x, float):
+        return x if math.isfinite(x) else None
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    return x
+
+
 def emit(obj: object, as_json: bool, text: str) -> None:
-    """Print ``obj`` as one JSON object, or ``text`` for people."""
+    """Print ``obj`` as one JSON object (NaN → null), or ``text`` for people."""
     if as_json:
-        print(json.dumps(obj, allow_nan=False, default=float))
+        print(json.dumps(_jsonable(obj), allow_nan=False, default=float))
     else:
         print(text)
 

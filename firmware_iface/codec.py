@@ -152,6 +152,37 @@ class Codec:
 
         return pack
 
+    def unpacker(self, arbitration_id: int) -> Callable[[bytes | bytearray], tuple[Any, ...]] | None:
+        """A fast :meth:`decode` for one id: all signals (``Crc`` first) as a tuple in DBC
+        order, with the same DLC, CRC and range checks (FrameError). None for unknown ids."""
+        msg = self.by_id.get(arbitration_id)
+        if msg is None:
+            return None
+        table = tuple((s.name, s.start, (1 << s.length) - 1, s.length, s.signed, s.scale, s.offset, s.minimum,
+                       s.maximum, s.integer) for s in msg.signals)
+        length, name = msg.length, msg.name
+
+        def unpack(data: bytes | bytearray) -> tuple[Any, ...]:
+            if len(data) != length:
+                raise FrameError("dlc", f"{name} (0x{arbitration_id:03X}): DLC {len(data)}, expected {length}")
+            if data[0] != frame_crc(arbitration_id, data):
+                raise FrameError("crc", f"{name} (0x{arbitration_id:03X}): bad CRC")
+            word = int.from_bytes(data, "little")
+            out = []
+            for sig, start, mask, nbits, signed, scale, offset, lo, hi, integer in table:
+                raw = (word >> start) & mask
+                if signed and raw >> (nbits - 1):
+                    raw -= 1 << nbits
+                v = raw * scale + offset
+                if integer:
+                    v = int(v)
+                if not (lo <= v <= hi):
+                    raise FrameError("range", f"{name}.{sig} = {v} outside [{lo}, {hi}]")
+                out.append(v)
+            return tuple(out)
+
+        return unpack
+
     def signal_order(self, name: str) -> tuple[str, ...]:
         """Names of the non-CRC signals of ``name`` in the order :meth:`packer` takes them."""
         return tuple(s.name for s in self.by_name[name].signals if s.name != "Crc")

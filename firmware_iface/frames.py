@@ -19,7 +19,7 @@ from firmware_iface.states import Fault, Mode, State
 
 __all__ = ["Command", "Feedback", "Status", "NodeCtrl", "Estop", "Frame", "make_cmd", "make_feedback",
            "make_status", "make_node_ctrl", "make_estop", "parse", "saturate", "CTRL_ENABLE", "CTRL_DISABLE",
-           "CTRL_CLEAR_FAULT", "MAX_NODES"]
+           "CTRL_CLEAR_FAULT", "MAX_NODES", "packer"]
 
 MAX_NODES = 3
 CTRL_ENABLE, CTRL_DISABLE, CTRL_CLEAR_FAULT = 1, 2, 3
@@ -93,7 +93,7 @@ _ORDER = {"CMD": ("Counter", "Mode1", "Mode2", "Mode3", "Force1", "Force2", "For
 
 
 @functools.lru_cache(maxsize=None)
-def _packer(name: str) -> Callable[..., bytes]:
+def packer(name: str) -> Callable[..., bytes]:
     """Positional packer of ``name``; the argument order below is checked against the DBC."""
     expected = _ORDER[name.rstrip("0123456789")]
     got = codec().signal_order(name)
@@ -106,17 +106,17 @@ def make_cmd(counter: int, modes: Sequence[int], forces: Sequence[float]) -> can
     """CMD for up to three nodes (missing slots: disabled, 0 N)."""
     m = list(modes) + [Mode.DISABLED] * (MAX_NODES - len(modes))
     f = list(forces) + [0.0] * (MAX_NODES - len(forces))
-    return _msg(CMD_ID, _packer("CMD")(counter & 0xF, int(m[0]), int(m[1]), int(m[2]),
+    return _msg(CMD_ID, packer("CMD")(counter & 0xF, int(m[0]), int(m[1]), int(m[2]),
                                        float(f[0]), float(f[1]), float(f[2])))
 
 
 def make_feedback(node: int, counter: int, position: float, deflection: float) -> can.Message:
-    return _msg(fb_id(node), _packer(f"FB{node}")(counter & 0xF, position, deflection))
+    return _msg(fb_id(node), packer(f"FB{node}")(counter & 0xF, position, deflection))
 
 
 def make_status(node: int, counter: int, state: State, fault: Fault, force: float, velocity: float,
                 rejects: int) -> can.Message:
-    return _msg(status_id(node), _packer(f"STATUS{node}")(counter & 0xF, int(state), int(fault), force, velocity,
+    return _msg(status_id(node), packer(f"STATUS{node}")(counter & 0xF, int(state), int(fault), force, velocity,
                                                           min(int(rejects), 255)))
 
 
@@ -132,6 +132,19 @@ def make_estop(counter: int, reason: int = 0) -> can.Message:
 _MODES = {int(m): m for m in Mode}  # Mode(raw) is an order of magnitude slower than a dict
 
 
+@functools.lru_cache(maxsize=None)
+def _unpacker(aid: int) -> Callable[[bytes | bytearray], tuple] | None:
+    """Positional decoder of id ``aid`` (Crc first); field order checked against the DBC."""
+    c = codec()
+    msg = c.by_id.get(aid)
+    if msg is None:
+        return None
+    kind = msg.name.rstrip("0123456789")
+    if kind in _ORDER and ("Crc",) + _ORDER[kind] != tuple(sg.name for sg in msg.signals):
+        raise RuntimeError(f"cableloop.dbc: {msg.name} signal order changed; frames.py decodes {_ORDER[kind]}")
+    return c.unpacker(aid)
+
+
 def parse(msg: can.Message) -> Frame:
     """Typed frame of a received message; raises FrameError (reason, detail)."""
     if msg.is_error_frame:
@@ -140,18 +153,20 @@ def parse(msg: can.Message) -> Frame:
         raise FrameError("remote", f"remote frame 0x{msg.arbitration_id:03X}")
     if msg.is_extended_id:
         raise FrameError("unknown_id", f"extended id 0x{msg.arbitration_id:08X}")
-    name, v = codec().decode(msg.arbitration_id, msg.data)
     aid = msg.arbitration_id
-    if aid == CMD_ID:
-        return Command(v["Counter"], (_MODES[v["Mode1"]], _MODES[v["Mode2"]], _MODES[v["Mode3"]]),
-                       (v["Force1"], v["Force2"], v["Force3"]))
-    if FB_BASE < aid <= FB_BASE + MAX_NODES:
-        return Feedback(aid - FB_BASE, v["Counter"], v["Position"], v["Deflection"])
-    if STATUS_BASE < aid <= STATUS_BASE + MAX_NODES:
-        return Status(aid - STATUS_BASE, v["Counter"], State(v["State"]), Fault(v["Fault"]), v["Force"],
-                      v["Velocity"], v["Rejects"])
+    unpack = _unpacker(aid)
+    if unpack is None:
+        raise FrameError("unknown_id", f"id 0x{aid:03X} is not in the DBC")
+    v = unpack(msg.data)
+    if aid == CMD_ID:  # Crc, Counter, Mode1..3, Force1..3
+        return Command(v[1], (_MODES[v[2]], _MODES[v[3]], _MODES[v[4]]), (v[5], v[6], v[7]))
+    if FB_BASE < aid <= FB_BASE + MAX_NODES:  # Crc, Counter, Position, Deflection
+        return Feedback(aid - FB_BASE, v[1], v[2], v[3])
+    if STATUS_BASE < aid <= STATUS_BASE + MAX_NODES:  # Crc, Counter, State, Fault, Force, Velocity, Rejects
+        return Status(aid - STATUS_BASE, v[1], State(v[2]), Fault(v[3]), v[4], v[5], v[6])
+    name, d = codec().decode(aid, msg.data)  # the rare frames: by name
     if aid == NODE_CTRL_ID:
-        return NodeCtrl(v["Counter"], v["Command"], v["Node"])
+        return NodeCtrl(d["Counter"], d["Command"], d["Node"])
     if aid == ESTOP_ID:
-        return Estop(v["Counter"], v["Reason"])
+        return Estop(d["Counter"], d["Reason"])
     raise FrameError("unknown_id", f"{name} has no typed frame")  # pragma: no cover

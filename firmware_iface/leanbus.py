@@ -37,10 +37,11 @@ class LeanVirtualBus(VirtualBus):
 
     def _recv_internal(self, timeout: float | None) -> tuple[Message | None, bool]:
         self._check_if_open()
+        done = not self._filters  # no filters: tell BusABC.recv not to run its (empty) filter check
         try:
             if timeout == 0:
-                return self.queue.get_nowait(), False
-            return self.queue.get(block=True, timeout=timeout), False
+                return self.queue.get_nowait(), done
+            return self.queue.get(block=True, timeout=timeout), done
         except queue.Empty:
             return None, False
 

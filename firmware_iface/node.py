@@ -19,10 +19,10 @@ from dataclasses import dataclass, field
 
 import can
 
-from firmware_iface.codec import ESTOP_ID, FrameError, RejectCounter
+from firmware_iface.codec import ESTOP_ID, FB_BASE, FrameError, RejectCounter
 from firmware_iface.e2e import CounterCheck
 from firmware_iface.frames import (CTRL_CLEAR_FAULT, CTRL_DISABLE, CTRL_ENABLE, Command, Estop, Frame,
-                                   NodeCtrl, make_feedback, make_status, parse)
+                                   NodeCtrl, make_status, packer, parse)
 from firmware_iface.states import SAFE_STATES, Event, Fault, Mode, State, next_state
 
 __all__ = ["NodeLogic"]
@@ -49,6 +49,9 @@ class NodeLogic:
     _state_changed: bool = True
 
     # ---------------------------------------------------------------- events
+    def __post_init__(self) -> None:
+        self._fb_pack = packer(f"FB{self.node}")  # the per-cycle frame: no lookups
+
     def _event(self, ev: Event, fault: Fault = Fault.NONE) -> None:
         new = next_state(self.state, ev)
         if new is State.FAULT and self.state is not State.FAULT:
@@ -133,7 +136,8 @@ class NodeLogic:
 
     def feedback(self, position: float, deflection: float) -> can.Message:
         """FBn answering the last valid CMD; its Counter is that CMD's Counter (the SYNC it sampled)."""
-        return make_feedback(self.node, self._sync_counter, position, deflection)
+        return can.Message(arbitration_id=FB_BASE + self.node, is_extended_id=False,
+                           data=self._fb_pack(self._sync_counter, position, deflection))
 
     def status_due(self, now: float) -> bool:
         return self._state_changed or self._last_status is None or now - self._last_status >= self.status_period

@@ -231,6 +231,12 @@ class Plant:
                              self.dh, pr.friction, pr.viscous, pr.stroke, STOP_STIFFNESS, self.f_ext, self.taut,
                              self.stats)
         self.settle()
+        # Compile the kernel now (numba, ~seconds; much longer under emulation), not on the first
+        # control cycle where the delay would look like a dead controller to the node watchdogs.
+        _advance(self.y.copy(), 0, *self._kernel_args)
+        self.tensions()
+        self.stats[:] = (np.inf, 0.0)
+        self.taut[:] = 1
 
     # ------------------------------------------------------------ state views
     @property

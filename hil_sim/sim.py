@@ -94,6 +94,9 @@ class Simulator:
         self._rates = {name: max((float(f["rate"]) for f in self.faults if f.name == name), default=0.0)
                        for name in ("drop", "corrupt", "delay")}
         self._timed = any(f.name in ("silent", "jump", "freeze", "break") for f in self.faults)
+        self._lossy = any(v > 0 for v in self._rates.values())
+        # udp_multicast hands a sender its own frames back; other buses do not (receive_own_messages off)
+        self._echoes = type(bus).__name__ == "UdpMulticastBus"
         for f in self.faults:
             if f.name == "saturate":
                 self.plant.force_max[int(f["node"]) - 1] = float(f["force"])
@@ -109,6 +112,12 @@ class Simulator:
         return self._rates[name]
 
     def _send(self, msg: can.Message, node: int) -> None:
+        if not (self._lossy or self._timed):  # the common case: no fault configured
+            self.bus.send(msg)
+            if self._echoes:
+                self._sent.append((msg.arbitration_id, bytes(msg.data)))
+            self.stats.frames_out += 1
+            return
         if any(int(f["node"]) == node for f in self._active("silent")):
             return
         r = self._rates
@@ -123,7 +132,8 @@ class Simulator:
             self._delayed.append((self.clock() + by, msg))
             return
         self.bus.send(msg)
-        self._sent.append((msg.arbitration_id, bytes(msg.data)))
+        if self._echoes:
+            self._sent.append((msg.arbitration_id, bytes(msg.data)))
         self.stats.frames_out += 1
 
     def _flip(self, msg: can.Message) -> None:
@@ -148,17 +158,20 @@ class Simulator:
         the sampling instant. Scalar Python on purpose: numpy's per-call overhead dominates."""
         s = self.cfg.sim
         n, d = self.mech.n, self.mech.d
-        y = self.plant.y
+        yl = self.plant.y.tolist()
+        o = 2 * d
         if back > 0.0:
-            yl = y.tolist()
-            x = [yl[2 * d + i] - back * yl[2 * d + n + i] for i in range(n)]
-            h = [yl[2 * d + 2 * n + i] - back * yl[2 * d + 3 * n + i] for i in range(n)]
-            self._history.append((x, h))
+            x = [yl[o + i] - back * yl[o + n + i] for i in range(n)]
+            h = [yl[o + 2 * n + i] - back * yl[o + 3 * n + i] for i in range(n)]
         else:
-            self._history.append((self.plant.x.tolist(), self.plant.h.tolist()))
-        if len(self._history) > s.latency_cycles + 1:
-            self._history.pop(0)
-        lm0, de0 = self._history[0]
+            x, h = yl[o: o + n], yl[o + 2 * n: o + 3 * n]
+        if s.latency_cycles:
+            self._history.append((x, h))
+            if len(self._history) > s.latency_cycles + 1:
+                self._history.pop(0)
+            lm0, de0 = self._history[0]
+        else:
+            lm0, de0 = x, h
         n = len(lm0)
         z = self._normals(2 * n)
         q, sl, sd = s.encoder_resolution, s.noise_lm, s.noise_delta
@@ -189,7 +202,8 @@ class Simulator:
             self.plant.broken[k] = 1
 
     def _local_faults(self) -> None:
-        x = self.plant.x.tolist()
+        o = 2 * self.mech.d
+        x = self.plant.y[o: o + self.mech.n].tolist()
         for i, n in enumerate(self.nodes):
             if n.state is State.FAULT:
                 continue
@@ -206,7 +220,7 @@ class Simulator:
             self.plant.advance(dt)
 
     def _handle(self, msg: can.Message) -> None:
-        if msg.arbitration_id in self._own_ids and (msg.arbitration_id, bytes(msg.data)) in self._sent:
+        if self._echoes and msg.arbitration_id in self._own_ids and (msg.arbitration_id, bytes(msg.data)) in self._sent:
             # our own FB/STATUS looped back (udp_multicast delivers a sender its own frames);
             # anything else on our ids (a duplicate node id, a forged frame) is handled and rejected
             self._sent.remove((msg.arbitration_id, bytes(msg.data)))
@@ -214,7 +228,7 @@ class Simulator:
             return
         self.stats.frames_in += 1
         r = self._rates
-        if r["drop"] and self.rng.random() < r["drop"]:
+        if self._lossy and r["drop"] and self.rng.random() < r["drop"]:
             self.stats.dropped += 1
             if msg.arbitration_id == CMD_ID:
                 self._last_cmd_wall = self.clock()  # the controller is alive, the frame was lost
@@ -224,7 +238,7 @@ class Simulator:
                 self._advance_to(self.plant.t + self.period)
                 self._housekeeping(self.plant.t)
             return
-        if r["corrupt"] and self.rng.random() < r["corrupt"]:
+        if self._lossy and r["corrupt"] and self.rng.random() < r["corrupt"]:
             msg = can.Message(arbitration_id=msg.arbitration_id, data=bytearray(msg.data),
                               is_extended_id=msg.is_extended_id)
             self._flip(msg)
@@ -263,9 +277,10 @@ class Simulator:
                 force = float(self.plant.fm[i]) if n.applies_force else 0.0
                 self._send(n.status(now, min(max(force, -320.0), 320.0),
                                     min(max(float(self.plant.xd[i]), -3.2), 3.2)), n.node)
-        wall = self.clock()
-        while self._delayed and self._delayed[0][0] <= wall:
-            self.bus.send(self._delayed.pop(0)[1])
+        if self._delayed:
+            wall = self.clock()
+            while self._delayed and self._delayed[0][0] <= wall:
+                self.bus.send(self._delayed.pop(0)[1])
         if self.on_truth is not None and self.plant.t - self._last_truth >= self.truth_period:
             self._last_truth = self.plant.t
             self.on_truth(self.plant.truth())

@@ -37,6 +37,8 @@ def test_fast_codec_matches_cantools_byte_for_byte(name, data):
     # The positional packer (the per-cycle path) against cantools too.
     packed = codec().packer(name)(*(vals[k] for k in codec().signal_order(name)))
     assert packed == bytes(ref)
+    # and the positional decoder (the receive path) against cantools' decode
+    assert codec().unpacker(msg.frame_id)(ours) == tuple(ref_dec[s.name] for s in msg.signals)
 
 
 def test_packer_checks_ranges_and_arity():

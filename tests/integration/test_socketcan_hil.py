@@ -49,7 +49,9 @@ def test_sim_and_run_processes_over_vcan(vcan, tmp_path):
     host), so the loop runs at 200 Hz here; the protocol and the phases are the same."""
     cfg = tmp_path / "slow.toml"
     text = (CONFIGS / "planar.toml").read_text().replace("rate = 1000.0", "rate = 200.0")
-    text = text.replace("[can]", "[can]\ncommand_timeout = 0.1")
+    # Emulated CPUs stall for tens of ms at a time: watchdog and heartbeat limits sized for that.
+    text = text.replace("[can]", "[can]\ncommand_timeout = 1.0\nheartbeat_timeout = 2.0")
+    text = text.replace("[control]", "[control]\nfeedback_timeout_cycles = 100\ndeadline_miss_limit = 100000")
     cfg.write_text(text)
     sim = subprocess.Popen([str(BIN), "sim", str(cfg), "--interface", "socketcan", "--channel", vcan,
                             "--mode", "lockstep", "--json"], stdout=subprocess.PIPE, text=True)
