@@ -95,7 +95,8 @@ class CanSection:
     data_bitrate: int = _spec("int", default=2_000_000, check=positive)
     node_ids: tuple[int, ...] | None = _spec("ints", default=None, doc="node id of actuator i (1..3)")
     heartbeat_timeout: float = _spec("float", default=0.25, check=positive, doc="s")
-    command_timeout: float = _spec("float", default=0.020, check=positive, doc="s, node watchdog")
+    command_timeout: float = _spec("float", default=0.050, check=positive,
+                                   doc="s, node watchdog (this VM stalls up to ~20-55 ms: README, real time)")
     status_period: float = _spec("float", default=0.050, check=positive, doc="s, node STATUS frame")
 
 
@@ -111,7 +112,8 @@ class ControlSection:
     tension_margin: float = _spec("float", default=0.5, check=non_negative, doc="N, min cable force")
     force_limit: float = _spec("float", default=150.0, check=positive, doc="N, |fm| max")
     stroke_limit: float = _spec("float", default=0.45, check=positive, doc="m, |lm| max")
-    feedback_timeout_cycles: int = _spec("int", default=20, check=positive)
+    feedback_timeout_cycles: int = _spec("int", default=50, check=positive,
+                                         doc="cycles without a node's FB before e-stop (= the watchdog at 1 kHz)")
     e2e_error_limit: int = _spec("int", default=50, check=positive)
     deadline_miss_limit: int = _spec("int", default=200, check=positive)
     deadline_factor: float = _spec("float", default=3.0, check=positive, doc="late if period > factor·T")
@@ -122,6 +124,7 @@ class ControlSection:
     cpu: int | None = _spec("int", default=None, check=non_negative, doc="pin the loop to this CPU")
     cable_stiffness: float = _spec("float", default=0.0, check=non_negative,
                                    doc="N/m, EA/L of one cable segment for the estimator (0: rigid)")
+    guard_cycles: int = _spec("int", default=3, check=positive, doc="cycles below the margin before the guard acts")
     guard_decel: float = _spec("float", default=2.0, check=positive, doc="1/s, tension guard slow-down rate")
     enable_timeout: float = _spec("float", default=2.0, check=positive, doc="s, wait for nodes READY/ENABLED")
     hold_after: float = _spec("float", default=0.1, check=non_negative, doc="s, hold at the end before disable")

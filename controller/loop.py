@@ -77,7 +77,7 @@ class Controller:
         control_law(self.model, z, z, np.zeros(self.mech.n), self.T, (z, z, z), (z, z, z), 1.0, 0.0, 0.0, 0.0)  # JIT
         self.ekf = CableEKF(self.mech, self.T, c.sigma_lm, c.sigma_delta, c.process_accel, self.model,
                             c.cable_stiffness)
-        self.guard = TensionGuard(c.tension_margin, c.guard_decel)
+        self.guard = TensionGuard(c.tension_margin, c.guard_decel, c.guard_cycles)
         self.stats = CycleStats(self.T, c.deadline_factor)
         self.rec = CycleRecord()
         self.on_event = on_event or (lambda kind, info: None)
@@ -108,9 +108,9 @@ class Controller:
     def sync(self) -> None:
         """Send this cycle's CMD (the SYNC) with the forces computed last cycle.
 
-        Frames still queued answer the previous SYNC: handled (heartbeats, rejects)
-        before the cycle number advances, so a late FB is never fused as this cycle's."""
-        self.master.drain()
+        Nothing but the clock read and the send happens here, so the SYNC goes out at a
+        steady phase of the period. A late FB of the previous SYNC is recognised by its
+        counter (FBn echoes the CMD counter) and never fused as this cycle's."""
         now = self.clock()
         self._t_sync = now
         period = None if self._last_sync is None else now - self._last_sync
@@ -184,7 +184,10 @@ class Controller:
         else:
             # fm_prev: the forces applied over the last period (in HOLD: the static forces
             # at the estimate, which is what the position-holding actuators exert).
-            dt = self.T if self._period is None else min(max(self._period, 0.2 * self.T), 10 * self.T)
+            # the measured period, within [0.2 T, the node watchdog]: a stall is integrated as
+            # long as it was (the plant kept moving), a glitch in the clock is not believed
+            dt_max = max(10 * self.T, self.cfg.can.command_timeout)
+            dt = self.T if self._period is None else min(max(self._period, 0.2 * self.T), dt_max)
             self.ekf.predict(self.fm_prev, dt)
             self.ekf.update(self.lm, self.delta, valid)
         p_hat, v_hat = self.ekf.p.copy(), self.ekf.v.copy()

@@ -8,7 +8,8 @@ misses above ``deadline_miss_limit``, an actuator beyond ``stroke_limit``,
 bus-off / TX failures (``BusFault``).
 
 Tension guard: the cable forces of Eq. 10 predicted for the commanded
-acceleration at the estimated pose. Below ``tension_margin`` the guard slows
+acceleration at the estimated pose. Below ``tension_margin`` for
+``guard_cycles`` cycles in a row the guard slows
 the trajectory's time scale ``s`` (``τ̇ = s``) at ``guard_decel`` per second
 and latches: the plan runs down smoothly to a stop and the run ends holding
 position, with the reason reported. It never speeds back up on its own.
@@ -52,14 +53,17 @@ class TensionGuard:
 
     margin: float  # N
     decel: float = 2.0  # 1/s: s goes 1 → 0 in 0.5 s
+    persist: int = 3  # cycles in a row below the margin before it acts (one noisy cycle is not a trend)
     s: float = 1.0
+    _below: int = 0
     sdot: float = 0.0
     tripped_at: float | None = None  # plan time τ when it first acted
     min_predicted: float = float("inf")
 
     def update(self, predicted_min_tension: float, dt: float, tau: float) -> None:
         self.min_predicted = min(self.min_predicted, predicted_min_tension)
-        if predicted_min_tension < self.margin and self.tripped_at is None:
+        self._below = self._below + 1 if predicted_min_tension < self.margin else 0
+        if self._below >= self.persist and self.tripped_at is None:
             self.tripped_at = tau
         if self.tripped_at is not None:
             s_new = max(0.0, self.s - self.decel * dt)

@@ -92,7 +92,7 @@ class LockstepDriver:
         self.on_truth: Callable[[object], None] | None = None
 
     def wait_next(self) -> None:
-        pass
+        time.sleep(0)  # between cycles: other threads (telemetry's worker) run here, not mid-cycle
 
     def exchange(self, ctrl: Controller) -> None:
         sim = self.sim

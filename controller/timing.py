@@ -68,6 +68,10 @@ class CycleStats:
                 "compute_p50_us": comp["p50"], "compute_p99_us": comp["p99"], "compute_max_us": comp["max"]}
 
 
+YIELD_EVERY = 1e-4  # s: GIL hand-over interval while spinning
+YIELD_GUARD = 1.5e-4  # s: no hand-over this close to the deadline
+
+
 class Pacer:
     """Wait for absolute deadlines ``t0 + k·period`` with one of the strategies."""
 
@@ -99,8 +103,14 @@ class Pacer:
             dt = deadline - clock() - self.spin_window
             if dt > 0:
                 time.sleep(dt)
+        # Spin; until YIELD_GUARD before the deadline, hand the GIL to other threads (telemetry's
+        # worker) every YIELD_EVERY, so they run in this idle time and not during the cycle's work.
+        guard = deadline - YIELD_GUARD
+        next_yield = clock() + YIELD_EVERY
         while (now := clock()) < deadline:
-            pass
+            if now < guard and now >= next_yield:
+                time.sleep(0)
+                next_yield = clock() + YIELD_EVERY
         return now
 
 

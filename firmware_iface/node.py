@@ -33,7 +33,7 @@ class NodeLogic:
     """Protocol state of one node. Times in s on the caller's clock."""
 
     node: int
-    command_timeout: float = 0.020
+    command_timeout: float = 0.050
     status_period: float = 0.050
     state: State = State.BOOT
     fault: Fault = Fault.NONE

@@ -118,6 +118,7 @@ def _controller(config: Path, seconds: float, strategy: str | None, work: Path) 
             "deadline_misses": s["deadline_misses"], "compute_p50_us": t["compute_p50_us"],
             "compute_p99_us": t["compute_p99_us"], "compute_max_us": t["compute_max_us"],
             "estop": s["estop"], "completed": s["completed"], "late_feedback_cycles": s["late_feedback_cycles"],
+            "guard": s["guard"], "planned_cycles": int(round(s["preflight"]["duration"] * c.control.rate)),
             "realtime_measures": s.get("realtime_measures")}
 
 
@@ -137,7 +138,10 @@ def _inside(a: argparse.Namespace) -> dict:
     print(f"bench_loop: controller vs simulator process, {a.seconds:g} s ...", file=sys.stderr)
     res["controller"] = _controller(Path(a.config), a.seconds, a.strategy, work)
     best = min(res["c_sleep"]["period_error_p99_us"], res["c_spin"]["period_error_p99_us"])
-    res["p99_ratio_to_best_baseline"] = res["controller"]["period_error_p99_us"] / best if best > 0 else None
+    # A spinning C loop's p99 period error is below the clock's resolution here (~0.0 µs):
+    # the ratio is taken against max(best, 1 µs) so it stays a number.
+    res["best_baseline_p99_us"] = best
+    res["p99_ratio_to_best_baseline"] = res["controller"]["period_error_p99_us"] / max(best, 1.0)
     print("bench_loop: receive path ...", file=sys.stderr)
     res["recv"] = _recv_cost()
     return res
@@ -152,7 +156,10 @@ def _table(r: dict) -> str:
         out.append(f"{name:28s} {x['period_error_p50_us']:8.1f} {x['period_error_p99_us']:8.1f} "
                    f"{x['period_error_p99_9_us']:8.1f} {x['period_error_max_us']:9.1f} {x['deadline_misses']:7d}")
     c = r["controller"]
-    out.append(f"controller p99 / best baseline p99 = {r['p99_ratio_to_best_baseline']:.2f} (goal <= 1.25)")
+    out.append(f"controller p99 / max(best baseline p99, 1 µs) = {r['p99_ratio_to_best_baseline']:.2f} (goal <= 1.25)")
+    if not c["completed"]:
+        out.append(f"controller run ended early: {c['cycles']} of {c['planned_cycles']} cycles "
+                   f"(guard {c['guard']}, e-stop {c['estop']})")
     out.append(f"controller compute (estimate + Eq. 11 + guard): p50 {c['compute_p50_us']:.0f} µs, "
                f"p99 {c['compute_p99_us']:.0f} µs (goal <= 150), max {c['compute_max_us']:.0f} µs")
     out.append("CPU per frame (send / receive): " + ", ".join(

@@ -139,19 +139,24 @@ class Telemetry:
             self._offer("truth", tr.t, tr)
 
     # ----------------------------------------------------------- worker side
+    BUDGET = 5e-5  # s of work per turn before the GIL is handed back (the loop yields it in its waits)
+
     def _work(self) -> None:
+        clock = time.perf_counter
         while not self._stop.is_set() or self._q:
-            try:
-                kind, t, payload = self._q.popleft()
-            except IndexError:
-                time.sleep(0.002)
+            if not self._q:
+                time.sleep(0.01)  # idle: poll at 100 Hz (the dashboard stream rate)
                 continue
-            try:
-                self._publish(kind, t, payload)
-            except Exception as e:  # never let telemetry take anything else down
-                log.warning("telemetry: %s sample not published: %s", kind, e)
-            # Give the GIL back after every sample: the loop thread waits at most one
-            # sample's encoding (tens of µs), never a whole switch interval (5 ms).
+            # A turn: samples for at most BUDGET, then give the GIL back. The loop thread hands the
+            # GIL over only while it waits for its next deadline (Pacer / lockstep driver), so the
+            # worker runs in the loop's idle time, in slices short enough not to make it late.
+            end = clock() + self.BUDGET
+            while self._q and clock() < end:
+                kind, t, payload = self._q.popleft()
+                try:
+                    self._publish(kind, t, payload)
+                except Exception as e:  # never let telemetry take anything else down
+                    log.warning("telemetry: %s sample not published: %s", kind, e)
             time.sleep(0)
 
     def _put(self, name: str, msg: dict[str, Any]) -> None:

@@ -50,9 +50,13 @@ def test_cycle_stats_percentiles_and_misses():
 
 
 def test_guard_latches_and_ramps_to_zero():
-    g = TensionGuard(margin=1.0, decel=2.0)
+    g = TensionGuard(margin=1.0, decel=2.0, persist=2)
     g.update(5.0, 1e-3, 0.0)
     assert g.s == 1.0 and g.tripped_at is None
+    g.update(0.5, 1e-3, 0.24)
+    g.update(5.0, 1e-3, 0.245)  # one cycle below the margin is not a trend
+    g.update(0.5, 1e-3, 0.249)
+    assert g.tripped_at is None
     g.update(0.5, 1e-3, 0.25)
     assert g.tripped_at == 0.25 and g.s == pytest.approx(0.998) and g.sdot == pytest.approx(-2.0)
     for _ in range(600):

@@ -81,7 +81,7 @@ def test_hil_publishes_every_key_with_config_status_and_liveliness():
     assert kinds[:2] == ["enable", "force"] and kinds[-1] == "disable"
     cfg_msg = seen_during["config"][0]
     assert cfg_msg["config"]["mechanism"]["kind"] == "spatial"
-    assert seen_during["status"][0]["cycles"] > 1000
+    assert 100 < seen_during["status"][0]["cycles"] <= 1500  # the latest the worker published
     assert {"cableloop/labX/alive/controller", "cableloop/labX/alive/sim"} <= alive
     assert {f"cableloop/labX/nodes/{i}/alive" for i in (1, 2, 3)} <= alive
     # truth vs estimate as published agree with the run's own figure
