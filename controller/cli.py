@@ -8,7 +8,6 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 
 from cableloop.cli import emit
 from cableloop.config import Config, load_config

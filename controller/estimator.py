@@ -29,9 +29,8 @@ from filterpy.kalman import ExtendedKalmanFilter
 
 from mechanism.fast import PointModel
 from mechanism.geometry import Mechanism
-from mechanism.kinematics import forward
 
-__all__ = ["CableEKF", "fk_position"]
+__all__ = ["CableEKF"]
 
 
 class _EKF(ExtendedKalmanFilter):
@@ -105,7 +104,6 @@ class CableEKF:
 
     def update(self, lm: np.ndarray, delta: np.ndarray, valid: np.ndarray | None = None) -> None:
         """Fuse ``lm``, ``δ`` (m, per node); ``valid`` masks nodes whose feedback arrived."""
-        n = self.n
         z = np.concatenate((lm, delta))
         if valid is None or valid.all():
             self.kf.update(z, self._jac, self._hx, R=self.kf.R)
@@ -126,7 +124,3 @@ class CableEKF:
         self._H[:, : self.d] = H  # ∂z/∂ṗ = 0
         return self._H
 
-
-def fk_position(mech: Mechanism, lm: np.ndarray, p0: np.ndarray | None = None) -> np.ndarray:
-    """Plain forward kinematics of the encoders (the baseline the EKF must beat)."""
-    return forward(mech, np.asarray(lm, float), p0)

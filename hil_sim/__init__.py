@@ -1,1 +1,1 @@
-"""cableloop package."""
+"""The HIL simulator: elastic-cable plant behind virtual actuator nodes on any python-can bus."""

@@ -1,1 +1,1 @@
-"""cableloop package."""
+"""The paper's model: geometry, kinematics, statics, dynamics, sections 5-6, fast single-pose kernels."""

@@ -12,7 +12,7 @@ import numpy as np
 from tqdm import tqdm
 
 from mechanism.closed_forms import VERDICTS, fm_max_paper, natural_frequency_reference_paper, omega_max_paper
-from mechanism.frequency import default_amplitude, direction_vector, feasible_frequency
+from mechanism.frequency import direction_vector, feasible_frequency
 from mechanism.geometry import Mechanism
 from mechanism.modes import frequency_map, natural_modes
 from mechanism.statics import workspace_grid

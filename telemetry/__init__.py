@@ -1,1 +1,1 @@
-"""cableloop package."""
+"""zenoh telemetry: key space and schema, non-blocking publisher, echo/record/replay/router, dashboard."""

@@ -7,7 +7,6 @@ hold (``plant.hold == 1``).
 
 from __future__ import annotations
 
-import can
 import numpy as np
 import pytest
 

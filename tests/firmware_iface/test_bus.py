@@ -11,7 +11,6 @@ import can
 import pytest
 
 from firmware_iface.canlog import TapBus, read_log
-from firmware_iface.codec import RejectCounter
 from firmware_iface.frames import make_cmd, make_feedback
 from firmware_iface.master import BusFault, BusMaster
 from firmware_iface.node import NodeLogic

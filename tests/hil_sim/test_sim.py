@@ -5,7 +5,6 @@ import subprocess
 import sys
 import time
 
-import can
 import numpy as np
 import pytest
 

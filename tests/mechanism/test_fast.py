@@ -1,7 +1,6 @@
 """The real-time single-pose kernels against the vectorised reference model."""
 
 import numpy as np
-import pytest
 
 from mechanism.dynamics import actuator_force, dynamic_cable_forces, forward_dynamics
 from mechanism.fast import PointModel
