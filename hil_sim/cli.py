@@ -17,7 +17,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("config")
     p.add_argument("--interface", default=None, help="python-can interface (default: [can] interface)")
     p.add_argument("--channel", default=None, help="channel, e.g. vcan0 (default: [can] channel)")
-    p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
+                   help="lockstep: one control period of physics per CMD (deterministic; for a controller "
+                        "that keeps time by its CMDs); realtime: physics follows the wall clock (use it "
+                        "with `cableloop run`, whose EKF integrates the measured period)")
     p.add_argument("--duration", type=float, default=None, help="s of wall clock (default: until SIGTERM)")
     p.add_argument("--fault", action="append", default=[], help="fault spec, repeatable (see hil_sim/faults.py)")
     p.add_argument("--json", action="store_true", help="print a summary object at exit")
