@@ -107,7 +107,9 @@ def _text(s: dict[str, Any]) -> str:
     if s.get("min_tension") is not None:
         lines.append(f"min cable tension (truth) {s['min_tension']:.3f} N, slack events {s['slack_events']}")
     lines.append(f"period p50/p99/max {s['period_p50_us']:.0f}/{s['period_p99_us']:.0f}/{s['period_max_us']:.0f} µs, "
-                 f"compute p99 {s['compute_p99_us']:.0f} µs, deadline misses {s['deadline_misses']}")
+                 f"compute p99 {s['compute_p99_us']:.0f} µs, deadline misses {s['deadline_misses']}"
+                 + (" (lockstep: periods on the simulated clock; compute is wall time)"
+                    if s.get("mode") == "lockstep" else ""))
     if s.get("bus_load") is not None:
         lines.append(f"bus load {100 * s['bus_load']:.1f} %, frames rejected {s['frames_rejected']}")
     if s["guard"]["tripped_at"] is not None:
