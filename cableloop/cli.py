@@ -17,30 +17,30 @@ from typing import Sequence
 
 from cableloop.errors import CableloopError
 
-__all__ = ["main", "emit"]
+__all__ = ["main", "emit", "jsonable"]
 
 # (module, attribute) per package; imported lazily so one package's missing
 # optional dependency never breaks another's command.
 _PACKAGES = ("mechanism.cli", "firmware_iface.cli", "hil_sim.cli", "controller.cli", "telemetry.cli")
 
 
-def _jsonable(x: object) -> object:
+def jsonable(x: object) -> object:
     """Strict JSON: NaN/inf become null, numpy values plain numbers, keys strings."""
     if hasattr(x, "tolist"):
         x = x.tolist()  # type: ignore[union-attr]
     if isinstance(x, float):
         return x if math.isfinite(x) else None
     if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
+        return {str(k): jsonable(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
+        return [jsonable(v) for v in x]
     return x
 
 
 def emit(obj: object, as_json: bool, text: str) -> None:
     """Print ``obj`` as one JSON object (NaN → null), or ``text`` for people."""
     if as_json:
-        print(json.dumps(_jsonable(obj), allow_nan=False, default=float))
+        print(json.dumps(jsonable(obj), allow_nan=False, default=float))
     else:
         print(text)
 

@@ -21,7 +21,7 @@ import numpy as np
 from cableloop.config import Config, TelemetrySection
 from controller.loop import Controller
 from controller.preflight import PreflightReport, preflight, require_feasible
-from controller.session import LockstepDriver, run_session
+from controller.session import LockstepDriver, fan_out_events, run_session
 from controller.summary import summarise
 from controller.trajectory import Sinusoid, Trajectory
 from firmware_iface.bus import open_bus
@@ -71,7 +71,7 @@ def run_hil(cfg: Config, traj: Trajectory, *, force: bool = False, faults: tuple
             tel = Telemetry(cfg, telemetry, role="hil")
             tel.start()
             stack.callback(tel.close)
-        events = _fan_out(on_event, tel, lambda: sim.plant.t)
+        events = fan_out_events(on_event, tel, lambda: sim.plant.t)
         ctrl = Controller(cfg, master, traj, clock=lambda: sim.plant.t, on_event=events)
         driver = LockstepDriver(sim, frame_wait=0.0 if interface in (None, "virtual") else 0.02)
         if tel is not None:
@@ -109,12 +109,3 @@ def run_hil(cfg: Config, traj: Trajectory, *, force: bool = False, faults: tuple
         raw.shutdown()
         sim_bus.shutdown()
 
-
-def _fan_out(on_event, tel, clock):
-    """One event callback feeding the caller's and the telemetry's."""
-    def events(kind: str, info: dict) -> None:
-        if on_event is not None:
-            on_event(kind, info)
-        if tel is not None:
-            tel.event(kind, info, clock())
-    return events

@@ -13,7 +13,7 @@ from typing import Any
 from cableloop.config import Config, TelemetrySection
 from controller.loop import Controller
 from controller.preflight import preflight, require_feasible
-from controller.session import RealtimeDriver, run_session
+from controller.session import RealtimeDriver, fan_out_events, run_session
 from controller.summary import summarise
 from controller.timing import Pacer, apply_realtime
 from controller.trajectory import Sinusoid, Trajectory
@@ -56,10 +56,8 @@ def run_realtime(cfg: Config, traj: Trajectory, *, force: bool = False, interfac
             tel = Telemetry(cfg, telemetry, role="controller")
             tel.start()
             stack.callback(tel.close)
-        from controller.hil import _fan_out
-
         ctrl = Controller(cfg, master, traj, clock=time.perf_counter,
-                          on_event=_fan_out(on_event, tel, time.perf_counter))
+                          on_event=fan_out_events(on_event, tel, time.perf_counter))
         if tel is not None:
             ctrl.tap = tel.controller_tap
         T = 1.0 / cfg.control.rate

@@ -35,7 +35,7 @@ from controller.trajectory import Quintic, Sequence
 from firmware_iface.master import BusFault
 from firmware_iface.states import Mode, State
 
-__all__ = ["Driver", "RealtimeDriver", "LockstepDriver", "run_session", "NodesNotReady"]
+__all__ = ["Driver", "RealtimeDriver", "LockstepDriver", "run_session", "fan_out_events", "NodesNotReady"]
 
 log = logging.getLogger(__name__)
 
@@ -127,6 +127,17 @@ class LockstepDriver:
             if until():
                 return True
         return until()
+
+
+def fan_out_events(on_event: Callable[[str, dict], None] | None, tel, clock: Callable[[], float]
+                   ) -> Callable[[str, dict], None]:
+    """One controller event callback feeding the caller's and the telemetry's (either may be None)."""
+    def events(kind: str, info: dict) -> None:
+        if on_event is not None:
+            on_event(kind, info)
+        if tel is not None:
+            tel.event(kind, info, clock())
+    return events
 
 
 def _cycle(ctrl: Controller, driver: Driver) -> None:

@@ -107,28 +107,21 @@ class Codec:
             msg = _Msg(m.name, m.frame_id, m.length, tuple(sigs))
             self.by_id[m.frame_id] = msg
             self.by_name[m.name] = msg
+        # encode/decode go through the positional (un)packers: one implementation of the layout
+        self._packers = functools.lru_cache(maxsize=None)(self.packer)
+        self._unpackers = functools.lru_cache(maxsize=None)(self.unpacker)
 
     def encode(self, name: str, values: Mapping[str, float]) -> bytes:
         """Payload of message ``name``; ``Crc`` is computed (any given value ignored).
 
         Raises ValueError naming the signal if a value is missing or outside the DBC range.
         """
-        msg = self.by_name[name]
-        word = 0
-        for s in msg.signals:
-            if s.name == "Crc":
-                continue
-            try:
-                v = values[s.name]
-            except KeyError:
-                raise ValueError(f"{name}.{s.name}: missing value") from None
-            if not (s.minimum <= v <= s.maximum):
-                raise ValueError(f"{name}.{s.name}: {v!r} outside [{s.minimum}, {s.maximum}]")
-            raw = round((v - s.offset) / s.scale)
-            word |= (raw & ((1 << s.length) - 1)) << s.start
-        data = bytearray(word.to_bytes(msg.length, "little"))
-        data[0] = frame_crc(msg.frame_id, data)
-        return bytes(data)
+        order = self.signal_order(name)
+        try:
+            args = [values[k] for k in order]
+        except KeyError as e:
+            raise ValueError(f"{name}.{e.args[0]}: missing value") from None
+        return self._packers(name)(*args)
 
     def packer(self, name: str) -> Callable[..., bytes]:
         """A fast ``encode`` for message ``name`` taking the non-CRC signals positionally,
@@ -189,26 +182,11 @@ class Codec:
 
     def decode(self, arbitration_id: int, data: bytes | bytearray) -> tuple[str, dict[str, Any]]:
         """(message name, physical values) of a received frame; raises FrameError."""
-        msg = self.by_id.get(arbitration_id)
-        if msg is None:
+        unpack = self._unpackers(arbitration_id)
+        if unpack is None:
             raise FrameError("unknown_id", f"id 0x{arbitration_id:03X} is not in the DBC")
-        if len(data) != msg.length:
-            raise FrameError("dlc", f"{msg.name} (0x{arbitration_id:03X}): DLC {len(data)}, expected {msg.length}")
-        if data[0] != frame_crc(arbitration_id, data):
-            raise FrameError("crc", f"{msg.name} (0x{arbitration_id:03X}): bad CRC")
-        word = int.from_bytes(data, "little")
-        out: dict[str, Any] = {}
-        for s in msg.signals:
-            raw = (word >> s.start) & ((1 << s.length) - 1)
-            if s.signed and raw >> (s.length - 1):
-                raw -= 1 << s.length
-            v = raw * s.scale + s.offset
-            if s.integer:
-                v = int(v)
-            if not (s.minimum <= v <= s.maximum):
-                raise FrameError("range", f"{msg.name}.{s.name} = {v} outside [{s.minimum}, {s.maximum}]")
-            out[s.name] = v
-        return msg.name, out
+        msg = self.by_id[arbitration_id]
+        return msg.name, dict(zip((sg.name for sg in msg.signals), unpack(data)))
 
 
 @functools.lru_cache(maxsize=None)

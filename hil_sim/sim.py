@@ -108,9 +108,6 @@ class Simulator:
             return []
         return [f for f in self.faults if f.name == name and self.plant.t >= float(f.params.get("at", 0.0))]
 
-    def _rate(self, name: str) -> float:
-        return self._rates[name]
-
     def _send(self, msg: can.Message, node: int) -> None:
         if not (self._lossy or self._timed):  # the common case: no fault configured
             self.bus.send(msg)

@@ -30,6 +30,8 @@ import json
 import time
 from typing import Any
 
+from cableloop.cli import jsonable  # strict JSON (NaN/inf → null), shared with --json output
+
 __all__ = ["SCHEMA_VERSION", "PREFIX", "key", "message", "encode", "decode", "KINDS"]
 
 SCHEMA_VERSION = 1
@@ -53,21 +55,8 @@ def message(robot: str, t: float, **fields: Any) -> dict[str, Any]:
     return {"v": SCHEMA_VERSION, "t": float(t), "wall": time.time(), "robot": robot, **fields}
 
 
-def _clean(x: Any) -> Any:
-    """JSON-safe: arrays to lists, NaN/inf to null (strict JSON has neither)."""
-    if hasattr(x, "tolist"):
-        x = x.tolist()
-    if isinstance(x, float) and (x != x or x in (float("inf"), float("-inf"))):
-        return None
-    if isinstance(x, dict):
-        return {str(k): _clean(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_clean(v) for v in x]
-    return x
-
-
 def encode(msg: dict[str, Any]) -> bytes:
-    return json.dumps(_clean(msg), allow_nan=False, separators=(",", ":")).encode()
+    return json.dumps(jsonable(msg), allow_nan=False, separators=(",", ":")).encode()
 
 
 def decode(payload: bytes) -> dict[str, Any]:
