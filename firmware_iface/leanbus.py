@@ -8,7 +8,8 @@ it talks to stock ``VirtualBus`` instances on the same channel) with
 
 - a shallow copy per receiver (``Message`` fields are immutable values; the
   payload is copied into a fresh ``bytearray``), and
-- an unbounded C ``queue.SimpleQueue`` as its own receive queue.
+- an unbounded C ``queue.SimpleQueue`` as its own receive queue,
+- ``recv`` straight from that queue when no filters are set (no per-frame log call).
 
 ``scripts/bench_sim.py`` prints both buses side by side.
 """
@@ -34,6 +35,20 @@ class LeanVirtualBus(VirtualBus):
             lean: queue.SimpleQueue[Message] = queue.SimpleQueue()
             self.channel[self.channel.index(self.queue)] = lean  # type: ignore[call-overload]
             self.queue = lean  # type: ignore[assignment]
+
+    def recv(self, timeout: float | None = None) -> Message | None:
+        """``BusABC.recv`` without its per-frame logging call and filter loop when no
+        filters are set (with filters: the stock path, unchanged)."""
+        if self._filters:
+            return super().recv(timeout)
+        if not self._open:
+            self._check_if_open()  # raises CanOperationError
+        try:
+            if timeout == 0:
+                return self.queue.get_nowait()
+            return self.queue.get(block=True, timeout=timeout)
+        except queue.Empty:
+            return None
 
     def _recv_internal(self, timeout: float | None) -> tuple[Message | None, bool]:
         self._check_if_open()

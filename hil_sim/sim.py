@@ -27,7 +27,7 @@ from cableloop.config import Config
 from firmware_iface.codec import CMD_ID, FrameError, fb_id, status_id
 from firmware_iface.frames import parse
 from firmware_iface.node import NodeLogic
-from firmware_iface.states import Fault, State
+from firmware_iface.states import Fault, Mode, State
 from hil_sim.faults import FaultSpec, parse_faults
 from hil_sim.plant import Plant, PlantParams, Truth
 from mechanism.geometry import Mechanism
@@ -84,7 +84,7 @@ class Simulator:
         self._history: list[tuple[list[float], list[float]]] = []
         self._z: list[float] = []
         self._zi = 0
-        self._inputs: tuple[list[float], list[int]] | None = None
+        self._inputs: tuple[list[float], list[int]] = ([], [])  # last (fm, hold) given to the plant
         self._frozen: dict[tuple[int, str], float] = {}
         self._delayed: list[tuple[float, can.Message]] = []
         self._last_cmd_wall = clock()
@@ -100,7 +100,7 @@ class Simulator:
         for f in self.faults:
             if f.name == "saturate":
                 self.plant.force_max[int(f["node"]) - 1] = float(f["force"])
-        self._force_max = self.plant.force_max.tolist()
+        self._force_limits = [f + 1e-9 for f in self.plant.force_max.tolist()]  # over-force above this
 
     # ----------------------------------------------------------------- faults
     def _active(self, name: str) -> list[FaultSpec]:
@@ -146,34 +146,32 @@ class Simulator:
         self._zi += k
         return self._z[self._zi - k: self._zi]
 
-    def _sensors(self, back: float = 0.0) -> tuple[list[float], list[float]]:
+    def _sensors(self, yl: list[float], back: float = 0.0) -> tuple[list[float], list[float]]:
         """Encoder lm (quantised, noisy) and spring deflection δ (noisy), with latency.
 
-        ``back`` (s): sample the state that long ago (first order), i.e. at the SYNC's
-        reception instant as firmware sampling in its RX interrupt does; the realtime
-        mode passes the kernel-timestamped latency so process scheduling does not jitter
-        the sampling instant. Scalar Python on purpose: numpy's per-call overhead dominates."""
+        ``yl``: the plant state as a list (``plant.y.tolist()``). ``back`` (s): sample the
+        state that long ago (first order), i.e. at the SYNC's reception instant as firmware
+        sampling in its RX interrupt does; the realtime mode passes the kernel-timestamped
+        latency so process scheduling does not jitter the sampling instant. Scalar Python on
+        purpose: numpy's per-call overhead dominates at n = 2-3."""
         s = self.cfg.sim
-        n, d = self.mech.n, self.mech.d
-        yl = self.plant.y.tolist()
-        o = 2 * d
+        n = self.mech.n
+        o = 2 * self.mech.d
+        ox, oh = o, o + 2 * n
         if back > 0.0:
-            x = [yl[o + i] - back * yl[o + n + i] for i in range(n)]
-            h = [yl[o + 2 * n + i] - back * yl[o + 3 * n + i] for i in range(n)]
+            x = [yl[ox + i] - back * yl[ox + n + i] for i in range(n)]
+            h = [yl[oh + i] - back * yl[oh + n + i] for i in range(n)]
         else:
-            x, h = yl[o: o + n], yl[o + 2 * n: o + 3 * n]
+            x, h = yl[ox: ox + n], yl[oh: oh + n]
         if s.latency_cycles:
             self._history.append((x, h))
             if len(self._history) > s.latency_cycles + 1:
                 self._history.pop(0)
-            lm0, de0 = self._history[0]
-        else:
-            lm0, de0 = x, h
-        n = len(lm0)
+            x, h = self._history[0]
         z = self._normals(2 * n)
         q, sl, sd = s.encoder_resolution, s.noise_lm, s.noise_delta
-        lm = [round((lm0[i] + sl * z[i]) / q) * q for i in range(n)]
-        de = [de0[i] + sd * z[n + i] for i in range(n)]
+        lm = [round((x[i] + sl * z[i]) / q) * q for i in range(n)]
+        de = [h[i] + sd * z[n + i] for i in range(n)]
         if self._timed:
             for f in self._active("jump"):
                 i = int(f["node"]) - 1
@@ -188,9 +186,10 @@ class Simulator:
 
     # ------------------------------------------------------------------ core
     def _apply_plant_inputs(self) -> None:
-        fm = [n.force_setpoint for n in self.nodes]
-        hold = [0 if n.applies_force else 1 for n in self.nodes]
-        if (fm, hold) != self._inputs:
+        nodes = self.nodes
+        fm = [n.force_setpoint for n in nodes]
+        hold = [0 if (n.state is State.ENABLED and n.mode is Mode.FORCE) else 1 for n in nodes]  # applies_force
+        if fm != self._inputs[0] or hold != self._inputs[1]:
             self.plant.set_forces(np.array(fm), np.array(hold))
             self._inputs = (fm, hold)
         for f in self._active("break"):
@@ -198,15 +197,20 @@ class Simulator:
             k = (0 if c[0] == "a" else self.mech.n) + int(c[1]) - 1
             self.plant.broken[k] = 1
 
-    def _local_faults(self) -> None:
-        o = 2 * self.mech.d
-        x = self.plant.y[o: o + self.mech.n].tolist()
+    def _local_faults(self, yl: list[float]) -> None:
+        """Stroke and over-force faults of the nodes (``yl``: the plant state as a list)."""
+        o, stroke = 2 * self.mech.d, self.cfg.sim.stroke
+        x = yl[o: o + self.mech.n]
+        fm = [n.force_setpoint for n in self.nodes]
+        if max(x) <= stroke and min(x) >= -stroke and all(
+                -lim <= f <= lim for f, lim in zip(fm, self._force_limits)):
+            return  # the common case, in one pass
         for i, n in enumerate(self.nodes):
             if n.state is State.FAULT:
                 continue
-            if abs(x[i]) > self.cfg.sim.stroke:
+            if abs(x[i]) > stroke:
                 n.raise_fault(Fault.STROKE_LIMIT)
-            elif n.applies_force and abs(n.force_setpoint) > self._force_max[i] + 1e-9:
+            elif n.applies_force and abs(n.force_setpoint) > self._force_limits[i]:
                 n.raise_fault(Fault.OVER_FORCE)
             if n.state is State.FAULT:
                 self.stats.node_faults[n.node] = n.fault.name
@@ -250,24 +254,28 @@ class Simulator:
         except FrameError as e:
             parsed = e
         sampled = [n.on_frame(msg, now, parsed) for n in self.nodes]  # type: ignore[arg-type]
-        if is_cmd:
-            self._last_cmd_wall = self.clock()
-            self.stats.cmds += int(any(sampled))
-        if any(sampled):
+        yl = self.plant.y.tolist()  # the state the nodes see for this frame
+        if True in sampled:
+            if is_cmd:
+                self.stats.cmds += 1
             back = 0.0
             if self.mode == "realtime" and msg.timestamp:
                 back = time.time() - msg.timestamp  # kernel RX timestamp (SocketCAN, udp_multicast)
                 back = back if 0.0 < back < 0.005 else 0.0
-            lm, de = self._sensors(back)
+            lm, de = self._sensors(yl, back)
             for i, n in enumerate(self.nodes):
                 if sampled[i]:
                     self._send(n.feedback(lm[i], de[i]), n.node)
-        self._housekeeping(now)
+        if is_cmd:
+            self._last_cmd_wall = self.clock()
+        self._housekeeping(now, yl)
 
-    def _housekeeping(self, now: float) -> None:
+    def _housekeeping(self, now: float, yl: list[float] | None = None) -> None:
+        """Watchdogs, local faults, plant inputs, STATUS, delayed frames, truth callback.
+        ``yl``: ``plant.y.tolist()`` if the caller has it already."""
         for n in self.nodes:
             n.tick(now)
-        self._local_faults()
+        self._local_faults(self.plant.y.tolist() if yl is None else yl)
         self._apply_plant_inputs()
         for i, n in enumerate(self.nodes):
             if n.status_due(now):

@@ -7,19 +7,28 @@ Figures:
   controller side (a BusMaster sending CMD and draining feedback) timed apart;
 - the same over python-can's stock ``VirtualBus`` (deep copy per frame), to
   show what ``LeanVirtualBus`` buys.
-Usage: .venv/bin/python scripts/bench_sim.py [--seconds S] [--json]
+
+This machine's speed drifts by ±30 % within a minute (a shared VM), so the
+three are measured in short interleaved chunks (``--chunk`` simulated seconds
+each, round robin) and reported as the median and the 10th/90th percentile of
+the chunks, plus the simulator's time as a multiple of the plant's in the same
+rounds (a ratio the drift cancels from).
+Usage: .venv/bin/python scripts/bench_sim.py [--seconds S] [--chunk C] [--json]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
+from typing import Callable
 
 import can
+import numpy as np
 
-from cableloop.config import load_config
+from cableloop.config import Config, load_config
 from firmware_iface.leanbus import LeanVirtualBus
 from firmware_iface.master import BusMaster
 from firmware_iface.states import Mode, State
@@ -28,59 +37,105 @@ from hil_sim.sim import Simulator
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def _loop(cfg, make_bus, seconds: float) -> tuple[float, float]:
-    """(simulator RTF, whole loop RTF) over buses from ``make_bus``."""
-    with make_bus() as b1, make_bus() as b2:
-        sim = Simulator(cfg, b1)
-        m = BusMaster(b2, [1, 2, 3])
-        while not m.all_in(State.READY):
-            sim.step(0.001)
-            m.drain()
-        m.enable()
-        while not m.all_in(State.ENABLED):
-            sim.step(0.001)
-            m.drain()
-        n = int(seconds * cfg.control.rate)
+class _Rig:
+    """A simulator and a master on two buses of one channel, nodes enabled."""
+
+    def __init__(self, cfg: Config, make_bus: Callable[[], can.BusABC]) -> None:
+        self.b1, self.b2 = make_bus(), make_bus()
+        self.sim = Simulator(cfg, self.b1)
+        self.m = BusMaster(self.b2, [1, 2, 3])
+        while not self.m.all_in(State.READY):
+            self.sim.step(0.001)
+            self.m.drain()
+        self.m.enable()
+        while not self.m.all_in(State.ENABLED):
+            self.sim.step(0.001)
+            self.m.drain()
+        self.rate = cfg.control.rate
+
+    def chunk(self, seconds: float) -> tuple[float, float]:
+        """(simulator wall time, whole-loop wall time) for ``seconds`` simulated."""
+        m, sim, clock = self.m, self.sim, time.perf_counter
+        modes, zero = m.modes(Mode.FORCE), [0.0, 0.0, 0.0]
         t_sim = 0.0
-        clock = time.perf_counter
         t0 = clock()
-        for _ in range(n):
-            m.send_command(m.modes(Mode.FORCE), [0.0, 0.0, 0.0])
+        for _ in range(int(seconds * self.rate)):
+            m.send_command(modes, zero)
             ts = clock()
             while sim.step(0.0):
                 pass
             t_sim += clock() - ts
             m.drain()
-        total = clock() - t0
-    return seconds / t_sim, seconds / total
+        return t_sim, clock() - t0
+
+    def close(self) -> None:
+        self.b1.shutdown()
+        self.b2.shutdown()
+
+
+def _plant_chunk(sim: Simulator, seconds: float) -> float:
+    t0 = time.perf_counter()
+    for _ in range(int(seconds * 1000)):
+        sim.plant.advance(1e-3)
+    return time.perf_counter() - t0
+
+
+def _pct(xs: list[float]) -> dict[str, float]:
+    a = np.asarray(xs)
+    return {"p10": float(np.percentile(a, 10)), "median": float(np.median(a)), "p90": float(np.percentile(a, 90))}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=5.0, help="simulated seconds")
+    ap.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per configuration")
+    ap.add_argument("--chunk", type=float, default=0.5, help="simulated seconds per chunk")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     a = ap.parse_args()
+    if a.seconds <= 0 or not 0 < a.chunk <= a.seconds:
+        ap.error("--seconds and --chunk must be positive, --chunk <= --seconds")
     cfg = load_config(ROOT / "configs/spatial.toml")
-    with LeanVirtualBus(channel="bench-warm") as b:
-        sim = Simulator(cfg, b)
-        sim.plant.advance(0.01)  # JIT warm-up
-        t0 = time.perf_counter()
-        for _ in range(int(a.seconds * 1000)):
-            sim.plant.advance(1e-3)
-        plant_rtf = a.seconds / (time.perf_counter() - t0)
-    lean = _loop(cfg, lambda: LeanVirtualBus(channel="bench-lean"), a.seconds)
-    stock = _loop(cfg, lambda: can.Bus(interface="virtual", channel="bench-stock"), a.seconds)
-    out = {"physics_rate_hz": cfg.sim.physics_rate, "simulated_s": a.seconds,
-           "plant_real_time_factor": plant_rtf,
-           "simulator_real_time_factor": lean[0], "loop_with_master_real_time_factor": lean[1],
-           "simulator_real_time_factor_stock_virtual": stock[0],
-           "loop_with_master_real_time_factor_stock_virtual": stock[1]}
+    lean = _Rig(cfg, lambda: LeanVirtualBus(channel="bench-lean"))
+    stock = _Rig(cfg, lambda: can.Bus(interface="virtual", channel="bench-stock"))
+    plant_sim = Simulator(cfg, LeanVirtualBus(channel="bench-plant"))
+    rounds = max(1, int(round(a.seconds / a.chunk)))
+    rtf: dict[str, list[float]] = {k: [] for k in ("plant", "sim", "loop", "sim_stock", "loop_stock", "ratio")}
+    for r in range(rounds):
+        tp = _plant_chunk(plant_sim, a.chunk)
+        ts, tl = lean.chunk(a.chunk)
+        tss, tls = stock.chunk(a.chunk)
+        for k, t in (("plant", tp), ("sim", ts), ("loop", tl), ("sim_stock", tss), ("loop_stock", tls)):
+            rtf[k].append(a.chunk / t)
+        rtf["ratio"].append(ts / tp)
+        if not a.json:
+            print(f"\r  round {r + 1}/{rounds}", end="", file=sys.stderr, flush=True)
+    if not a.json:
+        print(file=sys.stderr)
+    lean.close()
+    stock.close()
+    plant_sim.bus.shutdown()
+    out = {"physics_rate_hz": cfg.sim.physics_rate, "simulated_s_each": rounds * a.chunk, "chunk_s": a.chunk,
+           "plant_real_time_factor": _pct(rtf["plant"]),
+           "simulator_real_time_factor": _pct(rtf["sim"]),
+           "loop_with_master_real_time_factor": _pct(rtf["loop"]),
+           "simulator_real_time_factor_stock_virtual": _pct(rtf["sim_stock"]),
+           "loop_with_master_real_time_factor_stock_virtual": _pct(rtf["loop_stock"]),
+           "simulator_time_over_plant_time": _pct(rtf["ratio"])}
     if a.json:
         print(json.dumps(out))
-    else:
-        print(f"plant alone:                     {plant_rtf:6.1f}x real time\n"
-              f"simulator (lean virtual bus):    {lean[0]:6.1f}x   whole loop incl. master: {lean[1]:5.1f}x\n"
-              f"simulator (stock VirtualBus):    {stock[0]:6.1f}x   whole loop incl. master: {stock[1]:5.1f}x")
+        return
+
+    def row(label: str, key: str) -> str:
+        p = out[key]
+        return f"{label:34s} {p['median']:6.1f}x  (p10 {p['p10']:5.1f}, p90 {p['p90']:5.1f})"
+
+    print(f"real-time factor, median of {rounds} interleaved chunks of {a.chunk:g} s:")
+    print(row("plant alone", "plant_real_time_factor"))
+    print(row("simulator (lean virtual bus)", "simulator_real_time_factor"))
+    print(row("  whole loop incl. master", "loop_with_master_real_time_factor"))
+    print(row("simulator (stock VirtualBus)", "simulator_real_time_factor_stock_virtual"))
+    print(row("  whole loop incl. master", "loop_with_master_real_time_factor_stock_virtual"))
+    q = out["simulator_time_over_plant_time"]
+    print(f"simulator time / plant time:       {q['median']:6.2f}   (p10 {q['p10']:.2f}, p90 {q['p90']:.2f})")
 
 
 if __name__ == "__main__":

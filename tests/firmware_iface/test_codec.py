@@ -45,7 +45,7 @@ def test_packer_checks_ranges_and_arity():
     pack = codec().packer("FB1")
     with pytest.raises(ValueError, match=r"FB1\.Position: 0.7 outside"):
         pack(1, 0.7, 0.0)
-    with pytest.raises(ValueError, match="FB1: 2 values, expected 3"):
+    with pytest.raises(TypeError, match="Deflection"):  # the missing signal is named
         pack(1, 0.0)
 
 
