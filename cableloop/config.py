@@ -120,6 +120,8 @@ class ControlSection:
     sigma_lm: float = _spec("float", default=2e-6, check=positive, doc="m, encoder noise for the KF")
     sigma_delta: float = _spec("float", default=2e-5, check=positive, doc="m, spring sensor noise for the KF")
     process_accel: float = _spec("float", default=5.0, check=positive, doc="m/s^2, KF process noise")
+    estimator: str = _spec("str", default="compiled", choices=("compiled", "filterpy"),
+                           doc="EKF backend: one numba kernel per cycle, or filterpy (the reference)")
     realtime: bool = _spec("bool", default=False, doc="try SCHED_FIFO + mlockall")
     cpu: int | None = _spec("int", default=None, check=non_negative, doc="pin the loop to this CPU")
     cable_stiffness: float = _spec("float", default=0.0, check=non_negative,

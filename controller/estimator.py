@@ -20,6 +20,17 @@ ignores this; on stiff cables under load it is the larger error.
 
 Why EKF and not UKF: the measurement model is smooth and its Jacobian is
 exact and cheap; a UKF would need 2·2d+1 model evaluations per cycle.
+
+Two backends of the same filter (``[control] estimator``):
+- ``filterpy``: filterpy's ``ExtendedKalmanFilter`` (the process model through
+  its ``predict_x`` extension point). The reference.
+- ``compiled`` (default): the same equations in filterpy's order and forms
+  (Joseph-form covariance update) as one numba kernel per cycle
+  (``mechanism.fast._ekf_step``). filterpy costs 40-170 µs per cycle here,
+  most of it numpy call overhead on 6×6 matrices, more than the 150 µs compute
+  budget of the 1 kHz loop allows; the kernel takes a few µs.
+  ``tests/controller/test_estimator.py`` runs both on the same data and
+  requires the same estimate and covariance (to rounding).
 """
 
 from __future__ import annotations
@@ -48,11 +59,18 @@ class _EKF(ExtendedKalmanFilter):
         self.x = np.concatenate([p + v * self.dt + 0.5 * a * self.dt ** 2, v + a * self.dt])
 
 
+BACKENDS = ("compiled", "filterpy")
+
+
 class CableEKF:
     """Estimate ``p, ṗ`` (m, m/s) once per control period ``dt``."""
 
     def __init__(self, mech: Mechanism, dt: float, sigma_lm: float, sigma_delta: float,
-                 process_accel: float, model: PointModel | None = None, cable_stiffness: float = 0.0) -> None:
+                 process_accel: float, model: PointModel | None = None, cable_stiffness: float = 0.0,
+                 backend: str = "compiled") -> None:
+        if backend not in BACKENDS:
+            raise ValueError(f"estimator backend {backend!r}: expected one of {BACKENDS}")
+        self.backend = backend
         self.mech, self.dt = mech, dt
         self.kc = cable_stiffness
         self._u = np.zeros(mech.n)
@@ -67,26 +85,53 @@ class CableEKF:
         self.kf.R = np.diag(self._r)
         self._H = np.zeros((2 * n, 2 * d))
         self.initialised = False
+        self._pending = False  # compiled: a predict waiting for its update (one kernel call for both)
+        self._all = np.ones(n, dtype=bool)
+        self._none = np.zeros(n, dtype=bool)
+        self._z = np.zeros(2 * n)
 
     def reset(self, p: np.ndarray, v: np.ndarray | None = None, sigma_p: float = 1e-3,
               sigma_v: float = 1e-2) -> None:
         d = self.d
+        self._pending = False
         self.kf.x = np.concatenate([np.asarray(p, float), np.zeros(d) if v is None else np.asarray(v, float)])
         self.kf.P = np.diag(np.concatenate([np.full(d, sigma_p ** 2), np.full(d, sigma_v ** 2)]))
         self.initialised = True
 
     @property
+    def x(self) -> np.ndarray:
+        """State ``[p, ṗ]`` (2d)."""
+        self._flush()
+        return self.kf.x
+
+    @property
+    def P(self) -> np.ndarray:
+        """State covariance (2d, 2d)."""
+        self._flush()
+        return self.kf.P
+
+    @property
     def p(self) -> np.ndarray:
-        return self.kf.x[: self.d]
+        return self.x[: self.d]
 
     @property
     def v(self) -> np.ndarray:
-        return self.kf.x[self.d:]
+        return self.x[self.d:]
+
+    def _flush(self) -> None:
+        """Run a pending compiled predict on its own (its state is being read before an update)."""
+        if self._pending:
+            self._pending = False
+            self.model.ekf_step(self.kf.x, self.kf.P, True, self._dt, self._q, self._u, self._z, self._none,
+                                self._r, self.kc)
 
     def _set_dt(self, dt: float) -> None:
-        """Constant-velocity Jacobian and white-noise-acceleration Q for a step of ``dt``."""
+        """Constant-velocity Jacobian and white-noise-acceleration Q for a step of ``dt``
+        (the compiled kernel builds both from ``dt`` itself)."""
         d = self.d
         self.kf.dt = self._dt = dt
+        if self.backend == "compiled":
+            return
         self.kf.F = np.block([[np.eye(d), dt * np.eye(d)], [np.zeros((d, d)), np.eye(d)]])
         self.kf.Q = self._q * np.block([[dt ** 4 / 4 * np.eye(d), dt ** 3 / 2 * np.eye(d)],
                                         [dt ** 3 / 2 * np.eye(d), dt ** 2 * np.eye(d)]])
@@ -95,15 +140,27 @@ class CableEKF:
         """Propagate under the forces ``fm`` (N) applied since the last sample, over ``dt``
         (s; default the nominal period). On a real bus ``dt`` is the measured time between
         SYNCs: a late cycle must not be integrated as a short one."""
-        self._u = np.asarray(fm, dtype=float)
+        self._flush()
+        self._u = np.array(fm, dtype=float)  # a copy: the caller may reuse its array
         if dt is not None and abs(dt - self._dt) > 0.02 * self.dt:
             self._set_dt(dt)
         elif dt is None and self._dt != self.dt:
             self._set_dt(self.dt)
+        if self.backend == "compiled":
+            self._pending = True  # done with the update, in one kernel call
+            return
         self.kf.predict(u=self._u)
 
     def update(self, lm: np.ndarray, delta: np.ndarray, valid: np.ndarray | None = None) -> None:
         """Fuse ``lm``, ``δ`` (m, per node); ``valid`` masks nodes whose feedback arrived."""
+        if self.backend == "compiled":
+            z = self._z
+            z[: self.n], z[self.n:] = lm, delta
+            predict, self._pending = self._pending, False
+            mask = self._all if valid is None else np.asarray(valid, dtype=bool)
+            self.model.ekf_step(self.kf.x, self.kf.P, predict, self._dt, self._q, self._u, z, mask, self._r,
+                                self.kc)
+            return
         z = np.concatenate((lm, delta))
         if valid is None or valid.all():
             self.kf.update(z, self._jac, self._hx, R=self.kf.R)

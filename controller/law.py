@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from mechanism.fast import PointModel, _forward_accel, _terms
+from mechanism.fast import PointModel, _forward_accel, _mv, _terms
 
 __all__ = ["control_law"]
 
@@ -30,7 +30,7 @@ def _law(A, B, la0, lb0, mp, mm, fo, k, p_hat, v_hat, fm_now, T, r_p, r_v, r_a, 
     a_d = r_a * s * s + r_v * sdot
     corr = kp * (r_p - p1) + kd * (v_d - v1)
     fm_ff, _, _, Bm, _, _, _ = _terms(A, B, la0, lb0, mp, mm, fo, k, m_p, m_v * s, m_a * s * s + m_v * sdot)
-    fm = fm_ff + Bm @ corr
+    fm = fm_ff + _mv(Bm, corr)
     _, fa, fb, _, _, _, _ = _terms(A, B, la0, lb0, mp, mm, fo, k, p1, v1, a_d + corr)
     return fm, fa, fb
 

@@ -21,6 +21,7 @@ collect). Everything on the cycle's path uses :class:`PointModel` (µs).
 from __future__ import annotations
 
 import logging
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Callable
@@ -76,7 +77,7 @@ class Controller:
         z = np.zeros(self.mech.d)
         control_law(self.model, z, z, np.zeros(self.mech.n), self.T, (z, z, z), (z, z, z), 1.0, 0.0, 0.0, 0.0)  # JIT
         self.ekf = CableEKF(self.mech, self.T, c.sigma_lm, c.sigma_delta, c.process_accel, self.model,
-                            c.cable_stiffness)
+                            c.cable_stiffness, backend=c.estimator)
         self.guard = TensionGuard(c.tension_margin, c.guard_decel, c.guard_cycles)
         self.stats = CycleStats(self.T, c.deadline_factor)
         self.rec = CycleRecord()
@@ -101,6 +102,7 @@ class Controller:
         self.delta = np.zeros(n)
         self._valid = np.zeros(n, dtype=bool)
         self._plan_next: np.ndarray | None = None
+        self._zero = np.zeros(self.mech.d)  # read-only
         # Credibility bound of the estimate: the ball around the reference holding every pulley.
         self._r2 = float(max(np.max(np.sum(self.mech.a ** 2, axis=1)), np.max(np.sum(self.mech.b ** 2, axis=1))))
 
@@ -167,11 +169,11 @@ class Controller:
         if not complete:
             self.stats.late_feedback += 1
         self._health()
-        worst = float(np.max(np.abs(self.lm) * valid))
-        if worst > c.stroke_limit:
-            k = int(np.argmax(np.abs(self.lm) * valid))
-            raise SafetyStop(EstopReason.STROKE, f"actuator {self.node_ids[k]} at {self.lm[k]:.4f} m, "
-                                                 f"beyond stroke_limit {c.stroke_limit:g} m")
+        lm_list = self.lm.tolist()  # scalar checks in Python: numpy reductions cost µs each
+        for k, ok in enumerate(valid.tolist()):
+            if ok and abs(lm_list[k]) > c.stroke_limit:
+                raise SafetyStop(EstopReason.STROKE, f"actuator {self.node_ids[k]} at {lm_list[k]:.4f} m, "
+                                                     f"beyond stroke_limit {c.stroke_limit:g} m")
         if not self.ekf.initialised:
             if valid.all():
                 self._p_fk = forward(self.mech, self.lm, self._p_fk)
@@ -190,13 +192,14 @@ class Controller:
             dt = self.T if self._period is None else min(max(self._period, 0.2 * self.T), dt_max)
             self.ekf.predict(self.fm_prev, dt)
             self.ekf.update(self.lm, self.delta, valid)
-        p_hat, v_hat = self.ekf.p.copy(), self.ekf.v.copy()
+        x_hat = self.ekf.x
+        p_hat, v_hat = x_hat[: self.mech.d].copy(), x_hat[self.mech.d:].copy()
         r2 = float(p_hat @ p_hat)
         if not r2 < self._r2:  # also False for NaN
             raise SafetyStop(EstopReason.ESTIMATE, f"estimate {np.round(p_hat, 4).tolist()} m is not credible")
-        zero = np.zeros(self.mech.d)
+        zero = self._zero
         if self.mode is not Mode.FORCE:
-            self.fm_next = self.model.terms(p_hat, zero, zero).fm
+            self.fm_next = self.model.terms(p_hat, zero, zero).fm  # for the EKF only: HOLD sends 0 N
             self._record(self.tau, sample1(self.traj, self.tau)[0], p_hat, v_hat, None)
             self._finish_compute(t0)
             return
@@ -209,7 +212,11 @@ class Controller:
         mid = sample1(self.traj, self.tau + 1.5 * s * self.T)
         fm, fa, fb = control_law(self.model, p_hat, v_hat, self.fm_applied, self.T, ref, mid, s, sdot, c.kp, c.kd)
         self._plan_next = ref[0]
-        tmin = float(min(fa.min(), fb.min()))
+        fm_list = fm.tolist()
+        tmin = min(min(fa.tolist()), min(fb.tolist()))
+        if not (math.isfinite(tmin) and all(math.isfinite(f) for f in fm_list)):
+            raise SafetyStop(EstopReason.ESTIMATE, f"control law gave non-finite forces at estimate "
+                                                   f"{np.round(p_hat, 4).tolist()} m (singular geometry?)")
         was_tripped = g.tripped_at is not None
         g.update(tmin, self.T, self.tau)
         if g.tripped_at is not None and not was_tripped:
@@ -217,7 +224,7 @@ class Controller:
             log.warning("tension guard: predicted %.3g N < margin %.3g N at plan t = %.3f s; slowing to a stop",
                         tmin, g.margin, self.tau)
         lim = c.force_limit
-        if float(np.max(np.abs(fm))) > lim:
+        if max(abs(f) for f in fm_list) > lim:
             self.saturated += 1
             fm = np.clip(fm, -lim, lim)
         self.fm_next = fm

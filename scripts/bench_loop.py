@@ -12,7 +12,8 @@ Reports period error p50/p99/p99.9/max and missed deadlines (period >
 the better baseline's (goal ≤ 1.25), and the CPU cost of receiving a frame on
 each python-can path (stock VirtualBus, LeanVirtualBus, udp_multicast).
 
-Usage: .venv/bin/python scripts/bench_loop.py [CONFIG] [--seconds S] [--strategy sleep|sleep_spin|spin] [--json]
+Usage: .venv/bin/python scripts/bench_loop.py [CONFIG] [--seconds S] [--strategy sleep|sleep_spin|spin]
+       [--control KEY=VALUE ...] [--json]
 Timing numbers are never asserted in tests: this machine is a shared VM.
 """
 
@@ -81,12 +82,12 @@ def _recv_cost(n: int = 20000) -> dict:
     return out
 
 
-def _controller(config: Path, seconds: float, strategy: str | None, work: Path) -> dict:
-    text = config.read_text()
-    if strategy:
-        import re
+def _controller(config: Path, seconds: float, overrides: dict[str, str], work: Path) -> dict:
+    import re
 
-        text = re.sub(r"(?m)^timing\s*=.*$", "", text).replace("[control]", f'[control]\ntiming = "{strategy}"', 1)
+    text = config.read_text()
+    for key, value in overrides.items():  # [control] keys, TOML values
+        text = re.sub(rf"(?m)^{re.escape(key)}\s*=.*$", "", text).replace("[control]", f"[control]\n{key} = {value}", 1)
     cfg = work / "bench.toml"
     cfg.write_text(text)
     from cableloop.config import load_config
@@ -136,7 +137,7 @@ def _inside(a: argparse.Namespace) -> dict:
     print(f"bench_loop: C spin baseline, {a.seconds:g} s ...", file=sys.stderr)
     res["c_spin"] = _baseline("spin", c.control.rate, a.seconds, c.control.deadline_factor, work)
     print(f"bench_loop: controller vs simulator process, {a.seconds:g} s ...", file=sys.stderr)
-    res["controller"] = _controller(Path(a.config), a.seconds, a.strategy, work)
+    res["controller"] = _controller(Path(a.config), a.seconds, _overrides(a), work)
     best = min(res["c_sleep"]["period_error_p99_us"], res["c_spin"]["period_error_p99_us"])
     # A spinning C loop's p99 period error is below the clock's resolution here (~0.0 µs):
     # the ratio is taken against max(best, 1 µs) so it stays a number.
@@ -167,18 +168,34 @@ def _table(r: dict) -> str:
     return "\n".join(out)
 
 
+def _overrides(a: argparse.Namespace) -> dict[str, str]:
+    out = {"timing": f'"{a.strategy}"'} if a.strategy else {}
+    for item in a.control:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip().isidentifier():
+            raise SystemExit(f"bench_loop: --control {item!r}: expected KEY=VALUE (a [control] key, a TOML value)")
+        out[key.strip()] = value.strip()
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("config", nargs="?", default=str(ROOT / "configs/planar.toml"))
     ap.add_argument("--seconds", type=float, default=60.0, help="per loop (default 60)")
     ap.add_argument("--strategy", choices=("sleep", "sleep_spin", "spin"), default=None,
                     help="override [control] timing for the controller run")
+    ap.add_argument("--control", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a [control] key for the controller run (TOML value), e.g. "
+                         "--control realtime=true --control spin_window=0.0003; repeatable")
     ap.add_argument("--json", action="store_true", help="one JSON object on stdout")
     ap.add_argument("--inside", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if not a.inside:
         cmd = ["unshare", "-n", sys.executable, __file__, "--inside", a.config, "--seconds", str(a.seconds)]
         cmd += ["--strategy", a.strategy] if a.strategy else []
+        for item in a.control:
+            cmd += ["--control", item]
+        _overrides(a)  # refuse a malformed override before anything runs
         p = subprocess.run(cmd, capture_output=True, text=True)
         if p.returncode != 0:
             raise SystemExit(f"bench_loop: {p.stderr.strip()} (the benchmark needs `unshare -n`: run as root)")

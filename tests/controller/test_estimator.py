@@ -1,6 +1,7 @@
 """The EKF on data from an independent simulation of the rigid model (scipy ODE solver)."""
 
 import numpy as np
+import pytest
 from scipy.integrate import solve_ivp
 
 from controller.estimator import CableEKF
@@ -61,3 +62,38 @@ def test_missing_node_rows_are_skipped_not_zeroed():
         ekf.update(lm, delta, valid=np.array([True, False]))
     # one node's lm and δ (2 equations) still pin the 2-D position
     assert np.linalg.norm(ekf.p - p) < 1e-6
+
+
+@pytest.mark.parametrize("name", ["planar", "spatial"])
+@pytest.mark.parametrize("kc", [0.0, 2.0e4])
+def test_compiled_backend_is_filterpys_filter(name, kc):
+    """The compiled kernel against filterpy's ExtendedKalmanFilter on the same inputs:
+    varying period, nodes missing, elastic and rigid sensor models."""
+    mech = MECHS[name]
+    rng = np.random.default_rng(7)
+    f = CableEKF(mech, 1e-3, 2e-6, 2e-5, 5.0, cable_stiffness=kc, backend="filterpy")
+    c = CableEKF(mech, 1e-3, 2e-6, 2e-5, 5.0, cable_stiffness=kc, backend="compiled")
+    p0 = 0.01 * rng.standard_normal(mech.d)
+    f.reset(p0)
+    c.reset(p0)
+    for k in range(300):
+        p = 0.02 * np.sin(0.01 * k + np.arange(mech.d))
+        delta, lm = inverse(mech, p)
+        fm = actuator_force(mech, p, np.zeros(mech.d), np.zeros(mech.d)) + rng.normal(0, 1, mech.n)
+        dt = 1e-3 * (1.0 + (0.5 if k % 17 == 0 else 0.0))  # now and then a late cycle
+        valid = rng.random(mech.n) > 0.1
+        z_lm, z_d = lm + rng.normal(0, 2e-6, mech.n), delta + rng.normal(0, 2e-5, mech.n)
+        for e in (f, c):
+            e.predict(fm, dt)
+            e.update(z_lm, z_d, valid)
+        np.testing.assert_allclose(c.x, f.x, rtol=0, atol=1e-12 + 1e-9 * np.max(np.abs(f.x)))
+        np.testing.assert_allclose(c.P, f.P, rtol=1e-7, atol=1e-7 * np.max(np.abs(f.P)))
+    # a predict read before its update runs on its own: the same prior as filterpy's
+    for e in (f, c):
+        e.predict(fm, 1e-3)
+    np.testing.assert_allclose(c.p, f.p, atol=1e-12)
+
+
+def test_unknown_backend_is_refused():
+    with pytest.raises(ValueError, match="estimator backend 'ukf'"):
+        CableEKF(MECHS["planar"], 1e-3, 2e-6, 2e-5, 5.0, backend="ukf")

@@ -45,17 +45,24 @@ def test_lockstep_hil_over_kernel_bus(vcan):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "known failure in the TCG VM lane: at 50 Hz every FB reaches `cableloop run` after its 0.6·T collect "
-    "deadline (so none is fused: e-stop feedback_timeout, the safe outcome); at 200 Hz the loop cannot keep "
-    "its rate there. The same pairing passes on the host over udp_multicast (test_cross_process.py). "
-    "Not debugged yet: see the closing note of session 2."))
+    "known failure in the TCG VM lane: the FBs now arrive (physics at 4 kHz), but 27 % of them after "
+    "the 0.6·T collect deadline, the loop's compute is 5 ms p50 / 13 ms p99 under emulation and its "
+    "period error p99 8 ms; after ~2 s of plan the estimate diverges and the run e-stops (estimate "
+    "not credible: the safe outcome). The same config completes in-process (lockstep, 3 % of A) and "
+    "the same two-process pairing passes on the host over udp_multicast (test_cross_process.py)."))
 def test_sim_and_run_processes_over_vcan(vcan, tmp_path):
-    """Two processes on vcan0. The VM is emulated (TCG: a control cycle costs 1.4-6 ms of
-    compute there), so the loop runs at 50 Hz, where it holds its period; the protocol and
-    the phases are the same. Lockstep plant: one period per CMD, which matches the measured
-    period of a loop that keeps its rate."""
+    """Two processes on vcan0. The VM is emulated (TCG), so the loop runs at 50 Hz; the protocol
+    and the phases are the same. Real-time plant (physics follows the wall clock, so it
+    matches the measured period the controller integrates).
+
+    Physics at 4 kHz (still inside RK4's stability limit for these cables, checked at start):
+    under TCG the plant runs at 1.2x real time at 10 kHz and 3.1x at 4 kHz (measured in the
+    VM). At 10 kHz a node's FB came after the 0.6·T collect deadline every cycle (session 2):
+    the emulated physics could not keep up, not the bus."""
     cfg = tmp_path / "slow.toml"
     text = (CONFIGS / "planar.toml").read_text().replace("rate = 1000.0", "rate = 50.0")
+    text = text.replace("physics_rate = 10000.0", "physics_rate = 4000.0")
+    assert "physics_rate = 4000.0" in text and "rate = 50.0" in text
     # Emulated CPUs stall for tens of ms at a time: watchdog and heartbeat limits sized for that.
     text = text.replace("[can]", "[can]\ncommand_timeout = 1.0\nheartbeat_timeout = 2.0")
     # No spinning: under TCG a spinning controller can starve the simulator process of the CPU.
@@ -63,7 +70,7 @@ def test_sim_and_run_processes_over_vcan(vcan, tmp_path):
                         "deadline_miss_limit = 100000")
     cfg.write_text(text)
     sim = subprocess.Popen([str(BIN), "sim", str(cfg), "--interface", "socketcan", "--channel", vcan,
-                            "--mode", "lockstep", "--json"], stdout=subprocess.PIPE, text=True)
+                            "--mode", "realtime", "--json"], stdout=subprocess.PIPE, text=True)
     try:
         time.sleep(3.0)
         run = subprocess.run([str(BIN), "run", str(cfg), "--can", f"socketcan:{vcan}", "--omega", "6",
@@ -78,3 +85,5 @@ def test_sim_and_run_processes_over_vcan(vcan, tmp_path):
     assert run.returncode == 0, run.stderr
     assert r["completed"] and r["cycles"] == s["cmds"]
     assert set(s["node_states"].values()) == {"READY"}
+    assert r["late_feedback_cycles"] < 0.2 * r["cycles"], r["late_feedback_cycles"]  # FB fused, not lost
+    assert r["tracking_rms_rel"]["estimate"] < 0.10

@@ -1,0 +1,45 @@
+"""The compiled control law against the vectorised reference model (mechanism.dynamics)."""
+
+import numpy as np
+
+from controller.law import control_law
+from mechanism.dynamics import actuator_force, dynamic_cable_forces, forward_dynamics
+from mechanism.fast import PointModel, _inv
+from tests.mechanism.helpers import workspace_points
+
+
+def test_law_is_eq11_plus_feedback_through_the_reference(mech):
+    pm = PointModel(mech)
+    rng = np.random.default_rng(11)
+    T, kp, kd = 1e-3, 400.0, 40.0
+    for p_hat in workspace_points(mech, rng, 15):
+        v_hat = rng.normal(0, 0.3, mech.d)
+        fm_now = actuator_force(mech, p_hat, v_hat, np.zeros(mech.d)) + rng.normal(0, 1.0, mech.n)
+        ref = (p_hat + rng.normal(0, 1e-4, mech.d), rng.normal(0, 0.3, mech.d), rng.normal(0, 3.0, mech.d))
+        mid = (p_hat + rng.normal(0, 1e-4, mech.d), rng.normal(0, 0.3, mech.d), rng.normal(0, 3.0, mech.d))
+        s, sdot = 0.8, -0.5  # time-scaled by the guard
+        fm, fa, fb = control_law(pm, p_hat, v_hat, fm_now, T, ref, mid, s, sdot, kp, kd)
+        # the reference, written out from the law's definition with the numpy model
+        a_now = forward_dynamics(mech, p_hat, v_hat, fm_now)
+        p1, v1 = p_hat + v_hat * T + 0.5 * a_now * T * T, v_hat + a_now * T
+        corr = kp * (ref[0] - p1) + kd * (ref[1] * s - v1)
+        m_v, m_a = mid[1] * s, mid[2] * s * s + mid[1] * sdot
+        fm_ff = actuator_force(mech, mid[0], m_v, m_a)
+        # Eq. 11 is affine in p̈: Bm corr = fm(p̈ + corr) - fm(p̈), exactly
+        fm_ref = fm_ff + actuator_force(mech, mid[0], m_v, m_a + corr) - fm_ff
+        np.testing.assert_allclose(fm, fm_ref, rtol=1e-8, atol=1e-8)
+        fa_ref, fb_ref = dynamic_cable_forces(mech, p1, ref[2] * s * s + ref[1] * sdot + corr)
+        np.testing.assert_allclose(fa, fa_ref, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(fb, fb_ref, rtol=1e-9, atol=1e-9)
+
+
+def test_small_inverse_against_numpy_and_singular_gives_nan():
+    rng = np.random.default_rng(2)
+    for n in (2, 3, 6):
+        for _ in range(20):
+            M = rng.normal(size=(n, n)) + n * np.eye(n) * rng.random()
+            np.testing.assert_allclose(_inv(M) @ M, np.eye(n), atol=1e-9)
+            np.testing.assert_allclose(_inv(M), np.linalg.inv(M), rtol=1e-9, atol=1e-9)
+    assert np.isnan(_inv(np.array([[1.0, 2.0], [2.0, 4.0]]) * 0.0)).all()
+    P = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 2.0]])  # needs pivoting
+    np.testing.assert_allclose(_inv(P), np.linalg.inv(P))
