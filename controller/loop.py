@@ -76,6 +76,7 @@ class Controller:
         self.model = PointModel(self.mech)
         z = np.zeros(self.mech.d)
         control_law(self.model, z, z, np.zeros(self.mech.n), self.T, (z, z, z), (z, z, z), 1.0, 0.0, 0.0, 0.0)  # JIT
+        sample1(traj, 0.0)  # compile the plan's sampler now (numba), not in the first cycle
         self.ekf = CableEKF(self.mech, self.T, c.sigma_lm, c.sigma_delta, c.process_accel, self.model,
                             c.cable_stiffness, backend=c.estimator)
         self.guard = TensionGuard(c.tension_margin, c.guard_decel, c.guard_cycles)

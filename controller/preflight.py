@@ -7,7 +7,25 @@ Sampled at the control rate, with the paper's rigid model:
 - every actuator force of Eq. 11 within ``force_limit``, every actuator
   displacement (Eqs. 1-2) within ``stroke_limit``;
 - the trajectory's dominant frequency below the smallest section-6 natural
-  frequency along the path (a warning: flagged, not refused).
+  frequency along the path (a warning: flagged, not refused);
+- the derivative gain against the control period: ``kd·T ≤ KD_T_MAX``.
+  The EKF's velocity channel has a lightly damped mode at the Nyquist
+  frequency when the rate is low (at 50 Hz with the default noise settings
+  its steady-state gain is almost deadbeat: eigenvalue -0.989 in a one-axis
+  steady-state model), and derivative
+  feedback drives it: in the lockstep HIL (planar, 50 Hz) a force oscillation
+  at the Nyquist frequency grows for kd·T ≥ 0.6 and stays bounded for
+  kd·T ≤ 0.5 (``tests/controller/test_preflight.py``). The 1 kHz defaults
+  give 0.04.
+- the estimator's Nyquist pole (a warning): the steady state of the EKF's
+  per-axis model (white-noise acceleration ``process_accel``, position noise
+  ``sigma_lm``, period T) is an α-β filter; its pole on the negative real
+  axis near -1 means a velocity estimate that rings at the Nyquist
+  frequency. Timing jitter of the samples (not in the model) excites it: at
+  50 Hz over a real-time bus the default 2 µm gives a pole of -0.99 and a
+  slowly growing force oscillation even at kd·T = 0.4; with ``sigma_lm`` set
+  to the timing jitter times the speed (50 µm there) the pole is -0.82 and
+  the run is clean. Flagged below ``NYQUIST_POLE_MIN``.
 
 For the paper's sinusoids the refusal names the section-5 limit: the maximum
 feasible ``ω`` for that direction and amplitude.
@@ -31,7 +49,32 @@ from mechanism.kinematics import inverse
 from mechanism.modes import g_matrix
 from mechanism.statics import in_workspace
 
-__all__ = ["PreflightReport", "preflight", "require_feasible"]
+__all__ = ["PreflightReport", "preflight", "require_feasible", "KD_T_MAX", "NYQUIST_POLE_MIN", "estimator_gain",
+           "estimator_poles"]
+
+KD_T_MAX = 0.5  # largest kd·T (derivative gain × control period) found stable; see the module docstring
+NYQUIST_POLE_MIN = -0.9  # estimator poles below this (towards -1) are flagged
+
+
+def estimator_gain(T: float, process_accel: float, sigma: float) -> np.ndarray:
+    """Steady-state Kalman gain ``[α, β/T]`` of the EKF's per-axis model: constant
+    velocity with white-noise acceleration (Q = q [[T⁴/4, T³/2], [T³/2, T²]],
+    q = process_accel²) and position measurements of noise ``sigma``, from the
+    discrete Riccati equation."""
+    from scipy.linalg import solve_discrete_are
+
+    A = np.array([[1.0, T], [0.0, 1.0]])
+    H = np.array([[1.0, 0.0]])
+    Q = process_accel ** 2 * np.array([[T ** 4 / 4, T ** 3 / 2], [T ** 3 / 2, T ** 2]])
+    P = solve_discrete_are(A.T, H.T, Q, np.array([[sigma ** 2]]))  # prior covariance
+    return (P @ H.T / (H @ P @ H.T + sigma ** 2)).ravel()
+
+
+def estimator_poles(T: float, process_accel: float, sigma: float) -> np.ndarray:
+    """Poles of the steady-state estimator error, eig((I - L H) A)."""
+    L = estimator_gain(T, process_accel, sigma)[:, None]
+    A = np.array([[1.0, T], [0.0, 1.0]])
+    return np.linalg.eigvals((np.eye(2) - L @ np.array([[1.0, 0.0]])) @ A)
 
 
 @dataclass
@@ -111,6 +154,19 @@ def preflight(mech: Mechanism, ctl: ControlSection, traj: Trajectory, dt: float 
     if math.isfinite(w_nat) and w_dom >= w_nat:
         warnings.append(f"dominant frequency {w_dom:.4g} rad/s is at or above the smallest natural frequency "
                         f"{w_nat:.4g} rad/s along the path (section 6): expect resonance")
+    if ctl.kd / ctl.rate > KD_T_MAX:
+        problems.append(f"control.kd = {ctl.kd:g} 1/s at control.rate = {ctl.rate:g} Hz gives kd·T = "
+                        f"{ctl.kd / ctl.rate:.3g} > {KD_T_MAX:g}: the derivative feedback would drive the "
+                        f"estimator's velocity mode at the Nyquist frequency (a growing force oscillation); "
+                        f"use kd <= {KD_T_MAX * ctl.rate:g} 1/s or raise the rate")
+    T = 1.0 / ctl.rate
+    poles = estimator_poles(T, ctl.process_accel, ctl.sigma_lm)
+    worst = float(min(poles.real[np.abs(poles.imag) < 1e-12], default=0.0))
+    if worst < NYQUIST_POLE_MIN:
+        warnings.append(f"estimator: the steady-state velocity estimate has a pole at {worst:.3f} (rings at the "
+                        f"Nyquist frequency {ctl.rate / 2:g} Hz) with sigma_lm = {ctl.sigma_lm:g} m, "
+                        f"process_accel = {ctl.process_accel:g} m/s^2 at {ctl.rate:g} Hz; sample timing jitter "
+                        f"excites it: set sigma_lm to include jitter x speed, lower process_accel, or raise the rate")
     rep = PreflightReport(len(t), traj.duration, fmin, float(t[k]), cable, fm_max, stroke, w_dom, w_nat,
                           problems=problems, warnings=warnings)
     if isinstance(traj, Sinusoid):

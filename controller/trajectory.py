@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Protocol
 
 import numpy as np
+from numba import njit
 from scipy.interpolate import make_interp_spline
 
 from cableloop.errors import ConfigError
@@ -63,6 +64,32 @@ def _step5(s: float) -> tuple[float, float, float]:
     return s ** 3 * (10 - 15 * s + 6 * s * s), 30 * s * s * (1 - s) ** 2, 60 * s * (1 - s) * (1 - 2 * s)
 
 
+@njit(cache=True)
+def _step5_nb(s):
+    s = min(max(s, 0.0), 1.0)
+    return s ** 3 * (10 - 15 * s + 6 * s * s), 30 * s * s * (1 - s) ** 2, 60 * s * (1 - s) * (1 - 2 * s)
+
+
+@njit(cache=True)
+def _sinusoid1(e, p0, A, om, tr, duration, t):
+    """:meth:`Sinusoid.sample` at one time, compiled (same formulas as ``_envelope``)."""
+    t = min(max(t, 0.0), duration)
+    w1, d1, dd1 = _step5_nb(t / tr)
+    w2, d2, dd2 = _step5_nb((duration - t) / tr)
+    w, dw, ddw = w1 * w2, (d1 * w2 - w1 * d2) / tr, (dd1 * w2 - 2 * d1 * d2 + w1 * dd2) / tr ** 2
+    s, c = math.sin(om * t), math.cos(om * t)
+    x = A * w * s
+    xd = A * (dw * s + w * om * c)
+    xdd = A * (ddw * s + 2 * dw * om * c - w * om * om * s)
+    n = e.shape[0]
+    p, v, a = np.empty(n), np.empty(n), np.empty(n)
+    for j in range(n):
+        p[j] = p0[j] + x * e[j]
+        v[j] = xd * e[j]
+        a[j] = xdd * e[j]
+    return p, v, a
+
+
 def sample1(traj: Trajectory, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``p, ṗ, p̈`` of any trajectory at one time (its scalar fast path if it has one)."""
     f = getattr(traj, "sample1", None)
@@ -98,6 +125,8 @@ class Sinusoid:
         object.__setattr__(self, "dim", e.shape[0])
         T = 2 * math.pi / self.omega
         object.__setattr__(self, "duration", (2 * self.ramp_periods + self.periods) * T)
+        p0 = np.zeros(e.shape[0]) if self.centre is None else np.asarray(self.centre, dtype=float)
+        object.__setattr__(self, "_p0", np.ascontiguousarray(p0, dtype=float))
 
     @property
     def ramp_time(self) -> float:
@@ -111,18 +140,9 @@ class Sinusoid:
                 (dd1 * w2 - 2 * d1 * d2 + w1 * dd2) / tr ** 2)
 
     def sample1(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``p, ṗ, p̈`` at one time, with scalar math (the per-cycle path)."""
-        t = min(max(float(t), 0.0), self.duration)
-        tr = self.ramp_time
-        w1, d1, dd1 = _step5(t / tr)
-        w2, d2, dd2 = _step5((self.duration - t) / tr)
-        w, dw, ddw = w1 * w2, (d1 * w2 - w1 * d2) / tr, (dd1 * w2 - 2 * d1 * d2 + w1 * dd2) / tr ** 2
-        om, A = self.omega, self.amplitude
-        s, c = math.sin(om * t), math.cos(om * t)
-        e = self.direction
-        p0 = 0.0 if self.centre is None else np.asarray(self.centre, dtype=float)
-        return (p0 + (A * w * s) * e, (A * (dw * s + w * om * c)) * e,
-                (A * (ddw * s + 2 * dw * om * c - w * om * om * s)) * e)
+        """``p, ṗ, p̈`` at one time (the per-cycle path: one compiled call, fresh arrays)."""
+        return _sinusoid1(self.direction, self._p0, self.amplitude, self.omega, self.ramp_time, self.duration,
+                          float(t))
 
     def sample(self, t: np.ndarray | float) -> Sample:
         t = np.clip(np.asarray(t, dtype=float), 0.0, self.duration)

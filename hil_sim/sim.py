@@ -126,7 +126,7 @@ class Simulator:
         if r["delay"] and self.rng.random() < r["delay"]:
             by = max(float(f["by"]) for f in self.faults if f.name == "delay")
             self.stats.delayed += 1
-            self._delayed.append((self.clock() + by, msg))
+            self._delayed.append((self._now() + by, msg))  # released by _housekeeping
             return
         self.bus.send(msg)
         if self._echoes:
@@ -150,7 +150,8 @@ class Simulator:
         """Encoder lm (quantised, noisy) and spring deflection δ (noisy), with latency.
 
         ``yl``: the plant state as a list (``plant.y.tolist()``). ``back`` (s): sample the
-        state that long ago (first order), i.e. at the SYNC's reception instant as firmware
+        state that long before ``plant.t`` (first order; negative: ahead), i.e. at the SYNC's
+        reception instant as firmware
         sampling in its RX interrupt does; the realtime mode passes the kernel-timestamped
         latency so process scheduling does not jitter the sampling instant. Scalar Python on
         purpose: numpy's per-call overhead dominates at n = 2-3."""
@@ -158,7 +159,7 @@ class Simulator:
         n = self.mech.n
         o = 2 * self.mech.d
         ox, oh = o, o + 2 * n
-        if back > 0.0:
+        if back != 0.0:
             x = [yl[ox + i] - back * yl[ox + n + i] for i in range(n)]
             h = [yl[oh + i] - back * yl[oh + n + i] for i in range(n)]
         else:
@@ -215,6 +216,10 @@ class Simulator:
             if n.state is State.FAULT:
                 self.stats.node_faults[n.node] = n.fault.name
 
+    def _now(self) -> float:
+        """The simulator's time: simulated in lockstep (so delays are deterministic), else wall."""
+        return self.plant.t if self.mode == "lockstep" else self.clock() - self._wall0
+
     def _advance_to(self, t_sim: float) -> None:
         dt = t_sim - self.plant.t
         if dt > 0:
@@ -259,9 +264,13 @@ class Simulator:
             if is_cmd:
                 self.stats.cmds += 1
             back = 0.0
-            if self.mode == "realtime" and msg.timestamp:
-                back = time.time() - msg.timestamp  # kernel RX timestamp (SocketCAN, udp_multicast)
-                back = back if 0.0 < back < 0.005 else 0.0
+            if self.mode == "realtime":
+                # Sample at the SYNC's reception instant: the physics stands at plant.t, which is
+                # `now` rounded to whole physics steps (up to half a step off), and the frame
+                # was received `latency` before now (kernel RX timestamp: SocketCAN, udp_multicast).
+                latency = time.time() - msg.timestamp if msg.timestamp else 0.0
+                latency = latency if 0.0 < latency < 0.005 else 0.0
+                back = (self.plant.t - now) + latency
             lm, de = self._sensors(yl, back)
             for i, n in enumerate(self.nodes):
                 if sampled[i]:
@@ -283,8 +292,7 @@ class Simulator:
                 self._send(n.status(now, min(max(force, -320.0), 320.0),
                                     min(max(float(self.plant.xd[i]), -3.2), 3.2)), n.node)
         if self._delayed:
-            wall = self.clock()
-            while self._delayed and self._delayed[0][0] <= wall:
+            while self._delayed and self._delayed[0][0] <= now:
                 self.bus.send(self._delayed.pop(0)[1])
         if self.on_truth is not None and self.plant.t - self._last_truth >= self.truth_period:
             self._last_truth = self.plant.t

@@ -43,3 +43,32 @@ def test_small_inverse_against_numpy_and_singular_gives_nan():
     assert np.isnan(_inv(np.array([[1.0, 2.0], [2.0, 4.0]]) * 0.0)).all()
     P = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 2.0]])  # needs pivoting
     np.testing.assert_allclose(_inv(P), np.linalg.inv(P))
+
+
+def test_controller_compiles_its_kernels_before_the_first_cycle():
+    """Under emulation a first-call numba compile took 13 s: long enough to fail the enable
+    sequence. A fresh process: after building a Controller, the per-cycle kernels have their
+    signatures (compiled or loaded from the cache) before any cycle ran."""
+    import subprocess
+    import sys
+
+    code = """
+import numpy as np
+from cableloop.config import load_config
+from controller.loop import Controller
+from controller.trajectory import Sinusoid, _sinusoid1
+from controller.law import _law
+from firmware_iface.leanbus import LeanVirtualBus
+from firmware_iface.master import BusMaster
+from mechanism.fast import _ekf_step
+assert not _sinusoid1.signatures
+cfg = load_config("configs/planar.toml")
+with LeanVirtualBus(channel="warm") as bus:
+    Controller(cfg, BusMaster(bus, [1, 2]), Sinusoid(np.array([1.0, 0.0]), 0.01, 5.0))
+print(len(_sinusoid1.signatures), len(_law.signatures), len(_ekf_step.signatures))
+"""
+    from tests.conftest import ROOT
+
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert all(int(v) >= 1 for v in out.stdout.split()), out.stdout

@@ -1,6 +1,7 @@
 """Pre-flight against independent computations (section 5 ω_max, direct Eq. 10/11 evaluation)."""
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -60,3 +61,67 @@ def test_resonance_is_flagged_not_refused():
     rep = preflight(mech, cfg.control, Sinusoid(np.array([1.0, 0.0]), 0.001, 1.2 * w_nat, periods=4))
     assert rep.warnings and "natural frequency" in rep.warnings[0]
     assert not rep0.warnings
+
+
+def _low_rate(kd: float, rate: float = 50.0):
+    cfg = load_config(CONFIGS / "planar.toml")
+    return dataclasses.replace(cfg, control=dataclasses.replace(cfg.control, rate=rate, kd=kd),
+                               sim=dataclasses.replace(cfg.sim, physics_rate=4000.0))
+
+
+def test_derivative_gain_is_checked_against_the_rate():
+    mech = Mechanism.from_config(_low_rate(40.0))
+    traj = Sinusoid(direction_vector(mech, "centre"), 0.05, 6.0, periods=1, ramp_periods=1)
+    rep = preflight(mech, _low_rate(40.0).control, traj)
+    assert any("kd·T = 0.8 > 0.5" in p and "kd <= 25 1/s" in p for p in rep.problems), rep.problems
+    assert not any("kd" in p for p in preflight(mech, _low_rate(25.0).control, traj).problems)
+    assert not any("kd" in p for p in preflight(mech, load_config(CONFIGS / "planar.toml").control, traj).problems)
+
+
+@pytest.mark.parametrize("kd, grows", [(30.0, True), (25.0, False)])
+def test_kd_limit_is_where_the_hil_loop_starts_to_oscillate(kd, grows):
+    """The evidence for KD_T_MAX: the lockstep HIL at 50 Hz (the independent plant). Above the
+    limit the commanded force alternates cycle to cycle with a growing amplitude (a mode at
+    the Nyquist frequency); at the limit it stays bounded."""
+    from controller.hil import run_hil
+
+    cfg = _low_rate(kd)
+    mech = Mechanism.from_config(cfg)
+    traj = Sinusoid(direction_vector(mech, "centre"), 0.05, 6.0, periods=1, ramp_periods=1)
+    res = run_hil(cfg, traj, force=True)
+    r = res.controller.rec
+    fm = np.array(r.fm)[np.array(r.force)][:, 0]
+    alt = np.abs(np.diff(fm))
+    third = len(alt) // 3
+    growth = alt[-third:].max() / alt[:third].max()
+    assert (growth > 5.0) == grows, growth
+
+
+@pytest.mark.parametrize("T, q, sigma", [(0.02, 5.0, 2e-6), (0.02, 5.0, 5e-5), (0.001, 5.0, 2e-6), (0.005, 1.0, 1e-5)])
+def test_estimator_gain_is_kalatas_alpha_beta(T, q, sigma):
+    """The Riccati solution against the closed form of the steady-state α-β filter for
+    white-noise acceleration (Kalata 1984): tracking index Λ = q T²/σ,
+    α = -(Λ² + 8Λ - (Λ+4)√(Λ²+8Λ))/8, β = (Λ² + 4Λ - Λ√(Λ²+8Λ))/4."""
+    from controller.preflight import estimator_gain, estimator_poles
+
+    lam = q * T * T / sigma
+    r = math.sqrt(lam * lam + 8 * lam)
+    alpha = -(lam * lam + 8 * lam - (lam + 4) * r) / 8
+    beta = (lam * lam + 4 * lam - lam * r) / 4
+    L = estimator_gain(T, q, sigma)
+    assert L[0] == pytest.approx(alpha, rel=1e-6) and L[1] * T == pytest.approx(beta, rel=1e-6)
+    # the poles: roots of z² - (2 - α - β) z + (1 - α)
+    ref = np.sort_complex(np.roots([1.0, -(2 - alpha - beta), 1 - alpha]))
+    np.testing.assert_allclose(np.sort_complex(estimator_poles(T, q, sigma)), ref, atol=1e-6)
+
+
+def test_ringing_estimator_is_flagged_at_low_rate_only():
+    cfg = _low_rate(20.0)
+    mech = Mechanism.from_config(cfg)
+    traj = Sinusoid(direction_vector(mech, "centre"), 0.05, 6.0, periods=1, ramp_periods=1)
+    rep = preflight(mech, cfg.control, traj)
+    assert rep.ok and any("pole at -0.99" in w for w in rep.warnings), rep.warnings
+    quiet = dataclasses.replace(cfg.control, sigma_lm=5e-5)
+    assert not any("estimator" in w for w in preflight(mech, quiet, traj).warnings)
+    assert not any("estimator" in w for w in preflight(mech, load_config(CONFIGS / "planar.toml").control,
+                                                        traj).warnings)

@@ -79,3 +79,19 @@ def test_bad_parameters():
         Sinusoid(np.array([1.0, 0.0]), 0.0, 1.0)
     with pytest.raises(ConfigError, match="do not join"):
         Sequence([Quintic(np.zeros(2), np.ones(2), 1.0), Quintic(np.zeros(2), np.ones(2), 1.0)])
+
+
+@pytest.mark.parametrize("name", sorted(TRAJS))
+def test_per_cycle_sample1_is_sample(name):
+    """The per-cycle scalar path (compiled for the sinusoid) against the vectorised one."""
+    from controller.trajectory import sample1
+
+    traj = TRAJS[name]()
+    rng = np.random.default_rng(5)
+    ts = np.concatenate([[-0.1, 0.0, traj.duration, traj.duration + 0.3], rng.uniform(0, traj.duration, 40)])
+    ref = traj.sample(ts)
+    for k, t in enumerate(ts):
+        p, v, a = sample1(traj, float(t))
+        np.testing.assert_allclose(p, ref.p[k], rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(v, ref.v[k], rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(a, ref.a[k], rtol=1e-12, atol=1e-12)

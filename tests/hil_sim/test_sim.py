@@ -128,3 +128,65 @@ def test_sim_cli_bad_input(args, match):
     r = subprocess.run([sys.executable, "-m", "cableloop", "sim", str(CONFIGS / "planar.toml"), *args],
                        capture_output=True, text=True, cwd=ROOT)
     assert r.returncode == 2 and match in r.stderr
+
+
+def test_delayed_frames_follow_simulated_time_in_lockstep(bus_factory):
+    """``delay`` holds a frame back ``by`` seconds of the simulator's time: in lockstep that is
+    simulated time, so with a 2.5 ms delay at 1 kHz the FB of SYNC k always goes out while
+    SYNC k+3 is handled (its release time falls between k+2 and k+3), however slow or fast
+    the wall clock runs (deterministic runs)."""
+    cfg, sim, m = setup(bus_factory, faults=("delay:rate=1.0,by=0.0025",))
+    enable(sim, m)
+    arrivals: dict[int, int] = {}  # FB1 Counter -> the SYNC (master cycle) it arrived after
+    for k in range(1, 13):
+        m.send_command(m.modes(Mode.FORCE), [0.0, 0.0])
+        while sim.step(0.0):
+            pass
+        if k % 3 == 0:
+            time.sleep(0.01)  # wall time must not matter
+        while (msg := m.bus.recv(0.0)) is not None:
+            m.handle(msg)
+            if msg.arbitration_id == 0x101:
+                arrivals.setdefault(msg.data[1] & 0xF, m.cycle)
+    # the CMD Counter is the master's cycle mod 16 (nothing else sends CMDs here)
+    sent = {c: next(k for k in range(m.cycle - 11, m.cycle + 1) if k % 16 == c) for c in arrivals}
+    lag = {c: arrivals[c] - sent[c] for c in arrivals}
+    assert len(lag) >= 8 and set(lag.values()) == {3}, lag
+    assert sim.stats.delayed > 0 and m.late_feedback > 0
+
+
+def test_realtime_nodes_sample_at_reception_not_at_the_physics_grid():
+    """Real time: the physics stands on whole steps (0.1 ms), a SYNC arrives in between; the
+    nodes' sample is the state at the reception instant (first order), as RX-interrupt
+    firmware samples, not the state up to half a step away."""
+    import can
+
+    cfg = load_config(CONFIGS / "planar.toml")
+    cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, noise_lm=0.0, noise_delta=0.0,
+                                                            encoder_resolution=1e-9))
+    wall = [100.0]
+    with can.Bus(interface="virtual", channel="rt-sample") as b1, can.Bus(interface="virtual",
+                                                                          channel="rt-sample") as b2:
+        sim = Simulator(cfg, b1, mode="realtime", clock=lambda: wall[0])
+        sim._wall0 = wall[0]
+        n = sim.mech.n
+        xd = np.array([0.3, -0.2])
+        sim.plant.set_state(sim.plant.p.copy(), np.zeros(2), sim.plant.x.copy(), xd, sim.plant.h.copy(),
+                            np.zeros(n))
+        sim.plant.hold[:] = 0  # free carriages: they coast at xd (no force, no friction)
+        dt = sim.plant.params.dt
+        x0 = sim.plant.x.copy()
+        wall[0] += 0.4 * dt  # the SYNC arrives 0.4 step after the physics' last step
+        msg = make_cmd(1, [0, 0, 0], [0.0, 0.0, 0.0])
+        msg.timestamp = 0.0  # no kernel RX timestamp: only the grid offset applies
+        sim._handle(msg)
+        assert sim.plant.t == 0.0  # round(0.4) = 0 steps: the physics did not move
+        fb = {}
+        while (m := b2.recv(0.0)) is not None:
+            if 0x100 < m.arbitration_id <= 0x102:
+                fb[m.arbitration_id - 0x100] = m
+        from firmware_iface.frames import parse
+
+        lm = [parse(fb[i]).position for i in (1, 2)]
+        np.testing.assert_allclose(lm, x0 + 0.4 * dt * xd, atol=2e-6)  # DBC resolution 1 µm
+        assert abs(lm[0] - x0[0]) > 5e-6  # and not the grid state

@@ -44,12 +44,6 @@ def test_lockstep_hil_over_kernel_bus(vcan):
     assert s["estimator_rms"] < s["fk_rms"]
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "known failure in the TCG VM lane: the FBs now arrive (physics at 4 kHz), but 27 % of them after "
-    "the 0.6·T collect deadline, the loop's compute is 5 ms p50 / 13 ms p99 under emulation and its "
-    "period error p99 8 ms; after ~2 s of plan the estimate diverges and the run e-stops (estimate "
-    "not credible: the safe outcome). The same config completes in-process (lockstep, 3 % of A) and "
-    "the same two-process pairing passes on the host over udp_multicast (test_cross_process.py)."))
 def test_sim_and_run_processes_over_vcan(vcan, tmp_path):
     """Two processes on vcan0. The VM is emulated (TCG), so the loop runs at 50 Hz; the protocol
     and the phases are the same. Real-time plant (physics follows the wall clock, so it
@@ -57,8 +51,12 @@ def test_sim_and_run_processes_over_vcan(vcan, tmp_path):
 
     Physics at 4 kHz (still inside RK4's stability limit for these cables, checked at start):
     under TCG the plant runs at 1.2x real time at 10 kHz and 3.1x at 4 kHz (measured in the
-    VM). At 10 kHz a node's FB came after the 0.6·T collect deadline every cycle (session 2):
-    the emulated physics could not keep up, not the bus."""
+    VM). At 10 kHz a node's FB came after the 0.6·T collect deadline every cycle: the emulated
+    physics could not keep up, not the bus. kd = 20 1/s: the 1 kHz gain (40) at 50 Hz is
+    kd·T = 0.8, beyond the pre-flight's limit (controller/preflight.py: a force oscillation
+    at the Nyquist frequency grows; it was why this test failed in sessions 2 and 3), and
+    sigma_lm = 50 µm: the sample timing jitter times the speed, so the estimator does not ring
+    at 50 Hz (the pre-flight's estimator warning)."""
     cfg = tmp_path / "slow.toml"
     text = (CONFIGS / "planar.toml").read_text().replace("rate = 1000.0", "rate = 50.0")
     text = text.replace("physics_rate = 10000.0", "physics_rate = 4000.0")
@@ -66,8 +64,9 @@ def test_sim_and_run_processes_over_vcan(vcan, tmp_path):
     # Emulated CPUs stall for tens of ms at a time: watchdog and heartbeat limits sized for that.
     text = text.replace("[can]", "[can]\ncommand_timeout = 1.0\nheartbeat_timeout = 2.0")
     # No spinning: under TCG a spinning controller can starve the simulator process of the CPU.
+    assert "\nkd =" not in text  # the default kd (40) applies in planar.toml: override it
     text = text.replace("[control]", '[control]\ntiming = "sleep"\nfeedback_timeout_cycles = 100\n'
-                        "deadline_miss_limit = 100000")
+                        "deadline_miss_limit = 100000\nkd = 20.0\nsigma_lm = 5e-5\nsigma_delta = 2e-4")
     cfg.write_text(text)
     sim = subprocess.Popen([str(BIN), "sim", str(cfg), "--interface", "socketcan", "--channel", vcan,
                             "--mode", "realtime", "--json"], stdout=subprocess.PIPE, text=True)
