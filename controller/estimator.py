@@ -171,6 +171,18 @@ class CableEKF:
         r = np.diag(self._r[rows])
         self.kf.update(z[rows], lambda x: self._jac(x)[rows], lambda x: self._hx(x)[rows], R=r)
 
+    def kernel_update(self, lm: np.ndarray, delta: np.ndarray, valid: np.ndarray | None = None) -> tuple:
+        """Compiled backend: the arguments of ``_ekf_step`` for the pending predict and this
+        update, for a caller that runs the step inside a larger kernel (``controller.law.
+        ekf_and_law``); the step counts as done (it must be run with exactly these)."""
+        if self.backend != "compiled":
+            raise RuntimeError("kernel_update needs the compiled backend")
+        z = self._z
+        z[: self.n], z[self.n:] = lm, delta
+        predict, self._pending = self._pending, False
+        mask = self._all if valid is None else np.asarray(valid, dtype=bool)
+        return (self.kf.x, self.kf.P, predict, self._dt, self._q, self._u, z, mask, self._r, self.kc)
+
     def _hx(self, x: np.ndarray) -> np.ndarray:
         if self.kc > 0:
             return self.model.measure_elastic(x[: self.d], x[self.d:], self._u, self.kc)

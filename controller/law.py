@@ -15,9 +15,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from mechanism.fast import PointModel, _forward_accel, _mv, _terms
+from mechanism.fast import PointModel, _ekf_step, _forward_accel, _mv, _terms
 
-__all__ = ["control_law"]
+__all__ = ["control_law", "ekf_and_law"]
 
 
 @njit(cache=True)
@@ -42,3 +42,23 @@ def control_law(model: PointModel, p_hat: np.ndarray, v_hat: np.ndarray, fm_now:
     the middle of the period the force will be held (zero-order hold)."""
     return _law(*model._g, *model._c, p_hat, v_hat, fm_now, float(T), ref[0], ref[1], ref[2], mid[0], mid[1],
                 mid[2], float(s), float(sdot), float(kp), float(kd))
+
+
+@njit(cache=True)
+def _ekf_law(A, B, la0, lb0, mp, mm, fo, k, x, P, predict, dt, q, fm_prev, z, valid, r, kc, fm_now, T, r_p, r_v,
+             r_a, m_p, m_v, m_a, s, sdot, kp, kd):
+    """The cycle's two kernels in one call: the EKF step (``mechanism.fast._ekf_step``, in
+    place on ``x``, ``P``), then :func:`_law` at the new estimate."""
+    _ekf_step(A, B, la0, lb0, mp, mm, fo, k, x, P, predict, dt, q, fm_prev, z, valid, r, kc)
+    d = x.shape[0] // 2
+    return _law(A, B, la0, lb0, mp, mm, fo, k, x[:d].copy(), x[d:].copy(), fm_now, T, r_p, r_v, r_a, m_p, m_v,
+                m_a, s, sdot, kp, kd)
+
+
+def ekf_and_law(model: PointModel, ekf_args: tuple, fm_now: np.ndarray, T: float,
+                ref: tuple[np.ndarray, np.ndarray, np.ndarray], mid: tuple[np.ndarray, np.ndarray, np.ndarray],
+                s: float, sdot: float, kp: float, kd: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """EKF update (``ekf_args`` from ``CableEKF.kernel_update``) and :func:`control_law` at the
+    updated estimate, in one compiled call (the per-cycle path of the compiled backend)."""
+    return _ekf_law(*model._g, *model._c, *ekf_args, fm_now, float(T), ref[0], ref[1], ref[2], mid[0], mid[1],
+                    mid[2], float(s), float(sdot), float(kp), float(kd))

@@ -30,7 +30,7 @@ import numpy as np
 
 from cableloop.config import Config
 from controller.estimator import CableEKF
-from controller.law import control_law
+from controller.law import control_law, ekf_and_law
 from controller.safety import EstopReason, SafetyStop, TensionGuard
 from controller.timing import CycleStats
 from controller.trajectory import Trajectory, sample1
@@ -148,16 +148,21 @@ class Controller:
 
     def _measure(self) -> np.ndarray:
         """Fill lm, δ from this cycle's feedback; returns the mask of nodes that answered."""
-        valid = np.zeros(self.mech.n, dtype=bool)
+        lm, delta = self.lm.tolist(), self.delta.tolist()  # missing nodes keep their last values
+        ok = [False] * len(self.node_ids)
+        nodes, cycle = self.master.nodes, self.master.cycle
         for k, i in enumerate(self.node_ids):
-            v = self.master.nodes[i]
-            if v.feedback_cycle == self.master.cycle and v.feedback is not None:
-                self.lm[k], self.delta[k] = v.feedback.position, v.feedback.deflection
-                valid[k] = True
+            v = nodes[i]
+            fb = v.feedback
+            if v.feedback_cycle == cycle and fb is not None:
+                lm[k], delta[k] = fb.position, fb.deflection
+                ok[k] = True
                 self.missing[i] = 0
             else:
                 self.missing[i] += 1
-        return valid
+        self.lm[:], self.delta[:] = lm, delta
+        self._lm_list, self._all_valid = lm, all(ok)
+        return np.array(ok)
 
     def compute(self) -> None:
         """Everything after the feedback of this cycle arrived (or its deadline passed)."""
@@ -166,11 +171,10 @@ class Controller:
         self.cycles += 1
         valid = self._valid = self._measure()
         self.stats.add_period(self._period)
-        complete = bool(valid.all())
-        if not complete:
+        if not self._all_valid:
             self.stats.late_feedback += 1
         self._health()
-        lm_list = self.lm.tolist()  # scalar checks in Python: numpy reductions cost µs each
+        lm_list = self._lm_list  # scalar checks in Python: numpy reductions cost µs each
         for k, ok in enumerate(valid.tolist()):
             if ok and abs(lm_list[k]) > c.stroke_limit:
                 raise SafetyStop(EstopReason.STROKE, f"actuator {self.node_ids[k]} at {lm_list[k]:.4f} m, "
@@ -192,26 +196,55 @@ class Controller:
             dt_max = max(10 * self.T, self.cfg.can.command_timeout)
             dt = self.T if self._period is None else min(max(self._period, 0.2 * self.T), dt_max)
             self.ekf.predict(self.fm_prev, dt)
+            if self.mode is Mode.FORCE and self.ekf.backend == "compiled":
+                return self._force_cycle(t0, valid)  # EKF update + law in one kernel
             self.ekf.update(self.lm, self.delta, valid)
+        p_hat, v_hat = self._estimate()
+        if self.mode is not Mode.FORCE:
+            zero = self._zero
+            self.fm_next = self.model.terms(p_hat, zero, zero).fm  # for the EKF only: HOLD sends 0 N
+            self._record(self.tau, sample1(self.traj, self.tau)[0], p_hat, v_hat, None)
+            self._finish_compute(t0)
+            return
+        plan = self._plan()
+        fm, fa, fb = control_law(self.model, p_hat, v_hat, self.fm_applied, self.T, plan[1], plan[2],
+                                 self.guard.s, self.guard.sdot, c.kp, c.kd)
+        self._apply_law(t0, plan, p_hat, v_hat, fm, fa, fb)
+
+    def _estimate(self) -> tuple[np.ndarray, np.ndarray]:
+        """``p̂, v̂`` (copies), or SafetyStop if the estimate is not credible."""
         x_hat = self.ekf.x
         p_hat, v_hat = x_hat[: self.mech.d].copy(), x_hat[self.mech.d:].copy()
         r2 = float(p_hat @ p_hat)
         if not r2 < self._r2:  # also False for NaN
             raise SafetyStop(EstopReason.ESTIMATE, f"estimate {np.round(p_hat, 4).tolist()} m is not credible")
-        zero = self._zero
-        if self.mode is not Mode.FORCE:
-            self.fm_next = self.model.terms(p_hat, zero, zero).fm  # for the EKF only: HOLD sends 0 N
-            self._record(self.tau, sample1(self.traj, self.tau)[0], p_hat, v_hat, None)
-            self._finish_compute(t0)
-            return
+        return p_hat, v_hat
+
+    def _plan(self) -> tuple[np.ndarray, tuple, tuple]:
+        """(plan at this SYNC, plan at the next SYNC, plan mid-way through the hold interval),
+        time-scaled by the guard."""
+        s, tau = self.guard.s, self.tau
+        plan_k = self._plan_next if self._plan_next is not None else sample1(self.traj, tau)[0]
+        return plan_k, sample1(self.traj, tau + s * self.T), sample1(self.traj, tau + 1.5 * s * self.T)
+
+    def _force_cycle(self, t0: float, valid: np.ndarray) -> None:
+        """FORCE mode, compiled backend: EKF update and the control law in one kernel call."""
+        c = self.cfg.control
+        plan = self._plan()
+        args = self.ekf.kernel_update(self.lm, self.delta, valid)
+        fm, fa, fb = ekf_and_law(self.model, args, self.fm_applied, self.T, plan[1], plan[2], self.guard.s,
+                                 self.guard.sdot, c.kp, c.kd)
+        p_hat, v_hat = self._estimate()  # refuses a non-credible estimate before its forces are used
+        self._apply_law(t0, plan, p_hat, v_hat, fm, fa, fb)
+
+    def _apply_law(self, t0: float, plan: tuple, p_hat: np.ndarray, v_hat: np.ndarray, fm: np.ndarray,
+                   fa: np.ndarray, fb: np.ndarray) -> None:
+        """Guard, limits and bookkeeping of the forces the law gave for the next SYNC."""
+        c = self.cfg.control
         g = self.guard
-        s, sdot = g.s, g.sdot
         tau_k = self.tau
-        tau1 = self.tau + s * self.T
-        plan_k = self._plan_next if self._plan_next is not None else sample1(self.traj, tau_k)[0]
-        ref = sample1(self.traj, tau1)
-        mid = sample1(self.traj, self.tau + 1.5 * s * self.T)
-        fm, fa, fb = control_law(self.model, p_hat, v_hat, self.fm_applied, self.T, ref, mid, s, sdot, c.kp, c.kd)
+        tau1 = self.tau + g.s * self.T
+        plan_k, ref = plan[0], plan[1]
         self._plan_next = ref[0]
         fm_list = fm.tolist()
         tmin = min(min(fa.tolist()), min(fb.tolist()))

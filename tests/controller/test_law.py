@@ -72,3 +72,35 @@ print(len(_sinusoid1.signatures), len(_law.signatures), len(_ekf_step.signatures
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     assert all(int(v) >= 1 for v in out.stdout.split()), out.stdout
+
+
+def test_fused_ekf_and_law_is_update_then_law(mech):
+    """The compiled backend's one-call cycle against the two calls it replaces."""
+    from controller.estimator import CableEKF
+    from controller.law import ekf_and_law
+    from mechanism.kinematics import inverse
+
+    pm = PointModel(mech)
+    rng = np.random.default_rng(4)
+    a = CableEKF(mech, 1e-3, 2e-6, 2e-5, 5.0, model=pm, cable_stiffness=2e4)
+    b = CableEKF(mech, 1e-3, 2e-6, 2e-5, 5.0, model=pm, cable_stiffness=2e4)
+    p0 = 0.01 * rng.standard_normal(mech.d)
+    a.reset(p0)
+    b.reset(p0)
+    for k in range(50):
+        p = p0 + 0.001 * np.sin(0.1 * k + np.arange(mech.d))
+        delta, lm = inverse(mech, p)
+        fm_prev = actuator_force(mech, p, np.zeros(mech.d), np.zeros(mech.d)) + rng.normal(0, 1, mech.n)
+        fm_now = fm_prev + rng.normal(0, 1, mech.n)
+        valid = rng.random(mech.n) > 0.2
+        ref = (p, rng.normal(0, 0.1, mech.d), rng.normal(0, 1, mech.d))
+        mid = (p, rng.normal(0, 0.1, mech.d), rng.normal(0, 1, mech.d))
+        a.predict(fm_prev, 1e-3)
+        a.update(lm, delta, valid)
+        want = control_law(pm, a.p.copy(), a.v.copy(), fm_now, 1e-3, ref, mid, 0.9, -0.1, 400.0, 40.0)
+        b.predict(fm_prev, 1e-3)
+        got = ekf_and_law(pm, b.kernel_update(lm, delta, valid), fm_now, 1e-3, ref, mid, 0.9, -0.1, 400.0, 40.0)
+        np.testing.assert_allclose(b.x, a.x, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(b.P, a.P, rtol=1e-13, atol=0)
+        for g_, w_ in zip(got, want):
+            np.testing.assert_allclose(g_, w_, rtol=1e-12, atol=1e-12)
