@@ -154,12 +154,7 @@ class CableEKF:
     def update(self, lm: np.ndarray, delta: np.ndarray, valid: np.ndarray | None = None) -> None:
         """Fuse ``lm``, ``δ`` (m, per node); ``valid`` masks nodes whose feedback arrived."""
         if self.backend == "compiled":
-            z = self._z
-            z[: self.n], z[self.n:] = lm, delta
-            predict, self._pending = self._pending, False
-            mask = self._all if valid is None else np.asarray(valid, dtype=bool)
-            self.model.ekf_step(self.kf.x, self.kf.P, predict, self._dt, self._q, self._u, z, mask, self._r,
-                                self.kc)
+            self.model.ekf_step(*self.kernel_update(lm, delta, valid))
             return
         z = np.concatenate((lm, delta))
         if valid is None or valid.all():

@@ -8,12 +8,12 @@ Sampled at the control rate, with the paper's rigid model:
   displacement (Eqs. 1-2) within ``stroke_limit``;
 - the trajectory's dominant frequency below the smallest section-6 natural
   frequency along the path (a warning: flagged, not refused);
-- the derivative gain against the control period: ``kd·T ≤ KD_T_MAX``.
-  The EKF's velocity channel has a lightly damped mode at the Nyquist
-  frequency when the rate is low (at 50 Hz with the default noise settings
-  its steady-state gain is almost deadbeat: eigenvalue -0.989 in a one-axis
-  steady-state model), and derivative
-  feedback drives it: in the lockstep HIL (planar, 50 Hz) a force oscillation
+- the derivative gain against the control period: ``kd·T ≤ KD_T_MAX``
+  (refused). The EKF's velocity channel has a lightly damped mode at the
+  Nyquist frequency when the rate is low (at 50 Hz with the default noise
+  settings its steady-state gain is almost deadbeat: pole -0.99 in the
+  one-axis model below), and derivative feedback drives it: in the lockstep
+  HIL (planar, 50 Hz) a force oscillation
   at the Nyquist frequency grows for kd·T ≥ 0.6 and stays bounded for
   kd·T ≤ 0.5 (``tests/controller/test_preflight.py``). The 1 kHz defaults
   give 0.04.

@@ -150,10 +150,10 @@ class Simulator:
         """Encoder lm (quantised, noisy) and spring deflection δ (noisy), with latency.
 
         ``yl``: the plant state as a list (``plant.y.tolist()``). ``back`` (s): sample the
-        state that long before ``plant.t`` (first order; negative: ahead), i.e. at the SYNC's
-        reception instant as firmware
-        sampling in its RX interrupt does; the realtime mode passes the kernel-timestamped
-        latency so process scheduling does not jitter the sampling instant. Scalar Python on
+        state that long before ``plant.t`` (first order; negative: after it), i.e. at the
+        SYNC's reception instant as firmware sampling in its RX interrupt does: the realtime
+        mode passes the kernel-timestamped latency plus the physics grid's offset, so neither
+        process scheduling nor the step size jitters the sampling instant. Scalar Python on
         purpose: numpy's per-call overhead dominates at n = 2-3."""
         s = self.cfg.sim
         n = self.mech.n
