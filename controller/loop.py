@@ -79,6 +79,13 @@ class Controller:
         sample1(traj, 0.0)  # compile the plan's sampler now (numba), not in the first cycle
         self.ekf = CableEKF(self.mech, self.T, c.sigma_lm, c.sigma_delta, c.process_accel, self.model,
                             c.cable_stiffness, backend=c.estimator)
+        if c.estimator == "compiled":  # and the fused cycle kernel (a first-call compile stalls for seconds)
+            warm = CableEKF(self.mech, self.T, c.sigma_lm, c.sigma_delta, c.process_accel, self.model,
+                            c.cable_stiffness)
+            warm.reset(self.mech.p_ref)
+            warm.predict(np.zeros(self.mech.n))
+            ekf_and_law(self.model, warm.kernel_update(np.zeros(self.mech.n), np.zeros(self.mech.n)),
+                        np.zeros(self.mech.n), self.T, (z, z, z), (z, z, z), 1.0, 0.0, 0.0, 0.0)
         self.guard = TensionGuard(c.tension_margin, c.guard_decel, c.guard_cycles)
         self.stats = CycleStats(self.T, c.deadline_factor)
         self.rec = CycleRecord()

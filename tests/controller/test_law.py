@@ -45,33 +45,36 @@ def test_small_inverse_against_numpy_and_singular_gives_nan():
     np.testing.assert_allclose(_inv(P), np.linalg.inv(P))
 
 
-def test_controller_compiles_its_kernels_before_the_first_cycle():
-    """Under emulation a first-call numba compile took 13 s: long enough to fail the enable
-    sequence. A fresh process: after building a Controller, the per-cycle kernels have their
-    signatures (compiled or loaded from the cache) before any cycle ran."""
+def test_no_kernel_compiles_during_the_cycles():
+    """A first-call numba compile takes seconds (13 s under emulation, and in a fresh clone
+    without the numba cache): inside a cycle it trips the nodes' watchdogs. In a fresh process,
+    a whole HIL run (HOLD, approach, FORCE, stop): every kernel of these modules that the run
+    uses has its signature (compiled or loaded from the cache) before the first cycle ends,
+    and none is added afterwards."""
     import subprocess
     import sys
 
     code = """
-import numpy as np
+import numpy as np, numba
+import controller.law, controller.trajectory, mechanism.fast
 from cableloop.config import load_config
-from controller.loop import Controller
-from controller.trajectory import Sinusoid, _sinusoid1
-from controller.law import _law
-from firmware_iface.leanbus import LeanVirtualBus
-from firmware_iface.master import BusMaster
-from mechanism.fast import _ekf_step
-assert not _sinusoid1.signatures
+from controller.hil import run_hil
+from controller.trajectory import Sinusoid
+mods = (controller.law, controller.trajectory, mechanism.fast)
+disp = [f for m in mods for f in vars(m).values() if isinstance(f, numba.core.registry.CPUDispatcher)]
+count = lambda: sum(len(f.signatures) for f in disp)
+seen = []
 cfg = load_config("configs/planar.toml")
-with LeanVirtualBus(channel="warm") as bus:
-    Controller(cfg, BusMaster(bus, [1, 2]), Sinusoid(np.array([1.0, 0.0]), 0.01, 5.0))
-print(len(_sinusoid1.signatures), len(_law.signatures), len(_ekf_step.signatures))
+run_hil(cfg, Sinusoid(np.array([1.0, 0.0]), 0.01, 5.0, periods=1, ramp_periods=1),
+        on_cycle=lambda ctrl, tr: seen.append(count()))
+print(len(disp), seen[0], seen[-1])
 """
     from tests.conftest import ROOT
 
-    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
-    assert out.returncode == 0, out.stderr
-    assert all(int(v) >= 1 for v in out.stdout.split()), out.stdout
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    n, first, last = map(int, out.stdout.split())
+    assert n >= 10 and first == last, out.stdout
 
 
 def test_fused_ekf_and_law_is_update_then_law(mech):
