@@ -153,8 +153,8 @@ class Controller:
             if k >= c.feedback_timeout_cycles:
                 raise SafetyStop(EstopReason.FEEDBACK_TIMEOUT, f"no feedback from node {i} for {k} cycles")
 
-    def _measure(self) -> np.ndarray:
-        """Fill lm, δ from this cycle's feedback; returns the mask of nodes that answered."""
+    def _measure(self) -> tuple[list[bool], list[float]]:
+        """Fill lm, δ from this cycle's feedback; returns (which nodes answered, lm as a list)."""
         lm, delta = self.lm.tolist(), self.delta.tolist()  # missing nodes keep their last values
         ok = [False] * len(self.node_ids)
         nodes, cycle = self.master.nodes, self.master.cycle
@@ -168,21 +168,20 @@ class Controller:
             else:
                 self.missing[i] += 1
         self.lm[:], self.delta[:] = lm, delta
-        self._lm_list, self._all_valid = lm, all(ok)
-        return np.array(ok)
+        return ok, lm
 
     def compute(self) -> None:
         """Everything after the feedback of this cycle arrived (or its deadline passed)."""
         t0 = time.perf_counter()  # compute time is always wall time (the clock may be simulated)
         c = self.cfg.control
         self.cycles += 1
-        valid = self._valid = self._measure()
+        answered, lm_list = self._measure()  # scalar checks in Python: numpy reductions cost µs each
+        valid = self._valid = np.array(answered)
         self.stats.add_period(self._period)
-        if not self._all_valid:
+        if not all(answered):
             self.stats.late_feedback += 1
         self._health()
-        lm_list = self._lm_list  # scalar checks in Python: numpy reductions cost µs each
-        for k, ok in enumerate(valid.tolist()):
+        for k, ok in enumerate(answered):
             if ok and abs(lm_list[k]) > c.stroke_limit:
                 raise SafetyStop(EstopReason.STROKE, f"actuator {self.node_ids[k]} at {lm_list[k]:.4f} m, "
                                                      f"beyond stroke_limit {c.stroke_limit:g} m")

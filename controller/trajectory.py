@@ -58,16 +58,14 @@ def smoothstep5(s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return w, dw, ddw
 
 
-def _step5(s: float) -> tuple[float, float, float]:
-    """Scalar :func:`smoothstep5`."""
-    s = min(max(s, 0.0), 1.0)
-    return s ** 3 * (10 - 15 * s + 6 * s * s), 30 * s * s * (1 - s) ** 2, 60 * s * (1 - s) * (1 - 2 * s)
-
-
 @njit(cache=True)
 def _step5_nb(s):
+    """Scalar :func:`smoothstep5`, for compiled callers (``_step5``: the same, plain Python)."""
     s = min(max(s, 0.0), 1.0)
     return s ** 3 * (10 - 15 * s + 6 * s * s), 30 * s * s * (1 - s) ** 2, 60 * s * (1 - s) * (1 - 2 * s)
+
+
+_step5 = _step5_nb.py_func  # one source; Python callers never trigger a compile
 
 
 @njit(cache=True)

@@ -27,7 +27,7 @@ from cableloop.config import Config
 from firmware_iface.codec import CMD_ID, FrameError, fb_id, status_id
 from firmware_iface.frames import parse
 from firmware_iface.node import NodeLogic
-from firmware_iface.states import Fault, Mode, State
+from firmware_iface.states import Fault, State
 from hil_sim.faults import FaultSpec, parse_faults
 from hil_sim.plant import Plant, PlantParams, Truth
 from mechanism.geometry import Mechanism
@@ -189,7 +189,7 @@ class Simulator:
     def _apply_plant_inputs(self) -> None:
         nodes = self.nodes
         fm = [n.force_setpoint for n in nodes]
-        hold = [0 if (n.state is State.ENABLED and n.mode is Mode.FORCE) else 1 for n in nodes]  # applies_force
+        hold = [0 if n.applies_force else 1 for n in nodes]
         if fm != self._inputs[0] or hold != self._inputs[1]:
             self.plant.set_forces(np.array(fm), np.array(hold))
             self._inputs = (fm, hold)
@@ -253,7 +253,7 @@ class Simulator:
             self._advance_to(self.plant.t + self.period if self.stats.cmds else self.plant.t)
         elif self.mode == "realtime":
             self._advance_to(self.clock() - self._wall0)  # the physics is at "now" when the nodes sample
-        now = self.plant.t if self.mode == "lockstep" else self.clock() - self._wall0
+        now = self._now()
         try:
             parsed: object = parse(msg)  # once for all nodes
         except FrameError as e:
@@ -291,9 +291,8 @@ class Simulator:
                 force = float(self.plant.fm[i]) if n.applies_force else 0.0
                 self._send(n.status(now, min(max(force, -320.0), 320.0),
                                     min(max(float(self.plant.xd[i]), -3.2), 3.2)), n.node)
-        if self._delayed:
-            while self._delayed and self._delayed[0][0] <= now:
-                self.bus.send(self._delayed.pop(0)[1])
+        while self._delayed and self._delayed[0][0] <= now:
+            self.bus.send(self._delayed.pop(0)[1])
         if self.on_truth is not None and self.plant.t - self._last_truth >= self.truth_period:
             self._last_truth = self.plant.t
             self.on_truth(self.plant.truth())

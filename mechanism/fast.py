@@ -31,7 +31,7 @@ __all__ = ["PointModel", "PoseTerms"]
 
 @njit(cache=True)
 def _mat(A, B):
-    """A @ B."""
+    """A @ B (either may be a transposed view: ``_mat(A, B.T)`` is A Bᵀ)."""
     n, m = A.shape
     q = B.shape[1]
     C = np.zeros((n, q))
@@ -40,21 +40,6 @@ def _mat(A, B):
             a = A[i, k]
             for j in range(q):
                 C[i, j] += a * B[k, j]
-    return C
-
-
-@njit(cache=True)
-def _mat_t(A, B):
-    """A @ B.T."""
-    n, m = A.shape
-    q = B.shape[0]
-    C = np.empty((n, q))
-    for i in range(n):
-        for j in range(q):
-            acc = 0.0
-            for k in range(m):
-                acc += A[i, k] * B[j, k]
-            C[i, j] = acc
     return C
 
 
@@ -177,7 +162,7 @@ def _forward_accel(A, B, la0, lb0, mp, mm, fo, k, p, pd, fm, fext):
     fs = fo + k * delta
     Sba = Sb - Sa
     Jl = -0.5 * Sba.T
-    M = mp * np.eye(d) + mm * _mat(Jl.T.copy(), Jl)
+    M = mp * np.eye(d) + mm * _mat(Jl.T, Jl)
     rhs = 0.25 * _mv(Sa + Sb, fs) + 0.5 * _mv(Sba, mm * _kl_pdot(Sa, Sb, La, Lb, pd) - fm) + fext
     return _mv(_inv(M), rhs)
 
@@ -245,7 +230,7 @@ def _ekf_step(A, B, la0, lb0, mp, mm, fo, k, x, P, predict, dt, q, fm, z, valid,
             Q[j, d + j] = q * dt ** 3 / 2.0
             Q[d + j, j] = q * dt ** 3 / 2.0
             Q[d + j, d + j] = q * dt * dt
-        P[:, :] = _mat_t(_mat(F, P), F) + Q
+        P[:, :] = _mat(_mat(F, P), F.T) + Q
     rows = 0
     for i in range(n):
         if valid[i]:
@@ -275,12 +260,12 @@ def _ekf_step(A, B, la0, lb0, mp, mm, fo, k, x, P, predict, dt, q, fm, z, valid,
             H[a_, j] = Hp[q_, j]
         y[a_] = z[q_] - zf[q_]
         R[a_, a_] = r[q_]
-    PHT = _mat_t(P, H)
+    PHT = _mat(P, H.T)
     S = _mat(H, PHT) + R
     K = _mat(PHT, _inv(S))
     x[:] = x + _mv(K, y)
     I_KH = np.eye(m2) - _mat(K, H)
-    P[:, :] = _mat_t(_mat(I_KH, P), I_KH) + _mat_t(_mat(K, R), K)
+    P[:, :] = _mat(_mat(I_KH, P), I_KH.T) + _mat(_mat(K, R), K.T)
 
 
 @dataclass(frozen=True)
