@@ -54,7 +54,25 @@ def register(sub: argparse._SubParsersAction) -> None:
     h = sub.add_parser("hil", help="controller + simulator together (in-process virtual CAN, lockstep)")
     _common(h)
     h.add_argument("--fault", action="append", default=[], help="simulator fault spec, repeatable")
+    h.add_argument("--stall", action="append", default=[], metavar="AT:DURATION",
+                   help="the controller stalls at simulated time AT (s) for DURATION (s): no SYNC, the "
+                        "nodes hold their command (a descheduled PC); repeatable")
     h.set_defaults(func=_hil)
+
+
+def parse_stalls(items: list[str]) -> tuple[tuple[float, float], ...]:
+    """``--stall AT:DURATION`` values; ConfigError naming the bad one."""
+    out = []
+    for item in items:
+        at, sep, dur = item.partition(":")
+        try:
+            pair = (float(at), float(dur))
+        except ValueError:
+            pair = None
+        if not sep or pair is None or not (pair[0] >= 0 and pair[1] > 0) or not all(map(math.isfinite, pair)):
+            raise ConfigError(f"--stall {item!r}: expected AT:DURATION in s, AT >= 0, DURATION > 0")
+        out.append(pair)
+    return tuple(out)
 
 
 def parse_can(text: str | None) -> tuple[str | None, str | None]:
@@ -178,6 +196,7 @@ def _hil(args: argparse.Namespace) -> int:
 
     cfg = load_config(args.config)
     parse_faults(args.fault)
+    stalls = parse_stalls(args.stall)
     traj = build_trajectory(cfg, args)
     if args.dry_run:
         return _preflight_only(cfg, traj, args)
@@ -186,7 +205,7 @@ def _hil(args: argparse.Namespace) -> int:
 
     tel = apply_overrides(cfg.telemetry, args)
     res = run_hil(cfg, traj, force=args.force, faults=tuple(args.fault), interface=iface, channel=ch,
-                  can_log=args.can_log, max_cycles=_max_cycles(cfg, args), telemetry=tel)
+                  can_log=args.can_log, max_cycles=_max_cycles(cfg, args), telemetry=tel, stalls=stalls)
     s = res.summary
     if args.plot:
         from controller.plots import plot_run

@@ -73,6 +73,7 @@ class Controller:
         self.mech = Mechanism.from_config(cfg)
         c = cfg.control
         self.T = 1.0 / c.rate
+        self._dt_max = max(10 * self.T, cfg.can.command_timeout)  # longest period believed (s)
         self.model = PointModel(self.mech)
         z = np.zeros(self.mech.d)
         control_law(self.model, z, z, np.zeros(self.mech.n), self.T, (z, z, z), (z, z, z), 1.0, 0.0, 0.0, 0.0)  # JIT
@@ -178,6 +179,15 @@ class Controller:
         answered, lm_list = self._measure()  # scalar checks in Python: numpy reductions cost µs each
         valid = self._valid = np.array(answered)
         self.stats.add_period(self._period)
+        # The measured period, within [0.2 T, the node watchdog]: a stall is integrated as long
+        # as it was (the plant kept moving), a glitch in the clock is not believed.
+        dt = self.T if self._period is None else min(max(self._period, 0.2 * self.T), self._dt_max)
+        if self.mode is Mode.FORCE and abs(dt - self.T) > 1e-3 * self.T:
+            # The plan is a function of time: a SYNC that went out late is at plan time
+            # τ + s·period, not τ + s·T (the plant moved on under the held forces; without
+            # this a stall of δ leaves a tracking error of |ṗ|·δ, 1 mm per 2 ms at 0.5 m/s).
+            self.tau += self.guard.s * (dt - self.T)
+            self._plan_next = None
         if not all(answered):
             self.stats.late_feedback += 1
         self._health()
@@ -197,10 +207,6 @@ class Controller:
         else:
             # fm_prev: the forces applied over the last period (in HOLD: the static forces
             # at the estimate, which is what the position-holding actuators exert).
-            # the measured period, within [0.2 T, the node watchdog]: a stall is integrated as
-            # long as it was (the plant kept moving), a glitch in the clock is not believed
-            dt_max = max(10 * self.T, self.cfg.can.command_timeout)
-            dt = self.T if self._period is None else min(max(self._period, 0.2 * self.T), dt_max)
             self.ekf.predict(self.fm_prev, dt)
             if self.mode is Mode.FORCE and self.ekf.backend == "compiled":
                 return self._force_cycle(t0, valid)  # EKF update + law in one kernel

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import logging
 import time
-from typing import Callable, Protocol
+from typing import Callable, Iterable, Protocol
 
 import numpy as np
 
@@ -82,17 +82,24 @@ class RealtimeDriver:
 class LockstepDriver:
     """In-process simulator pumped after each SYNC; records the ground truth per cycle."""
 
-    def __init__(self, sim, frame_wait: float = 0.0) -> None:  # sim: hil_sim.sim.Simulator
+    def __init__(self, sim, frame_wait: float = 0.0,
+                 stalls: Iterable[tuple[float, float]] = ()) -> None:  # sim: hil_sim.sim.Simulator
         """``frame_wait`` (s, wall): how long to wait for frames after pumping the simulator;
-        0 for the in-process bus (delivery is synchronous), a few ms on a kernel bus."""
+        0 for the in-process bus (delivery is synchronous), a few ms on a kernel bus.
+        ``stalls``: ``(at, duration)`` pairs (s, simulated): the controller stalls once the
+        clock passes ``at``: ``duration`` passes with no SYNC (the nodes hold their last
+        command, their watchdogs run), as a descheduled controller process would."""
         self.sim = sim
         self.frame_wait = frame_wait
+        self.stalls = sorted(stalls)
         self.truth_p: list[np.ndarray] = []
         self.min_tension = float("inf")
         self.on_truth: Callable[[object], None] | None = None
 
     def wait_next(self) -> None:
         time.sleep(0)  # between cycles: other threads (telemetry's worker) run here, not mid-cycle
+        while self.stalls and self.sim.plant.t >= self.stalls[0][0]:
+            self.sim.idle_step(self.stalls.pop(0)[1])
 
     def exchange(self, ctrl: Controller) -> None:
         sim = self.sim

@@ -1,0 +1,76 @@
+"""A stalled controller (no SYNC for a while, the nodes holding their command): the plan
+must follow the clock, so the run picks up where the plant is instead of lagging it."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from cableloop.config import load_config
+from cableloop.errors import ConfigError
+from controller.cli import parse_stalls
+from controller.hil import run_hil
+from controller.trajectory import Sinusoid
+from mechanism.frequency import default_amplitude, direction_vector, feasible_frequency
+from mechanism.geometry import Mechanism
+from tests.conftest import CONFIGS
+
+
+def _run(stall: float):
+    cfg = load_config(CONFIGS / "planar.toml")
+    mech = Mechanism.from_config(cfg)
+    e = direction_vector(mech, "centre")
+    amp = 0.5 * default_amplitude(mech, "centre")
+    w = 0.5 * feasible_frequency(mech, e, amp, cfg.control.tension_margin).omega_max
+    traj = Sinusoid(e, amp, w, periods=2, ramp_periods=1)
+    res = run_hil(cfg, traj, stalls=((1.0, stall),))
+    return cfg, traj, res
+
+
+def test_after_a_stall_the_plan_time_jumps_with_the_clock_and_tracking_holds():
+    delta = 0.010  # s: 10 periods, well inside the 50 ms node watchdog
+    cfg, traj, res = _run(delta)
+    s, rec = res.summary, res.controller.rec
+    T = 1.0 / cfg.control.rate
+    assert s["estop"] is None and s["completed"] and s["guard"]["tripped_at"] is None
+    t, tau = np.asarray(rec.t), np.asarray(rec.tau)
+    k = int(np.argmax(np.diff(t))) + 1  # the first SYNC after the stall
+    assert t[k] - t[k - 1] == pytest.approx(T + delta, abs=1e-9)
+    assert rec.force[k - 1] and rec.force[k]
+    assert tau[k] - tau[k - 1] == pytest.approx(T + delta, abs=1e-9)  # guard idle: s = 1
+    # A plan that kept counting periods would lag the plant by δ: |ṗ|·δ of error, then the
+    # feedback's transient on top (measured without the correction: 14.5 mm max, 1.6 mm RMS).
+    lag_error = float(np.linalg.norm(traj.sample(tau[k]).v)) * delta
+    assert lag_error > 1e-3  # the stall falls where the plan moves fast: a meaningful case
+    truth, plan = res.truth_p[k:], np.asarray(rec.p_plan)[k:]
+    after = np.linalg.norm(truth - plan, axis=1)[np.asarray(rec.force)[k:]]
+    # What is left is the held force's drift over the stall (ZOH of a changing force: 0.17 mm).
+    assert after.max() < 0.05 * lag_error
+    assert s["tracking_rms"]["truth"] < 0.01 * traj.amplitude
+
+
+def test_without_a_stall_no_correction_is_made():
+    cfg, traj, res = _run(1e-12)  # below the 1e-3·T threshold: lockstep periods are exact
+    tau = np.asarray(res.controller.rec.tau)
+    force = np.asarray(res.controller.rec.force)
+    steps = np.diff(tau[force])
+    assert np.allclose(steps[steps > 0], 1.0 / cfg.control.rate, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("bad", ["1", "x:0.01", "1:0", "-1:0.01", "1:nan", "1:inf"])
+def test_bad_stall_spec_is_refused_naming_it(bad):
+    with pytest.raises(ConfigError, match=rf"--stall '{bad}'"):
+        parse_stalls([bad])
+
+
+def test_cli_stall_option_runs_and_reports(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "cableloop", "hil", str(CONFIGS / "planar.toml"), "--periods", "1",
+                          "--ramp-periods", "1", "--stall", "0.8:0.005", "--json"], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    import json
+
+    s = json.loads(out.stdout)
+    assert s["estop"] is None and s["completed"] and s["period_max_us"] > 5000
