@@ -50,6 +50,8 @@ def _common(p: argparse.ArgumentParser) -> None:
 def register(sub: argparse._SubParsersAction) -> None:
     r = sub.add_parser("run", help="drive the nodes in real time over CAN (hardware or a `cableloop sim`)")
     _common(r)
+    r.add_argument("--timing-log", default=None, metavar="CSV",
+                   help="per cycle: period, compute and SYNC send times (s), for timing analysis")
     r.set_defaults(func=_run)
     h = sub.add_parser("hil", help="controller + simulator together (in-process virtual CAN, lockstep)")
     _common(h)
@@ -184,6 +186,8 @@ def _run(args: argparse.Namespace) -> int:
         from controller.plots import plot_run
 
         plot_run(ctrl, None, Path(args.plot))
+    if args.timing_log:
+        ctrl.stats.write_csv(args.timing_log)
     emit(s, args.json, _text(s))
     if s["estop"]:
         print(f"cableloop run: e-stop: {s['estop']['reason']}: {s['estop']['detail']}", file=sys.stderr)

@@ -116,13 +116,18 @@ class Controller:
         self._r2 = float(max(np.max(np.sum(self.mech.a ** 2, axis=1)), np.max(np.sum(self.mech.b ** 2, axis=1))))
 
     # ------------------------------------------------------------------ cycle
-    def sync(self) -> None:
+    def sync(self, wake: float | None = None) -> None:
         """Send this cycle's CMD (the SYNC) with the forces computed last cycle.
 
-        Nothing but the clock read and the send happens here, so the SYNC goes out at a
-        steady phase of the period. A late FB of the previous SYNC is recognised by its
-        counter (FBn echoes the CMD counter) and never fused as this cycle's."""
-        now = self.clock()
+        ``wake``: the instant the pacer started this cycle (the controller's clock), the
+        cycle's time stamp and what its period is measured between (the C baselines of
+        ``scripts/bench_loop.py`` measure the same: their wake-ups); None reads the clock.
+        Nothing but the send happens here, so the SYNC goes out at a steady phase of the
+        period; how long it took to hand it to the bus is recorded (``CycleStats.sends``,
+        wall time). A late FB of the previous SYNC is recognised by its counter
+        (FBn echoes the CMD counter) and never fused as this cycle's."""
+        w0 = time.perf_counter()
+        now = self.clock() if wake is None else wake
         self._t_sync = now
         period = None if self._last_sync is None else now - self._last_sync
         self._last_sync = now
@@ -132,6 +137,7 @@ class Controller:
         for k, i in enumerate(self.node_ids):
             forces[i - 1] = float(self.fm_applied[k]) if self.mode is Mode.FORCE else 0.0
         self.master.send_command(self.master.modes(self.mode), forces)
+        self.stats.sends.append(time.perf_counter() - w0)  # wall time, like compute
 
     def _health(self) -> None:
         m, c = self.master, self.cfg.control

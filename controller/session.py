@@ -47,7 +47,9 @@ class NodesNotReady(CableloopError):
 
 
 class Driver(Protocol):
-    def wait_next(self) -> None: ...
+    def wait_next(self) -> float | None:
+        """Wait for the next cycle; the wake-up instant on the controller's clock, or None."""
+        ...
 
     def exchange(self, ctrl: Controller) -> None: ...
 
@@ -61,12 +63,11 @@ class RealtimeDriver:
         self.pacer, self.feedback_wait = pacer, feedback_wait
         self.started = False
 
-    def wait_next(self) -> None:
+    def wait_next(self) -> float:
         if not self.started:
-            self.pacer.start()
             self.started = True
-            return
-        self.pacer.wait()
+            return self.pacer.start()
+        return self.pacer.wait()
 
     def exchange(self, ctrl: Controller) -> None:
         ctrl.master.collect(ctrl.master.clock() + self.feedback_wait)
@@ -100,6 +101,7 @@ class LockstepDriver:
         time.sleep(0)  # between cycles: other threads (telemetry's worker) run here, not mid-cycle
         while self.stalls and self.sim.plant.t >= self.stalls[0][0]:
             self.sim.idle_step(self.stalls.pop(0)[1])
+        return None  # the controller reads its (simulated) clock
 
     def exchange(self, ctrl: Controller) -> None:
         sim = self.sim
@@ -148,8 +150,7 @@ def fan_out_events(on_event: Callable[[str, dict], None] | None, tel, clock: Cal
 
 
 def _cycle(ctrl: Controller, driver: Driver) -> None:
-    driver.wait_next()
-    ctrl.sync()
+    ctrl.sync(driver.wait_next())
     driver.exchange(ctrl)
     ctrl.compute()
 

@@ -13,11 +13,13 @@ ones. A cycle whose period exceeds ``deadline_factor·T`` counts as a miss.
 
 from __future__ import annotations
 
+import csv
 import ctypes
 import ctypes.util
 import os
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
@@ -42,6 +44,7 @@ class CycleStats:
     deadline_factor: float
     periods: list[float] = field(default_factory=list)
     computes: list[float] = field(default_factory=list)
+    sends: list[float] = field(default_factory=list)  # cycle start → CMD handed to the bus (wall)
     misses: int = 0
     late_feedback: int = 0
 
@@ -55,6 +58,16 @@ class CycleStats:
             return True
         return False
 
+    def write_csv(self, path: str | Path) -> None:
+        """Per cycle: period (s; empty for the first), compute and SYNC send times (s)."""
+        with open(path, "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["cycle", "period_s", "compute_s", "sync_send_s"])
+            periods = [None, *self.periods]
+            for k in range(max(len(periods), len(self.computes), len(self.sends))):
+                w.writerow([k] + [repr(x[k]) if k < len(x) and x[k] is not None else ""
+                                  for x in (periods, self.computes, self.sends)])
+
     def summary(self, window: int | None = None) -> dict[str, float]:
         """Percentiles over all cycles, or the last ``window`` (telemetry: bounded cost)."""
         periods = self.periods[-window:] if window else self.periods
@@ -62,7 +75,9 @@ class CycleStats:
         per = percentiles_us(periods)
         err = percentiles_us(np.abs(np.asarray(periods) - self.period)) if periods else per
         comp = percentiles_us(computes)
-        return {"period_p50_us": per["p50"], "period_p99_us": per["p99"], "period_max_us": per["max"],
+        send = percentiles_us(self.sends[-window:] if window else self.sends)
+        return {"sync_send_p50_us": send["p50"], "sync_send_p99_us": send["p99"],
+                "period_p50_us": per["p50"], "period_p99_us": per["p99"], "period_max_us": per["max"],
                 "period_error_p50_us": err["p50"], "period_error_p99_us": err["p99"],
                 "period_error_p99_9_us": err["p99_9"], "period_error_max_us": err["max"],
                 "compute_p50_us": comp["p50"], "compute_p99_us": comp["p99"], "compute_max_us": comp["max"]}

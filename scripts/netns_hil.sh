@@ -26,7 +26,7 @@ if [ "$mode" = kill ]; then
   sleep 0.5
 else
   set +e
-  "$bin" run "$cfg" --can udp_multicast --periods 2 --ramp-periods 1 --json --can-log "$out/run.log" \
+  "$bin" run "$cfg" --can udp_multicast --periods 2 --ramp-periods 1 --json --can-log "$out/run.log" --timing-log "$out/timing.csv" \
       > "$out/run.json" 2> "$out/run.err"
   echo $? > "$out/run.rc"
   set -e

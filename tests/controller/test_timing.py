@@ -62,3 +62,21 @@ def test_guard_latches_and_ramps_to_zero():
     for _ in range(600):
         g.update(10.0, 1e-3, 0.3)  # recovered tension does not re-arm it
     assert g.stopped and g.s == 0.0 and g.sdot == 0.0
+
+
+def test_timing_log_csv_has_one_row_per_cycle(tmp_path):
+    import csv
+
+    st = CycleStats(1e-3, deadline_factor=3.0)
+    st.add_period(None)
+    for k in range(4):
+        if k:
+            st.add_period(1e-3 + k * 1e-6)
+        st.computes.append(5e-5 + k * 1e-6)
+        st.sends.append(2e-5)
+    st.write_csv(tmp_path / "t.csv")
+    rows = list(csv.DictReader(open(tmp_path / "t.csv")))
+    assert [r["cycle"] for r in rows] == ["0", "1", "2", "3"]
+    assert rows[0]["period_s"] == "" and float(rows[3]["period_s"]) == 1e-3 + 3e-6
+    assert [float(r["compute_s"]) for r in rows] == st.computes
+    assert st.summary()["sync_send_p99_us"] == pytest.approx(20.0)

@@ -58,6 +58,16 @@ def test_sim_and_run_as_two_processes(tmp_path):
     assert sim["slack_events"] == 0 or not run["completed"] or stalled, (
         sim["slack_events"], run["timing"], run["deadline_misses"], run["min_predicted_tension"])
     assert (out / "run.log").stat().st_size > 0
+    # --timing-log: one row per cycle; its periods give the summary's percentiles again.
+    import csv
+
+    import numpy as np
+
+    rows = list(csv.DictReader(open(out / "timing.csv")))
+    assert len(rows) == run["cycles"]
+    per = np.array([float(r["period_s"]) for r in rows if r["period_s"]])
+    assert np.percentile(per, 99) * 1e6 == pytest.approx(run["timing"]["period_p99_us"])
+    assert all(float(r["sync_send_s"]) > 0 for r in rows)
 
 
 def test_killed_controller_leaves_nodes_in_watchdog_safe_state(tmp_path):
