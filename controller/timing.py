@@ -8,7 +8,11 @@ Strategies (``[control] timing``):
 - ``spin``: busy-wait the whole period (best timing, one core at 100 %).
 
 Deadlines are absolute (``t0 + k·T``): a late cycle does not shift the later
-ones. A cycle whose period exceeds ``deadline_factor·T`` counts as a miss.
+ones. A cycle late by less than ``T`` runs at once; after a longer overrun (a
+stall) the slots already gone are skipped and the loop waits for the next grid
+point, so a stall is one long period, not a burst of back-to-back SYNCs (the
+C baselines of ``scripts/bench_loop.py`` do the same). A cycle whose period
+exceeds ``deadline_factor·T`` counts as a miss.
 """
 
 from __future__ import annotations
@@ -97,6 +101,7 @@ class Pacer:
         self.period, self.strategy, self.spin_window, self.clock = period, strategy, spin_window, clock
         self.t0: float | None = None
         self.k = 0
+        self.skipped = 0  # grid slots skipped after overruns of more than one period
 
     def start(self) -> float:
         self.t0 = self.clock()
@@ -109,6 +114,12 @@ class Pacer:
         self.k += 1
         deadline = self.t0 + self.k * self.period
         clock = self.clock
+        late = clock() - deadline
+        if late >= self.period:  # a stall: skip the slots that went by, keep the grid's phase
+            jump = int(late // self.period) + 1
+            self.k += jump
+            self.skipped += jump
+            deadline += jump * self.period
         if self.strategy == "sleep":
             dt = deadline - clock()
             if dt > 0:

@@ -1,25 +1,30 @@
 """Real-time benchmark: the controller's loop against this machine's timing floor, same run.
 
-Runs, one after the other, ``--seconds`` each (default 60):
-1. C baseline ``clock_nanosleep(TIMER_ABSTIME)`` loop at ``[control] rate``, doing nothing;
+Three loops at ``[control] rate``, interleaved in ``--rounds`` rounds (default 3) so that
+the VM's drifting noise falls on all three alike, ``--seconds`` per loop in all (default 60):
+1. C baseline ``clock_nanosleep(TIMER_ABSTIME)`` loop, doing nothing;
 2. C baseline spin loop, doing nothing;
 3. the controller (``cableloop run``) with its ``[control] timing`` strategy (or
-   ``--strategy``) against ``cableloop sim`` in another process over
-   udp_multicast, inside a private network namespace (needs ``unshare -n``).
-Reports period error p50/p99/p99.9/max and missed deadlines (period >
-``deadline_factor``·T) for all three, the controller's per-cycle compute
-(estimate + Eq. 11 + guard) percentiles, the ratio of its period-error p99 to
-the better baseline's (goal ≤ 1.25), and the CPU cost of receiving a frame on
-each python-can path (stock VirtualBus, LeanVirtualBus, udp_multicast).
+   ``--strategy``) against ``cableloop sim`` in another process over udp_multicast, inside
+   a private network namespace (needs ``unshare -n``).
+Placement: with ``[control] cpu`` set (e.g. ``--control cpu=1``) the C loops run on that
+CPU too and the simulator process on the others (the nodes are separate hardware on a real
+rig: the plant must not share the controller's core); without it nothing is pinned.
+Reports, pooled over the rounds and per round: period error |period - T| p50/p99/p99.9/max
+and missed deadlines (period > ``deadline_factor``·T) for all three; the controller's
+per-cycle compute (estimate + Eq. 11 + guard) and SYNC send times; the ratio of its
+period-error p99 to the better baseline's (goal <= 1.25); the CPU cost of receiving a
+frame on each python-can path (stock VirtualBus, LeanVirtualBus, udp_multicast).
 
-Usage: .venv/bin/python scripts/bench_loop.py [CONFIG] [--seconds S] [--strategy sleep|sleep_spin|spin]
-       [--control KEY=VALUE ...] [--json]
+Usage: .venv/bin/python scripts/bench_loop.py [CONFIG] [--seconds S] [--rounds R]
+       [--strategy sleep|sleep_spin|spin] [--control KEY=VALUE ...] [--json]
 Timing numbers are never asserted in tests: this machine is a shared VM.
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import math
 import os
@@ -30,11 +35,34 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parent.parent
 BIN = Path(sys.executable).with_name("cableloop")
+RATIO_FLOOR_US = 1.0  # a spinning C loop's p99 is below the clock's resolution here: ratio against >= 1 µs
 
 
-def _baseline(mode: str, rate: float, seconds: float, factor: float, build: Path) -> dict:
+def period_stats(periods: np.ndarray, T: float, factor: float) -> dict:
+    """Period error |period - T| percentiles (µs) and deadline misses (period > factor·T)."""
+    p = np.asarray(periods, dtype=float)
+    err = np.abs(p - T) * 1e6
+    if err.size == 0:
+        nan = float("nan")
+        return {"cycles": 0, "period_error_p50_us": nan, "period_error_p99_us": nan,
+                "period_error_p99_9_us": nan, "period_error_max_us": nan, "deadline_misses": 0}
+    q = np.percentile(err, [50, 99, 99.9])
+    return {"cycles": int(p.size), "period_error_p50_us": float(q[0]), "period_error_p99_us": float(q[1]),
+            "period_error_p99_9_us": float(q[2]), "period_error_max_us": float(err.max()),
+            "deadline_misses": int(np.sum(p > factor * T))}
+
+
+def _pin(cpus: set[int] | None):
+    return None if not cpus else (lambda: os.sched_setaffinity(0, cpus))
+
+
+def _baseline(mode: str, rate: float, seconds: float, factor: float, build: Path, raw: Path,
+              cpus: set[int] | None) -> np.ndarray:
+    """Run one C loop; its periods (s)."""
     exe = build / "timing_baseline"
     if not exe.exists():
         cc = shutil.which("cc") or shutil.which("gcc")
@@ -42,9 +70,9 @@ def _baseline(mode: str, rate: float, seconds: float, factor: float, build: Path
             raise SystemExit("bench_loop: needs a C compiler (apt-get install gcc)")
         subprocess.run([cc, "-O2", "-Wall", "-Wextra", "-Werror", "-std=c11", "-o", str(exe),
                         str(ROOT / "scripts/c/timing_baseline.c")], check=True)
-    out = subprocess.run([str(exe), mode, str(rate), str(seconds), str(factor)], check=True,
-                         capture_output=True, text=True).stdout
-    return json.loads(out)
+    subprocess.run([str(exe), mode, str(rate), str(seconds), str(factor), str(raw)], check=True,
+                   capture_output=True, text=True, preexec_fn=_pin(cpus))
+    return np.loadtxt(raw, ndmin=1)
 
 
 def _recv_cost(n: int = 20000) -> dict:
@@ -82,7 +110,7 @@ def _recv_cost(n: int = 20000) -> dict:
     return out
 
 
-def _controller(config: Path, seconds: float, overrides: dict[str, str], work: Path) -> dict:
+def _write_config(config: Path, overrides: dict[str, str], work: Path) -> Path:
     import re
 
     text = config.read_text()
@@ -90,37 +118,48 @@ def _controller(config: Path, seconds: float, overrides: dict[str, str], work: P
         text = re.sub(rf"(?m)^{re.escape(key)}\s*=.*$", "", text).replace("[control]", f"[control]\n{key} = {value}", 1)
     cfg = work / "bench.toml"
     cfg.write_text(text)
-    from cableloop.config import load_config
+    return cfg
+
+
+def _controller(cfg_path: Path, c, seconds: float, work: Path, tag: str, sim_cpus: set[int] | None) -> dict:
+    """One controller run against a simulator process; its summary and per-cycle timing log."""
     from mechanism.frequency import default_amplitude, direction_vector, feasible_frequency
     from mechanism.geometry import Mechanism
 
-    c = load_config(cfg)
     mech = Mechanism.from_config(c)
     amp = 0.5 * default_amplitude(mech, "centre")
     w = 0.5 * feasible_frequency(mech, direction_vector(mech, "centre"), amp, c.control.tension_margin).omega_max
     periods = max(1, math.ceil(seconds * w / (2 * math.pi)) - 2)
-    sim = subprocess.Popen([str(BIN), "sim", str(cfg), "--interface", "udp_multicast", "--mode", "realtime",
-                            "--json"], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    log = work / f"timing-{tag}.csv"
+    sim = subprocess.Popen([str(BIN), "sim", str(cfg_path), "--interface", "udp_multicast", "--mode", "realtime",
+                            "--json"], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+                           preexec_fn=_pin(sim_cpus))
     try:
         time.sleep(2.0)
-        run = subprocess.run([str(BIN), "run", str(cfg), "--can", "udp_multicast", "--periods", str(periods),
-                              "--ramp-periods", "1", "--json"], capture_output=True, text=True,
-                             timeout=seconds * 3 + 60)
+        run = subprocess.run([str(BIN), "run", str(cfg_path), "--can", "udp_multicast", "--periods", str(periods),
+                              "--ramp-periods", "1", "--json", "--timing-log", str(log)], capture_output=True,
+                             text=True, timeout=seconds * 3 + 60)
     finally:
         sim.terminate()
         sim.communicate(timeout=30)
     if not run.stdout.strip():
         raise SystemExit(f"bench_loop: cableloop run failed: {run.stderr}")
     s = json.loads(run.stdout)
-    t = s["timing"]
-    return {"mode": f"controller ({c.control.timing})", "cycles": s["cycles"],
-            "period_error_p50_us": t["period_error_p50_us"], "period_error_p99_us": t["period_error_p99_us"],
-            "period_error_p99_9_us": t["period_error_p99_9_us"], "period_error_max_us": t["period_error_max_us"],
-            "deadline_misses": s["deadline_misses"], "compute_p50_us": t["compute_p50_us"],
-            "compute_p99_us": t["compute_p99_us"], "compute_max_us": t["compute_max_us"],
-            "estop": s["estop"], "completed": s["completed"], "late_feedback_cycles": s["late_feedback_cycles"],
-            "guard": s["guard"], "planned_cycles": int(round(s["preflight"]["duration"] * c.control.rate)),
-            "realtime_measures": s.get("realtime_measures")}
+    rows = list(csv.DictReader(open(log)))
+    col = lambda k: np.array([float(r[k]) for r in rows if r[k]])  # noqa: E731
+    return {"summary": s, "periods": col("period_s"), "computes": col("compute_s"), "sends": col("sync_send_s"),
+            "planned_cycles": int(round(s["preflight"]["duration"] * c.control.rate))}
+
+
+def _us(x: np.ndarray) -> dict:
+    if len(x) == 0:
+        return {"p50": float("nan"), "p99": float("nan"), "max": float("nan")}
+    q = np.percentile(np.asarray(x) * 1e6, [50, 99])
+    return {"p50": float(q[0]), "p99": float(q[1]), "max": float(np.max(x) * 1e6)}
+
+
+def _ratio(ctrl_p99: float, c_sleep_p99: float, c_spin_p99: float) -> float:
+    return ctrl_p99 / max(min(c_sleep_p99, c_spin_p99), RATIO_FLOOR_US)
 
 
 def _inside(a: argparse.Namespace) -> dict:
@@ -129,40 +168,81 @@ def _inside(a: argparse.Namespace) -> dict:
     os.environ["CABLELOOP_NETNS"] = "1"
     from cableloop.config import load_config
 
-    c = load_config(a.config)
     work = Path(tempfile.mkdtemp(prefix="cableloop-bench-"))
-    res = {"rate_hz": c.control.rate, "seconds": a.seconds, "deadline_factor": c.control.deadline_factor}
-    print(f"bench_loop: C clock_nanosleep baseline, {a.seconds:g} s ...", file=sys.stderr)
-    res["c_sleep"] = _baseline("sleep", c.control.rate, a.seconds, c.control.deadline_factor, work)
-    print(f"bench_loop: C spin baseline, {a.seconds:g} s ...", file=sys.stderr)
-    res["c_spin"] = _baseline("spin", c.control.rate, a.seconds, c.control.deadline_factor, work)
-    print(f"bench_loop: controller vs simulator process, {a.seconds:g} s ...", file=sys.stderr)
-    res["controller"] = _controller(Path(a.config), a.seconds, _overrides(a), work)
-    best = min(res["c_sleep"]["period_error_p99_us"], res["c_spin"]["period_error_p99_us"])
-    # A spinning C loop's p99 period error is below the clock's resolution here (~0.0 µs):
-    # the ratio is taken against max(best, 1 µs) so it stays a number.
-    res["best_baseline_p99_us"] = best
-    res["p99_ratio_to_best_baseline"] = res["controller"]["period_error_p99_us"] / max(best, 1.0)
+    cfg_path = _write_config(Path(a.config), _overrides(a), work)
+    c = load_config(cfg_path)
+    T, factor = 1.0 / c.control.rate, c.control.deadline_factor
+    ctrl_cpu = c.control.cpu
+    all_cpus = set(os.sched_getaffinity(0))
+    loop_cpus = {ctrl_cpu} if ctrl_cpu is not None else None
+    sim_cpus = (all_cpus - {ctrl_cpu}) or None if ctrl_cpu is not None else None
+    chunk = a.seconds / a.rounds
+    res: dict = {"rate_hz": c.control.rate, "seconds": a.seconds, "rounds": a.rounds, "deadline_factor": factor,
+                 "timing": c.control.timing, "realtime": c.control.realtime,
+                 "placement": {"controller_and_c_loops": sorted(loop_cpus) if loop_cpus else "any",
+                               "simulator": sorted(sim_cpus) if sim_cpus else "any"}, "per_round": []}
+    pooled: dict[str, list] = {"c_sleep": [], "c_spin": [], "controller": [], "computes": [], "sends": []}
+    for r in range(a.rounds):
+        print(f"bench_loop: round {r + 1}/{a.rounds}: C clock_nanosleep, C spin, controller, {chunk:g} s each ...",
+              file=sys.stderr)
+        sl = _baseline("sleep", c.control.rate, chunk, factor, work, work / f"sleep-{r}.txt", loop_cpus)
+        sp = _baseline("spin", c.control.rate, chunk, factor, work, work / f"spin-{r}.txt", loop_cpus)
+        run = _controller(cfg_path, c, chunk, work, str(r), sim_cpus)
+        s = run["summary"]
+        rnd = {"c_sleep": period_stats(sl, T, factor), "c_spin": period_stats(sp, T, factor),
+               "controller": period_stats(run["periods"], T, factor),
+               "compute_us": _us(run["computes"]), "sync_send_us": _us(run["sends"]),
+               "completed": s["completed"], "estop": s["estop"], "guard": s["guard"], "cycles": s["cycles"],
+               "planned_cycles": run["planned_cycles"], "late_feedback_cycles": s["late_feedback_cycles"],
+               "realtime_measures": s.get("realtime_measures")}
+        rnd["p99_ratio"] = _ratio(rnd["controller"]["period_error_p99_us"], rnd["c_sleep"]["period_error_p99_us"],
+                                  rnd["c_spin"]["period_error_p99_us"])
+        res["per_round"].append(rnd)
+        for k, x in (("c_sleep", sl), ("c_spin", sp), ("controller", run["periods"]), ("computes", run["computes"]),
+                     ("sends", run["sends"])):
+            pooled[k].append(x)
+    cat = {k: np.concatenate(v) for k, v in pooled.items()}
+    for k in ("c_sleep", "c_spin", "controller"):
+        res[k] = period_stats(cat[k], T, factor)
+    res["compute_us"], res["sync_send_us"] = _us(cat["computes"]), _us(cat["sends"])
+    res["best_baseline_p99_us"] = min(res["c_sleep"]["period_error_p99_us"], res["c_spin"]["period_error_p99_us"])
+    res["p99_ratio_to_best_baseline"] = _ratio(res["controller"]["period_error_p99_us"],
+                                               res["c_sleep"]["period_error_p99_us"], res["c_spin"]["period_error_p99_us"])
+    res["p99_ratio_median_of_rounds"] = float(np.median([x["p99_ratio"] for x in res["per_round"]]))
     print("bench_loop: receive path ...", file=sys.stderr)
     res["recv"] = _recv_cost()
     return res
 
 
 def _table(r: dict) -> str:
-    rows = [("C clock_nanosleep", r["c_sleep"]), ("C spin", r["c_spin"]), (r["controller"]["mode"], r["controller"])]
-    out = [f"{r['rate_hz']:g} Hz, {r['seconds']:g} s each; period error |period - T| in µs; "
-           f"miss = period > {r['deadline_factor']:g}·T",
-           f"{'loop':28s} {'p50':>8s} {'p99':>8s} {'p99.9':>8s} {'max':>9s} {'misses':>7s}"]
-    for name, x in rows:
-        out.append(f"{name:28s} {x['period_error_p50_us']:8.1f} {x['period_error_p99_us']:8.1f} "
-                   f"{x['period_error_p99_9_us']:8.1f} {x['period_error_max_us']:9.1f} {x['deadline_misses']:7d}")
-    c = r["controller"]
-    out.append(f"controller p99 / max(best baseline p99, 1 µs) = {r['p99_ratio_to_best_baseline']:.2f} (goal <= 1.25)")
-    if not c["completed"]:
-        out.append(f"controller run ended early: {c['cycles']} of {c['planned_cycles']} cycles "
-                   f"(guard {c['guard']}, e-stop {c['estop']})")
-    out.append(f"controller compute (estimate + Eq. 11 + guard): p50 {c['compute_p50_us']:.0f} µs, "
-               f"p99 {c['compute_p99_us']:.0f} µs (goal <= 150), max {c['compute_max_us']:.0f} µs")
+    name = f"controller ({r['timing']}{', SCHED_FIFO' if r['realtime'] else ''})"
+    rows = [("C clock_nanosleep", "c_sleep"), ("C spin", "c_spin"), (name, "controller")]
+    pl = r["placement"]
+    out = [f"{r['rate_hz']:g} Hz, {r['seconds']:g} s per loop in {r['rounds']} interleaved rounds; placement: "
+           f"controller and C loops on CPU {pl['controller_and_c_loops']}, simulator on {pl['simulator']}",
+           f"period error |period - T| in µs, pooled; miss = period > {r['deadline_factor']:g}·T",
+           f"{'loop':34s} {'p50':>8s} {'p99':>8s} {'p99.9':>8s} {'max':>9s} {'misses':>7s}   p99 per round"]
+    for label, k in rows:
+        x = r[k]
+        per = " ".join(f"{rnd[k]['period_error_p99_us']:.1f}" for rnd in r["per_round"])
+        out.append(f"{label:34s} {x['period_error_p50_us']:8.1f} {x['period_error_p99_us']:8.1f} "
+                   f"{x['period_error_p99_9_us']:8.1f} {x['period_error_max_us']:9.1f} {x['deadline_misses']:7d}   {per}")
+    out.append(f"controller p99 / max(better baseline p99, {RATIO_FLOOR_US:g} µs) = {r['p99_ratio_to_best_baseline']:.2f} "
+               f"pooled, {r['p99_ratio_median_of_rounds']:.2f} median of rounds "
+               f"({', '.join(format(x['p99_ratio'], '.2f') for x in r['per_round'])}) (goal <= 1.25)")
+    for i, rnd in enumerate(r["per_round"]):
+        if not rnd["completed"]:
+            out.append(f"round {i + 1}: controller run ended early: {rnd['cycles']} of {rnd['planned_cycles']} cycles "
+                       f"(guard {rnd['guard']}, e-stop {rnd['estop']})")
+    cu, su = r["compute_us"], r["sync_send_us"]
+    out.append(f"controller compute (estimate + Eq. 11 + guard): p50 {cu['p50']:.0f} µs, p99 {cu['p99']:.0f} µs "
+               f"(goal <= 150), max {cu['max']:.0f} µs; per round p99 "
+               + ", ".join(f"{x['compute_us']['p99']:.0f}" for x in r["per_round"]))
+    out.append(f"SYNC send (cycle start → CMD handed to python-can's udp_multicast): p50 {su['p50']:.0f} µs, "
+               f"p99 {su['p99']:.0f} µs, max {su['max']:.0f} µs")
+    rt = r["per_round"][0]["realtime_measures"]
+    if rt:
+        out.append("real-time measures: " + "; ".join(rt))
     out.append("CPU per frame (send / receive): " + ", ".join(
         f"{k} {v['send_cpu_us_per_frame']:.1f} / {v['recv_cpu_us_per_frame']:.1f} µs" for k, v in r["recv"].items()))
     return "\n".join(out)
@@ -181,7 +261,8 @@ def _overrides(a: argparse.Namespace) -> dict[str, str]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("config", nargs="?", default=str(ROOT / "configs/planar.toml"))
-    ap.add_argument("--seconds", type=float, default=60.0, help="per loop (default 60)")
+    ap.add_argument("--seconds", type=float, default=60.0, help="per loop, all rounds together (default 60)")
+    ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds (default 3)")
     ap.add_argument("--strategy", choices=("sleep", "sleep_spin", "spin"), default=None,
                     help="override [control] timing for the controller run")
     ap.add_argument("--control", action="append", default=[], metavar="KEY=VALUE",
@@ -191,7 +272,11 @@ def main() -> None:
     ap.add_argument("--inside", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if not a.inside:
-        cmd = ["unshare", "-n", sys.executable, __file__, "--inside", a.config, "--seconds", str(a.seconds)]
+        if a.rounds < 1 or not a.seconds / a.rounds >= 2.0:
+            raise SystemExit(f"bench_loop: --seconds {a.seconds:g} / --rounds {a.rounds}: expected >= 1 round "
+                             "of >= 2 s each")
+        cmd = ["unshare", "-n", sys.executable, __file__, "--inside", a.config, "--seconds", str(a.seconds),
+               "--rounds", str(a.rounds)]
         cmd += ["--strategy", a.strategy] if a.strategy else []
         for item in a.control:
             cmd += ["--control", item]

@@ -1,11 +1,13 @@
 /* Timing floor of this machine at a fixed rate: what the controller's loop is compared with.
  *
- *   timing_baseline sleep|spin RATE_HZ SECONDS DEADLINE_FACTOR
+ *   timing_baseline sleep|spin RATE_HZ SECONDS DEADLINE_FACTOR [RAW_FILE]
  *
  * sleep: clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME) to each absolute deadline t0 + k*T.
  * spin:  busy-wait on clock_gettime to each deadline.
- * Both do nothing else. Prints one JSON object: period error |period - T| percentiles (µs)
+ * A deadline missed by a whole period or more (a stall) skips the slots that went by, as the
+ * controller's Pacer does (controller/timing.py). Both do nothing else. Prints one JSON object: period error |period - T| percentiles (µs)
  * and deadline misses (period > DEADLINE_FACTOR * T), the same statistics the controller reports.
+ * RAW_FILE: also write every period (s), one per line, in order (for pooling interleaved runs).
  */
 #define _GNU_SOURCE
 #include <stdio.h>
@@ -30,8 +32,8 @@ static double pct(const double *s, long n, double p) {
 }
 
 int main(int argc, char **argv) {
-    if (argc != 5 || (strcmp(argv[1], "sleep") && strcmp(argv[1], "spin"))) {
-        fprintf(stderr, "usage: %s sleep|spin RATE_HZ SECONDS DEADLINE_FACTOR\n", argv[0]);
+    if ((argc != 5 && argc != 6) || (strcmp(argv[1], "sleep") && strcmp(argv[1], "spin"))) {
+        fprintf(stderr, "usage: %s sleep|spin RATE_HZ SECONDS DEADLINE_FACTOR [RAW_FILE]\n", argv[0]);
         return 2;
     }
     int spin = strcmp(argv[1], "spin") == 0;
@@ -42,14 +44,20 @@ int main(int argc, char **argv) {
     }
     double T = 1.0 / rate;
     long n = (long)(seconds * rate);
-    double *err = malloc(sizeof(double) * (size_t)n);
-    if (!err) return 1;
+    double *err = malloc(sizeof(double) * (size_t)n), *per = malloc(sizeof(double) * (size_t)n);
+    if (!err || !per) return 1;
     struct timespec t0;
     clock_gettime(CLOCK_MONOTONIC, &t0);
     double base = (double)t0.tv_sec + 1e-9 * (double)t0.tv_nsec, last = base;
     long misses = 0;
+    long slot = 0;
     for (long k = 1; k <= n; k++) {
-        double deadline = base + (double)k * T;
+        double deadline = base + (double)(++slot) * T, late = now_s() - deadline;
+        if (late >= T) {
+            long jump = (long)(late / T) + 1;
+            slot += jump;
+            deadline += (double)jump * T;
+        }
         if (spin) {
             while (now_s() < deadline) {
             }
@@ -62,13 +70,27 @@ int main(int argc, char **argv) {
         }
         double t = now_s(), period = t - last;
         last = t;
+        per[k - 1] = period;
         err[k - 1] = (period > T ? period - T : T - period) * 1e6;
         if (period > factor * T) misses++;
+    }
+    if (argc == 6) {
+        FILE *f = fopen(argv[5], "w");
+        if (!f) {
+            perror(argv[5]);
+            return 1;
+        }
+        for (long k = 0; k < n; k++) fprintf(f, "%.9e\n", per[k]);
+        if (fclose(f) != 0) {
+            perror(argv[5]);
+            return 1;
+        }
     }
     qsort(err, (size_t)n, sizeof(double), cmp);
     printf("{\"mode\": \"%s\", \"cycles\": %ld, \"period_error_p50_us\": %.3f, \"period_error_p99_us\": %.3f, "
            "\"period_error_p99_9_us\": %.3f, \"period_error_max_us\": %.3f, \"deadline_misses\": %ld}\n",
            argv[1], n, pct(err, n, 50), pct(err, n, 99), pct(err, n, 99.9), err[n - 1], misses);
     free(err);
+    free(per);
     return 0;
 }

@@ -22,12 +22,25 @@ def test_pacer_hits_absolute_deadlines(strategy, monkeypatch):
     monkeypatch.setattr("time.sleep", lambda dt: setattr(clk, "t", clk.t + dt))
     p = Pacer(1e-3, strategy, spin_window=2e-4, clock=clk)
     t0 = p.start()
-    clk.t += 2.5e-3  # one long cycle: later deadlines do not shift
-    wakes = [p.wait() for _ in range(5)]
-    assert wakes[0] == pytest.approx(clk.t if False else wakes[0])
-    assert wakes[1] - t0 == pytest.approx(2.5e-3 + 2e-6, abs=5e-6) or wakes[1] - t0 >= 2.5e-3
-    for k, w in enumerate(wakes[2:], start=3):
+    clk.t += 1.3e-3  # a cycle overran by 0.3 T: the next one runs at once, the grid does not shift
+    wakes = [p.wait() for _ in range(4)]
+    assert wakes[0] - t0 == pytest.approx(1.3e-3, abs=5e-6)
+    for k, w in enumerate(wakes[1:], start=2):
         assert w - t0 == pytest.approx(k * 1e-3, abs=5e-6)
+    assert p.skipped == 0
+
+
+@pytest.mark.parametrize("strategy", ["spin", "sleep_spin", "sleep"])
+def test_pacer_skips_the_slots_a_stall_took(strategy, monkeypatch):
+    clk = FakeClock()
+    monkeypatch.setattr("time.sleep", lambda dt: setattr(clk, "t", clk.t + dt))
+    p = Pacer(1e-3, strategy, spin_window=2e-4, clock=clk)
+    t0 = p.start()
+    clk.t += 4.6e-3  # a 4.6 T stall: slots 1-4 went by; the loop waits for slot 5, on the grid
+    wakes = [p.wait() for _ in range(3)]
+    for k, w in zip((5, 6, 7), wakes):
+        assert w - t0 == pytest.approx(k * 1e-3, abs=5e-6)
+    assert p.skipped == 4
 
 
 def test_bad_strategy_is_named():
