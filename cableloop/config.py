@@ -107,6 +107,8 @@ class ControlSection:
     rate: float = _spec("float", default=1000.0, check=positive, doc="Hz")
     timing: str = _spec("str", default="sleep_spin", choices=("sleep", "sleep_spin", "spin"))
     spin_window: float = _spec("float", default=0.0015, check=non_negative, doc="s")
+    grid_phase: float = _spec("float", default=0.5, check=unit_interval,
+                              doc="SYNCs at (k + grid_phase)·T of CLOCK_MONOTONIC: away from the kernel's tick")
     kp: float = _spec("float", default=400.0, check=non_negative, doc="1/s^2, position gain")
     kd: float = _spec("float", default=40.0, check=non_negative, doc="1/s, velocity gain")
     tension_margin: float = _spec("float", default=0.5, check=non_negative, doc="N, min cable force")

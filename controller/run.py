@@ -61,7 +61,7 @@ def run_realtime(cfg: Config, traj: Trajectory, *, force: bool = False, interfac
         if tel is not None:
             ctrl.tap = tel.controller_tap
         T = 1.0 / cfg.control.rate
-        driver = RealtimeDriver(Pacer(T, cfg.control.timing, cfg.control.spin_window), feedback_wait=0.6 * T)
+        driver = RealtimeDriver(Pacer(T, cfg.control.timing, cfg.control.spin_window, phase=cfg.control.grid_phase), feedback_wait=0.6 * T)
         gc.collect()
         gc.freeze()
         gc.disable()

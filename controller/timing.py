@@ -13,6 +13,15 @@ stall) the slots already gone are skipped and the loop waits for the next grid
 point, so a stall is one long period, not a burst of back-to-back SYNCs (the
 C baselines of ``scripts/bench_loop.py`` do the same). A cycle whose period
 exceeds ``deadline_factor·T`` counts as a miss.
+
+Grid phase: Linux fires its scheduler tick at whole multiples of 1/HZ of
+CLOCK_MONOTONIC (``perf_counter`` here); on this VM a tick takes the CPU for
+20-75 µs (measured: spin-loop gaps at 3998.5-3999.4 µs mod 4 ms, HZ = 250). A
+grid started at a random instant puts every 4th wake-up into a tick in a few
+% of runs (25-38 % of a run's periods off by 2-14 µs, seen). With ``phase``
+the deadlines sit at ``(k + phase)·T`` of that clock: for ``T`` dividing 1/HZ
+(1 kHz with HZ = 100, 250, 1000) ``phase = 0.5`` keeps every wake-up half a
+period away from every tick.
 """
 
 from __future__ import annotations
@@ -20,6 +29,7 @@ from __future__ import annotations
 import csv
 import ctypes
 import ctypes.util
+import math
 import os
 import time
 from dataclasses import dataclass, field
@@ -95,18 +105,29 @@ class Pacer:
     """Wait for absolute deadlines ``t0 + k·period`` with one of the strategies."""
 
     def __init__(self, period: float, strategy: str = "sleep_spin", spin_window: float = 0.0015,
-                 clock: Callable[[], float] = time.perf_counter) -> None:
+                 clock: Callable[[], float] = time.perf_counter, phase: float | None = None) -> None:
+        """``phase`` (fraction of ``period``, [0, 1]): deadlines at ``(k + phase)·period`` of
+        ``clock``; None: ``start()`` + ``k·period`` (whatever instant start() is called)."""
         if strategy not in ("sleep", "sleep_spin", "spin"):
             raise ValueError(f"control.timing: expected sleep, sleep_spin or spin, got {strategy!r}")
+        if phase is not None and not 0.0 <= phase <= 1.0:
+            raise ValueError(f"control.grid_phase: expected a number in [0, 1], got {phase!r}")
         self.period, self.strategy, self.spin_window, self.clock = period, strategy, spin_window, clock
+        self.phase = phase
         self.t0: float | None = None
         self.k = 0
         self.skipped = 0  # grid slots skipped after overruns of more than one period
 
     def start(self) -> float:
-        self.t0 = self.clock()
-        self.k = 0
-        return self.t0
+        """Begin the grid; returns the first wake-up (now, or the first grid point of ``phase``)."""
+        now = self.clock()
+        if self.phase is None:
+            self.t0, self.k = now, 0
+            return now
+        T = self.period
+        self.t0 = (math.ceil(now / T - self.phase) + self.phase) * T  # the first grid point >= now
+        self.k = -1
+        return self.wait()
 
     def wait(self) -> float:
         """Block until the next deadline; returns the wake-up time."""

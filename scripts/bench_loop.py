@@ -61,7 +61,7 @@ def _pin(cpus: set[int] | None):
 
 
 def _baseline(mode: str, rate: float, seconds: float, factor: float, build: Path, raw: Path,
-              cpus: set[int] | None) -> np.ndarray:
+              cpus: set[int] | None, phase: float) -> np.ndarray:
     """Run one C loop; its periods (s)."""
     exe = build / "timing_baseline"
     if not exe.exists():
@@ -69,8 +69,8 @@ def _baseline(mode: str, rate: float, seconds: float, factor: float, build: Path
         if cc is None:
             raise SystemExit("bench_loop: needs a C compiler (apt-get install gcc)")
         subprocess.run([cc, "-O2", "-Wall", "-Wextra", "-Werror", "-std=c11", "-o", str(exe),
-                        str(ROOT / "scripts/c/timing_baseline.c")], check=True)
-    subprocess.run([str(exe), mode, str(rate), str(seconds), str(factor), str(raw)], check=True,
+                        str(ROOT / "scripts/c/timing_baseline.c"), "-lm"], check=True)
+    subprocess.run([str(exe), mode, str(rate), str(seconds), str(factor), str(raw), str(phase)], check=True,
                    capture_output=True, text=True, preexec_fn=_pin(cpus))
     return np.loadtxt(raw, ndmin=1)
 
@@ -178,15 +178,16 @@ def _inside(a: argparse.Namespace) -> dict:
     sim_cpus = (all_cpus - {ctrl_cpu}) or None if ctrl_cpu is not None else None
     chunk = a.seconds / a.rounds
     res: dict = {"rate_hz": c.control.rate, "seconds": a.seconds, "rounds": a.rounds, "deadline_factor": factor,
-                 "timing": c.control.timing, "realtime": c.control.realtime,
+                 "timing": c.control.timing, "realtime": c.control.realtime, "grid_phase": c.control.grid_phase,
                  "placement": {"controller_and_c_loops": sorted(loop_cpus) if loop_cpus else "any",
                                "simulator": sorted(sim_cpus) if sim_cpus else "any"}, "per_round": []}
     pooled: dict[str, list] = {"c_sleep": [], "c_spin": [], "controller": [], "computes": [], "sends": []}
     for r in range(a.rounds):
         print(f"bench_loop: round {r + 1}/{a.rounds}: C clock_nanosleep, C spin, controller, {chunk:g} s each ...",
               file=sys.stderr)
-        sl = _baseline("sleep", c.control.rate, chunk, factor, work, work / f"sleep-{r}.txt", loop_cpus)
-        sp = _baseline("spin", c.control.rate, chunk, factor, work, work / f"spin-{r}.txt", loop_cpus)
+        ph = c.control.grid_phase  # the C loops on the controller's grid (same distance from the tick)
+        sl = _baseline("sleep", c.control.rate, chunk, factor, work, work / f"sleep-{r}.txt", loop_cpus, ph)
+        sp = _baseline("spin", c.control.rate, chunk, factor, work, work / f"spin-{r}.txt", loop_cpus, ph)
         run = _controller(cfg_path, c, chunk, work, str(r), sim_cpus)
         s = run["summary"]
         rnd = {"c_sleep": period_stats(sl, T, factor), "c_spin": period_stats(sp, T, factor),
@@ -219,7 +220,8 @@ def _table(r: dict) -> str:
     rows = [("C clock_nanosleep", "c_sleep"), ("C spin", "c_spin"), (name, "controller")]
     pl = r["placement"]
     out = [f"{r['rate_hz']:g} Hz, {r['seconds']:g} s per loop in {r['rounds']} interleaved rounds; placement: "
-           f"controller and C loops on CPU {pl['controller_and_c_loops']}, simulator on {pl['simulator']}",
+           f"controller and C loops on CPU {pl['controller_and_c_loops']}, simulator on {pl['simulator']}; "
+           f"all three on the grid (k + {r['grid_phase']:g})·T of CLOCK_MONOTONIC",
            f"period error |period - T| in µs, pooled; miss = period > {r['deadline_factor']:g}·T",
            f"{'loop':34s} {'p50':>8s} {'p99':>8s} {'p99.9':>8s} {'max':>9s} {'misses':>7s}   p99 per round"]
     for label, k in rows:

@@ -1,6 +1,6 @@
 /* Timing floor of this machine at a fixed rate: what the controller's loop is compared with.
  *
- *   timing_baseline sleep|spin RATE_HZ SECONDS DEADLINE_FACTOR [RAW_FILE]
+ *   timing_baseline sleep|spin RATE_HZ SECONDS DEADLINE_FACTOR [RAW_FILE|- [PHASE]]
  *
  * sleep: clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME) to each absolute deadline t0 + k*T.
  * spin:  busy-wait on clock_gettime to each deadline.
@@ -8,12 +8,15 @@
  * controller's Pacer does (controller/timing.py). Both do nothing else. Prints one JSON object: period error |period - T| percentiles (µs)
  * and deadline misses (period > DEADLINE_FACTOR * T), the same statistics the controller reports.
  * RAW_FILE: also write every period (s), one per line, in order (for pooling interleaved runs).
+ * PHASE (fraction of T, default: none): deadlines at (k + PHASE)*T of CLOCK_MONOTONIC, as the
+ * controller's Pacer with [control] grid_phase does (away from the kernel's tick).
  */
 #define _GNU_SOURCE
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
+#include <math.h>
 
 static double now_s(void) {
     struct timespec ts;
@@ -32,8 +35,8 @@ static double pct(const double *s, long n, double p) {
 }
 
 int main(int argc, char **argv) {
-    if ((argc != 5 && argc != 6) || (strcmp(argv[1], "sleep") && strcmp(argv[1], "spin"))) {
-        fprintf(stderr, "usage: %s sleep|spin RATE_HZ SECONDS DEADLINE_FACTOR [RAW_FILE]\n", argv[0]);
+    if (argc < 5 || argc > 7 || (strcmp(argv[1], "sleep") && strcmp(argv[1], "spin"))) {
+        fprintf(stderr, "usage: %s sleep|spin RATE_HZ SECONDS DEADLINE_FACTOR [RAW_FILE|- [PHASE]]\n", argv[0]);
         return 2;
     }
     int spin = strcmp(argv[1], "spin") == 0;
@@ -46,9 +49,18 @@ int main(int argc, char **argv) {
     long n = (long)(seconds * rate);
     double *err = malloc(sizeof(double) * (size_t)n), *per = malloc(sizeof(double) * (size_t)n);
     if (!err || !per) return 1;
-    struct timespec t0;
-    clock_gettime(CLOCK_MONOTONIC, &t0);
-    double base = (double)t0.tv_sec + 1e-9 * (double)t0.tv_nsec, last = base;
+    double base = now_s();
+    if (argc == 7) {
+        double phase = atof(argv[6]);
+        if (!(phase >= 0 && phase <= 1)) {
+            fprintf(stderr, "PHASE in [0, 1] expected\n");
+            return 2;
+        }
+        base = (ceil(base / T - phase) + phase) * T; /* the first grid point from now */
+        while (now_s() < base) {
+        }
+    }
+    double last = base;
     long misses = 0;
     long slot = 0;
     for (long k = 1; k <= n; k++) {
@@ -74,7 +86,7 @@ int main(int argc, char **argv) {
         err[k - 1] = (period > T ? period - T : T - period) * 1e6;
         if (period > factor * T) misses++;
     }
-    if (argc == 6) {
+    if (argc >= 6 && strcmp(argv[5], "-") != 0) {
         FILE *f = fopen(argv[5], "w");
         if (!f) {
             perror(argv[5]);

@@ -93,3 +93,24 @@ def test_timing_log_csv_has_one_row_per_cycle(tmp_path):
     assert rows[0]["period_s"] == "" and float(rows[3]["period_s"]) == 1e-3 + 3e-6
     assert [float(r["compute_s"]) for r in rows] == st.computes
     assert st.summary()["sync_send_p99_us"] == pytest.approx(20.0)
+
+
+@pytest.mark.parametrize("phase", [0.0, 0.25, 0.5, 1.0])
+def test_pacer_grid_phase_puts_wakeups_at_k_plus_phase_periods(phase, monkeypatch):
+    clk = FakeClock()
+    clk.t = 12.3456789  # s: an arbitrary instant of CLOCK_MONOTONIC
+    monkeypatch.setattr("time.sleep", lambda dt: setattr(clk, "t", clk.t + dt))
+    T = 1e-3
+    p = Pacer(T, "sleep_spin", spin_window=2e-4, clock=clk, phase=phase)
+    t_start = clk.t
+    wakes = [p.start()] + [p.wait() for _ in range(5)]
+    assert t_start <= wakes[0] < t_start + T + 5e-6  # the first grid point from now
+    for w in wakes:
+        frac = (w / T - phase) % 1.0
+        assert min(frac, 1.0 - frac) * T < 5e-6  # on the grid, to the fake clock's 1 µs reads
+    assert np.allclose(np.diff(wakes), T, atol=5e-6)
+
+
+def test_pacer_refuses_a_phase_outside_0_1():
+    with pytest.raises(ValueError, match="grid_phase"):
+        Pacer(1e-3, "spin", phase=1.5)
