@@ -48,17 +48,21 @@ def control_law(model: PointModel, p_hat: np.ndarray, v_hat: np.ndarray, fm_now:
 def _ekf_law(A, B, la0, lb0, mp, mm, fo, k, x, P, predict, dt, q, fm_prev, z, valid, r, kc, fm_now, T, r_p, r_v,
              r_a, m_p, m_v, m_a, s, sdot, kp, kd):
     """The cycle's two kernels in one call: the EKF step (``mechanism.fast._ekf_step``, in
-    place on ``x``, ``P``), then :func:`_law` at the new estimate."""
+    place on ``x``, ``P``), then :func:`_law` at the new estimate; also returns that
+    estimate ``p̂, v̂`` (fresh arrays)."""
     _ekf_step(A, B, la0, lb0, mp, mm, fo, k, x, P, predict, dt, q, fm_prev, z, valid, r, kc)
     d = x.shape[0] // 2
-    return _law(A, B, la0, lb0, mp, mm, fo, k, x[:d].copy(), x[d:].copy(), fm_now, T, r_p, r_v, r_a, m_p, m_v,
-                m_a, s, sdot, kp, kd)
+    p_hat, v_hat = x[:d].copy(), x[d:].copy()
+    fm, fa, fb = _law(A, B, la0, lb0, mp, mm, fo, k, p_hat, v_hat, fm_now, T, r_p, r_v, r_a, m_p, m_v, m_a, s,
+                      sdot, kp, kd)
+    return fm, fa, fb, p_hat, v_hat
 
 
 def ekf_and_law(model: PointModel, ekf_args: tuple, fm_now: np.ndarray, T: float,
                 ref: tuple[np.ndarray, np.ndarray, np.ndarray], mid: tuple[np.ndarray, np.ndarray, np.ndarray],
-                s: float, sdot: float, kp: float, kd: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                s: float, sdot: float, kp: float, kd: float) -> tuple[np.ndarray, ...]:
     """EKF update (``ekf_args`` from ``CableEKF.kernel_update``) and :func:`control_law` at the
-    updated estimate, in one compiled call (the per-cycle path of the compiled backend)."""
+    updated estimate, in one compiled call (the per-cycle path of the compiled backend):
+    ``(fm, fa, fb, p̂, v̂)``."""
     return _ekf_law(*model._g, *model._c, *ekf_args, fm_now, float(T), ref[0], ref[1], ref[2], mid[0], mid[1],
                     mid[2], float(s), float(sdot), float(kp), float(kd))

@@ -33,7 +33,7 @@ from controller.estimator import CableEKF
 from controller.law import control_law, ekf_and_law
 from controller.safety import EstopReason, SafetyStop, TensionGuard
 from controller.timing import CycleStats
-from controller.trajectory import Trajectory, sample1
+from controller.trajectory import Trajectory, sample1, sample2
 from firmware_iface.master import BusMaster
 from firmware_iface.states import Fault, Mode, State
 from mechanism.fast import PointModel
@@ -77,7 +77,8 @@ class Controller:
         self.model = PointModel(self.mech)
         z = np.zeros(self.mech.d)
         control_law(self.model, z, z, np.zeros(self.mech.n), self.T, (z, z, z), (z, z, z), 1.0, 0.0, 0.0, 0.0)  # JIT
-        sample1(traj, 0.0)  # compile the plan's sampler now (numba), not in the first cycle
+        sample2(traj, 0.0, 0.0)  # compile the plan's samplers now (numba), not in the first cycle
+        sample1(traj, 0.0)
         self.ekf = CableEKF(self.mech, self.T, c.sigma_lm, c.sigma_delta, c.process_accel, self.model,
                             c.cable_stiffness, backend=c.estimator)
         if c.estimator == "compiled":  # and the fused cycle kernel (a first-call compile stalls for seconds)
@@ -141,24 +142,29 @@ class Controller:
 
     def _health(self) -> None:
         m, c = self.master, self.cfg.control
-        faults = m.faults()
-        if faults:
-            i, f = next(iter(faults.items()))
-            raise SafetyStop(EstopReason.NODE_FAULT, f"node {i} reports FAULT/{f.name}")
-        stale = m.stale_nodes()
-        if stale:
-            raise SafetyStop(EstopReason.HEARTBEAT, f"no STATUS from node(s) {stale} for more than "
-                                                    f"{m.heartbeat_timeout:g} s")
-        e2e = sum(m.rejects.get(r, 0) for r in E2E_REASONS)
-        if e2e > c.e2e_error_limit:
-            raise SafetyStop(EstopReason.E2E_ERRORS, f"{e2e} frames failed E2E checks "
-                                                     f"(limit {c.e2e_error_limit}): {dict(m.rejects)}")
+        now, hb = m.clock(), m.heartbeat_timeout
+        for v in m.nodes.values():  # the common case in one pass; the checks below name the node
+            if v.state is State.FAULT or v.last_status is None or now - v.last_status > hb:
+                faults = m.faults()
+                if faults:
+                    i, f = next(iter(faults.items()))
+                    raise SafetyStop(EstopReason.NODE_FAULT, f"node {i} reports FAULT/{f.name}")
+                stale = m.stale_nodes()
+                if stale:
+                    raise SafetyStop(EstopReason.HEARTBEAT, f"no STATUS from node(s) {stale} for more than "
+                                                            f"{m.heartbeat_timeout:g} s")
+        if sum(m.rejects.values()) > c.e2e_error_limit:  # all rejects bound the E2E ones: one C-level sum
+            e2e = sum(m.rejects.get(r, 0) for r in E2E_REASONS)
+            if e2e > c.e2e_error_limit:
+                raise SafetyStop(EstopReason.E2E_ERRORS, f"{e2e} frames failed E2E checks "
+                                                         f"(limit {c.e2e_error_limit}): {dict(m.rejects)}")
         if self.stats.misses > c.deadline_miss_limit:
             raise SafetyStop(EstopReason.DEADLINE_MISSES, f"{self.stats.misses} cycles over "
                                                           f"{c.deadline_factor:g}·T (limit {c.deadline_miss_limit})")
-        for i, k in self.missing.items():
-            if k >= c.feedback_timeout_cycles:
-                raise SafetyStop(EstopReason.FEEDBACK_TIMEOUT, f"no feedback from node {i} for {k} cycles")
+        if max(self.missing.values()) >= c.feedback_timeout_cycles:
+            for i, k in self.missing.items():
+                if k >= c.feedback_timeout_cycles:
+                    raise SafetyStop(EstopReason.FEEDBACK_TIMEOUT, f"no feedback from node {i} for {k} cycles")
 
     def _measure(self) -> tuple[list[bool], list[float]]:
         """Fill lm, δ from this cycle's feedback; returns (which nodes answered, lm as a list)."""
@@ -233,26 +239,30 @@ class Controller:
         """``p̂, v̂`` (copies), or SafetyStop if the estimate is not credible."""
         x_hat = self.ekf.x
         p_hat, v_hat = x_hat[: self.mech.d].copy(), x_hat[self.mech.d:].copy()
-        r2 = float(p_hat @ p_hat)
-        if not r2 < self._r2:  # also False for NaN
-            raise SafetyStop(EstopReason.ESTIMATE, f"estimate {np.round(p_hat, 4).tolist()} m is not credible")
+        self._credible(p_hat)
         return p_hat, v_hat
+
+    def _credible(self, p_hat: np.ndarray) -> None:
+        """SafetyStop unless ``p̂`` lies inside the ball holding every pulley."""
+        if not float(p_hat @ p_hat) < self._r2:  # also False for NaN
+            raise SafetyStop(EstopReason.ESTIMATE, f"estimate {np.round(p_hat, 4).tolist()} m is not credible")
 
     def _plan(self) -> tuple[np.ndarray, tuple, tuple]:
         """(plan at this SYNC, plan at the next SYNC, plan mid-way through the hold interval),
         time-scaled by the guard."""
         s, tau = self.guard.s, self.tau
         plan_k = self._plan_next if self._plan_next is not None else sample1(self.traj, tau)[0]
-        return plan_k, sample1(self.traj, tau + s * self.T), sample1(self.traj, tau + 1.5 * s * self.T)
+        ref, mid = sample2(self.traj, tau + s * self.T, tau + 1.5 * s * self.T)
+        return plan_k, ref, mid
 
     def _force_cycle(self, t0: float, valid: np.ndarray) -> None:
         """FORCE mode, compiled backend: EKF update and the control law in one kernel call."""
         c = self.cfg.control
         plan = self._plan()
         args = self.ekf.kernel_update(self.lm, self.delta, valid)
-        fm, fa, fb = ekf_and_law(self.model, args, self.fm_applied, self.T, plan[1], plan[2], self.guard.s,
-                                 self.guard.sdot, c.kp, c.kd)
-        p_hat, v_hat = self._estimate()  # refuses a non-credible estimate before its forces are used
+        fm, fa, fb, p_hat, v_hat = ekf_and_law(self.model, args, self.fm_applied, self.T, plan[1], plan[2],
+                                               self.guard.s, self.guard.sdot, c.kp, c.kd)
+        self._credible(p_hat)  # refuses a non-credible estimate before its forces are used
         self._apply_law(t0, plan, p_hat, v_hat, fm, fa, fb)
 
     def _apply_law(self, t0: float, plan: tuple, p_hat: np.ndarray, v_hat: np.ndarray, fm: np.ndarray,

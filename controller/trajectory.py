@@ -88,6 +88,20 @@ def _sinusoid1(e, p0, A, om, tr, duration, t):
     return p, v, a
 
 
+@njit(cache=True)
+def _sinusoid2(e, p0, A, om, tr, duration, t1, t2):
+    """:func:`_sinusoid1` at two times in one call (the cycle samples two: one dispatch less)."""
+    return _sinusoid1(e, p0, A, om, tr, duration, t1), _sinusoid1(e, p0, A, om, tr, duration, t2)
+
+
+def sample2(traj: Trajectory, t1: float, t2: float) -> tuple[tuple, tuple]:
+    """:func:`sample1` at two times (one compiled call where the trajectory has one)."""
+    f = getattr(traj, "sample2", None)
+    if f is not None:
+        return f(t1, t2)
+    return sample1(traj, t1), sample1(traj, t2)
+
+
 def sample1(traj: Trajectory, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``p, ṗ, p̈`` of any trajectory at one time (its scalar fast path if it has one)."""
     f = getattr(traj, "sample1", None)
@@ -141,6 +155,11 @@ class Sinusoid:
         """``p, ṗ, p̈`` at one time (the per-cycle path: one compiled call, fresh arrays)."""
         return _sinusoid1(self.direction, self._p0, self.amplitude, self.omega, self.ramp_time, self.duration,
                           float(t))
+
+    def sample2(self, t1: float, t2: float) -> tuple[tuple, tuple]:
+        """:meth:`sample1` at two times, one compiled call."""
+        return _sinusoid2(self.direction, self._p0, self.amplitude, self.omega, self.ramp_time, self.duration,
+                          float(t1), float(t2))
 
     def sample(self, t: np.ndarray | float) -> Sample:
         t = np.clip(np.asarray(t, dtype=float), 0.0, self.duration)
@@ -259,11 +278,23 @@ class Sequence:
         self.duration = float(sum(p.duration for p in parts))
 
     def sample1(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        k, t = self._part(t)
+        return sample1(self.parts[k], t - float(self.starts[k]))
+
+    def sample2(self, t1: float, t2: float) -> tuple[tuple, tuple]:
+        (k1, t1), (k2, t2) = self._part(t1), self._part(t2)
+        if k1 == k2:
+            s0 = float(self.starts[k1])
+            return sample2(self.parts[k1], t1 - s0, t2 - s0)
+        return self.sample1(t1), self.sample1(t2)
+
+    def _part(self, t: float) -> tuple[int, float]:
+        """(index of the part ``t`` falls in, ``t`` clamped to the sequence)."""
         t = min(max(float(t), 0.0), self.duration)
         k = len(self.parts) - 1
         while k > 0 and t < self.starts[k]:
             k -= 1
-        return sample1(self.parts[k], t - float(self.starts[k]))
+        return k, t
 
     def sample(self, t: np.ndarray | float) -> Sample:
         t = np.clip(np.asarray(t, dtype=float), 0.0, self.duration)

@@ -36,6 +36,8 @@ __all__ = ["Simulator", "SimStats"]
 
 log = logging.getLogger(__name__)
 
+RX_HORIZON = 1.0  # s: a kernel RX timestamp older than this is not believed (the frame is "now")
+
 
 @dataclass
 class SimStats:
@@ -90,6 +92,7 @@ class Simulator:
         self._last_cmd_wall = clock()
         self._idle_wall = 0.0
         self._wall0 = clock()
+        self._node_now = 0.0  # the latest time the nodes were given (s, simulator time)
         self._sim0 = 0.0
         self._rates = {name: max((float(f["rate"]) for f in self.faults if f.name == name), default=0.0)
                        for name in ("drop", "corrupt", "delay")}
@@ -251,9 +254,19 @@ class Simulator:
         is_cmd = msg.arbitration_id == CMD_ID
         if is_cmd and self.mode == "lockstep":
             self._advance_to(self.plant.t + self.period if self.stats.cmds else self.plant.t)
+            now = self.plant.t
         elif self.mode == "realtime":
-            self._advance_to(self.clock() - self._wall0)  # the physics is at "now" when the nodes sample
-        now = self._now()
+            # The frame happened at its kernel RX instant, not when this process got to it: the
+            # physics runs to that instant with the inputs held until then, and the nodes handle
+            # it there (watchdog, sampling). A simulator process stalled for 20 ms catches up
+            # frame by frame with the forces the hardware would have had, instead of applying a
+            # queue of CMDs at once and sampling them all 20 ms late.
+            latency = time.time() - msg.timestamp if msg.timestamp else 0.0
+            t_rx = self.clock() - self._wall0 - (latency if 0.0 < latency < RX_HORIZON else 0.0)
+            self._advance_to(t_rx)
+            now = max(t_rx, self._node_now)  # the nodes' clock stays monotonic
+        else:
+            now = self._now()
         try:
             parsed: object = parse(msg)  # once for all nodes
         except FrameError as e:
@@ -265,12 +278,11 @@ class Simulator:
                 self.stats.cmds += 1
             back = 0.0
             if self.mode == "realtime":
-                # Sample at the SYNC's reception instant: the physics stands at plant.t, which is
-                # `now` rounded to whole physics steps (up to half a step off), and the frame
-                # was received `latency` before now (kernel RX timestamp: SocketCAN, udp_multicast).
-                latency = time.time() - msg.timestamp if msg.timestamp else 0.0
-                latency = latency if 0.0 < latency < 0.005 else 0.0
-                back = (self.plant.t - now) + latency
+                # Sample at the SYNC's reception instant `now`: the physics stands at plant.t, on
+                # whole steps (up to half a step off), or past `now` if it ran while the frame
+                # waited in the socket (then first order, up to 5 ms back).
+                back = self.plant.t - t_rx
+                back = back if back < 0.005 else 0.0
             lm, de = self._sensors(yl, back)
             for i, n in enumerate(self.nodes):
                 if sampled[i]:
@@ -282,6 +294,7 @@ class Simulator:
     def _housekeeping(self, now: float, yl: list[float] | None = None) -> None:
         """Watchdogs, local faults, plant inputs, STATUS, delayed frames, truth callback.
         ``yl``: ``plant.y.tolist()`` if the caller has it already."""
+        self._node_now = max(self._node_now, now)
         for n in self.nodes:
             n.tick(now)
         self._local_faults(self.plant.y.tolist() if yl is None else yl)

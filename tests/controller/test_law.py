@@ -105,5 +105,9 @@ def test_fused_ekf_and_law_is_update_then_law(mech):
         got = ekf_and_law(pm, b.kernel_update(lm, delta, valid), fm_now, 1e-3, ref, mid, 0.9, -0.1, 400.0, 40.0)
         np.testing.assert_allclose(b.x, a.x, rtol=0, atol=1e-15)
         np.testing.assert_allclose(b.P, a.P, rtol=1e-13, atol=0)
-        for g_, w_ in zip(got, want):
+        assert len(got) == 5
+        for g_, w_ in zip(got[:3], want):
             np.testing.assert_allclose(g_, w_, rtol=1e-12, atol=1e-12)
+        np.testing.assert_array_equal(got[3], b.x[: mech.d])  # the estimate the law used, as copies
+        np.testing.assert_array_equal(got[4], b.x[mech.d:])
+        assert not np.shares_memory(got[3], b.x) and not np.shares_memory(got[4], b.x)

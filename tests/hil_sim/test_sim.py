@@ -190,3 +190,51 @@ def test_realtime_nodes_sample_at_reception_not_at_the_physics_grid():
         lm = [parse(fb[i]).position for i in (1, 2)]
         np.testing.assert_allclose(lm, x0 + 0.4 * dt * xd, atol=2e-6)  # DBC resolution 1 µm
         assert abs(lm[0] - x0[0]) > 5e-6  # and not the grid state
+
+
+def test_realtime_stalled_simulator_catches_up_frame_by_frame():
+    """Real time: the simulator process stalls 10.5 ms while 10 SYNCs reach the kernel 1 ms
+    apart. On resume each is handled at its kernel RX instant: the nodes' samples are the
+    carriage positions at those instants (a copy of the plant advanced to each, sampled
+    directly), not 10 copies of the state at the resume (what sampling at "now" gave, for
+    the frames over 5 ms old)."""
+    import copy
+
+    import can
+
+    from firmware_iface.frames import parse
+
+    cfg = load_config(CONFIGS / "planar.toml")
+    cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, noise_lm=0.0, noise_delta=0.0,
+                                                            encoder_resolution=1e-9))
+    wall = [100.0]
+    with can.Bus(interface="virtual", channel="rt-stall") as b1, can.Bus(interface="virtual",
+                                                                         channel="rt-stall") as b2:
+        sim = Simulator(cfg, b1, mode="realtime", clock=lambda: wall[0])
+        sim._wall0 = wall[0]
+        n = sim.mech.n
+        xd = np.array([0.05, -0.03])  # m/s
+        sim.plant.set_state(sim.plant.p.copy(), np.zeros(2), sim.plant.x.copy(), xd, sim.plant.h.copy(),
+                            np.zeros(n))
+        sim._apply_plant_inputs()  # the nodes' inputs (not enabled: hold), so no CMD changes them ...
+        sim.plant.hold[:] = 0  # ... and free carriages stay free
+        ref = copy.deepcopy(sim.plant)
+        wall[0] += 0.0105  # the process resumes 10.5 ms after the physics' last step
+        rx = [0.001 * (k + 1) for k in range(10)]  # s after that step: the kernel RX instants
+        want = []
+        for k, t in enumerate(rx):
+            ref.advance(t - ref.t)
+            want.append(ref.x.copy())
+            msg = make_cmd(k + 1, [0, 0, 0], [0.0, 0.0, 0.0])
+            msg.timestamp = time.time() - (0.0105 - t)
+            sim._handle(msg)
+        got = {i: [] for i in (1, 2)}
+        while (m := b2.recv(0.0)) is not None:
+            if 0x100 < m.arbitration_id <= 0x102:
+                got[m.arbitration_id - 0x100].append(parse(m).position)
+    want = np.array(want)
+    assert np.ptp(want[:, 0]) > 1e-4  # the carriages moved: sampling instants matter here
+    for i in (1, 2):
+        # 2 µm: the wall time between stamping and handling a frame (µs) × ẋ, the DBC's 1 µm
+        np.testing.assert_allclose(got[i], want[:, i - 1], atol=2e-6)
+    assert sim.plant.t == pytest.approx(rx[-1], abs=sim.plant.params.dt)
