@@ -275,8 +275,10 @@ class Controller:
         plan_k, ref = plan[0], plan[1]
         self._plan_next = ref[0]
         fm_list = fm.tolist()
-        tmin = min(min(fa.tolist()), min(fb.tolist()))
-        if not (math.isfinite(tmin) and all(math.isfinite(f) for f in fm_list)):
+        tension = np.concatenate((fa, fb))
+        t_list = tension.tolist()
+        tmin = min(t_list)
+        if not math.isfinite(sum(fm_list) + sum(t_list)):  # a NaN or inf anywhere makes it NaN or inf
             raise SafetyStop(EstopReason.ESTIMATE, f"control law gave non-finite forces at estimate "
                                                    f"{np.round(p_hat, 4).tolist()} m (singular geometry?)")
         was_tripped = g.tripped_at is not None
@@ -286,14 +288,14 @@ class Controller:
             log.warning("tension guard: predicted %.3g N < margin %.3g N at plan t = %.3f s; slowing to a stop",
                         tmin, g.margin, self.tau)
         lim = c.force_limit
-        if max(abs(f) for f in fm_list) > lim:
+        if max(fm_list) > lim or min(fm_list) < -lim:
             self.saturated += 1
             fm = np.clip(fm, -lim, lim)
         self.fm_next = fm
         self.tau = tau1
         if self.tau >= self.traj.duration or g.stopped:
             self.finished = True
-        self._record(tau_k, plan_k, p_hat, v_hat, np.concatenate([fa, fb]))
+        self._record(tau_k, plan_k, p_hat, v_hat, tension)
         self._finish_compute(t0)
 
     def _record(self, tau: float, plan: np.ndarray, p_hat: np.ndarray, v_hat: np.ndarray,

@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
 # Cross-process HIL over python-can udp_multicast inside a private network namespace:
 # `cableloop sim` and `cableloop run` as two processes; multicast never leaves the namespace.
-# Usage: unshare -n bash scripts/netns_hil.sh OUTDIR CONFIG [kill]
+# Usage: unshare -n bash scripts/netns_hil.sh OUTDIR CONFIG [kill|stall]
 #   kill: SIGKILL the controller mid-run; the simulator's summary then shows the nodes'
 #   watchdog faults (COMMAND_TIMEOUT).
+#   stall: SIGSTOP the controller for 0.2 s mid-run (a stall beyond the node watchdog), then
+#   SIGCONT: the nodes fault (COMMAND_TIMEOUT) and the controller e-stops on seeing it.
 set -euo pipefail
 out=$1; cfg=$2; mode=${3:-normal}
 here=$(cd "$(dirname "$0")/.." && pwd)
@@ -24,6 +26,17 @@ if [ "$mode" = kill ]; then
   kill -KILL $run
   wait $run || true
   sleep 0.5
+elif [ "$mode" = stall ]; then
+  "$bin" run "$cfg" --can udp_multicast --periods 20 --json > "$out/run.json" 2> "$out/run.err" &
+  run=$!
+  sleep 4
+  kill -STOP $run
+  sleep 0.2
+  kill -CONT $run
+  set +e
+  wait $run
+  echo $? > "$out/run.rc"
+  set -e
 else
   set +e
   "$bin" run "$cfg" --can udp_multicast --periods 2 --ramp-periods 1 --json --can-log "$out/run.log" --timing-log "$out/timing.csv" \

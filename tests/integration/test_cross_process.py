@@ -10,6 +10,8 @@ from pathlib import Path
 
 import pytest
 
+from cableloop.config import load_config
+
 from tests.conftest import CONFIGS, ROOT
 
 SCRIPT = ROOT / "scripts" / "netns_hil.sh"
@@ -40,9 +42,18 @@ def test_sim_and_run_as_two_processes(tmp_path):
     run = json.loads((out / "run.json").read_text())
     sim = json.loads((out / "sim.json").read_text())
     rc = (out / "run.rc").read_text().strip()
+    watchdog = load_config(CONFIGS / "planar.toml").can.command_timeout
+    if run.get("estop") and run["timing"]["period_max_us"] * 1e-6 >= watchdog:
+        # This VM stalls every process now and then (60-100 ms seen in benchmark runs): a stall
+        # longer than the node watchdog must end in the nodes' safe state, and nothing else.
+        assert rc == "5" and run["estop"]["reason"] == "node_fault", run["estop"]
+        assert "COMMAND_TIMEOUT" in run["estop"]["detail"], run["estop"]
+        assert set(sim["node_states"].values()) == {"FAULT"}, sim["node_states"]
+        assert "COMMAND_TIMEOUT" in set(sim["node_faults"].values()), sim["node_faults"]
+        return
     # 0: completed; 6: a process stall on this shared VM made the tension guard (correctly,
     # conservatively) run the plan down to a stop. Either way: no e-stop, nodes back in READY.
-    assert rc in ("0", "6"), (out / "run.err").read_text()
+    assert rc in ("0", "6"), (out / "run.err").read_text() + json.dumps(run.get("timing"))
     assert run["estop"] is None and (run["completed"] or run["guard"]["stopped"])
     assert run["cycles"] == sim["cmds"]  # every SYNC crossed the process boundary and was applied
     assert set(sim["node_states"].values()) == {"READY"} and set(sim["node_faults"].values()) == {"NONE"}
@@ -74,5 +85,18 @@ def test_killed_controller_leaves_nodes_in_watchdog_safe_state(tmp_path):
     out = _run(tmp_path, "kill")
     sim = json.loads((out / "sim.json").read_text())
     assert sim["cmds"] > 100  # it was running
+    assert set(sim["node_states"].values()) == {"FAULT"}
+    assert set(sim["node_faults"].values()) == {"COMMAND_TIMEOUT"}
+
+
+def test_controller_stall_beyond_the_watchdog_ends_in_the_safe_state(tmp_path):
+    """The controller process stopped for 0.2 s (4× the node watchdog) mid-run: the nodes
+    fault on their own, the controller sees it on resuming and e-stops, exit 5."""
+    out = _run(tmp_path, "stall")
+    run = json.loads((out / "run.json").read_text())
+    sim = json.loads((out / "sim.json").read_text())
+    assert (out / "run.rc").read_text().strip() == "5", (out / "run.err").read_text()
+    assert run["estop"]["reason"] == "node_fault" and "COMMAND_TIMEOUT" in run["estop"]["detail"], run["estop"]
+    assert run["timing"]["period_max_us"] > 0.2e6 * 0.9  # the stall is in the run's own figures
     assert set(sim["node_states"].values()) == {"FAULT"}
     assert set(sim["node_faults"].values()) == {"COMMAND_TIMEOUT"}

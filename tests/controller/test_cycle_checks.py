@@ -1,0 +1,70 @@
+"""The cycle's last checks before forces go out: non-finite law output and a non-credible
+estimate e-stop (ESTIMATE); forces beyond force_limit are clipped and counted."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cableloop.config import load_config
+from controller.loop import Controller
+from controller.safety import EstopReason, SafetyStop
+from controller.trajectory import Sinusoid
+from firmware_iface.leanbus import LeanVirtualBus
+from firmware_iface.master import BusMaster
+from firmware_iface.states import Mode
+from mechanism.frequency import direction_vector
+from mechanism.geometry import Mechanism
+from tests.conftest import CONFIGS
+
+
+@pytest.fixture
+def ctrl():
+    cfg = load_config(CONFIGS / "planar.toml")
+    mech = Mechanism.from_config(cfg)
+    with LeanVirtualBus(channel="cycle-checks") as bus:
+        c = Controller(cfg, BusMaster(bus, [1, 2]), Sinusoid(direction_vector(mech, "centre"), 0.01, 5.0))
+        c.mode = Mode.FORCE
+        yield c
+
+
+def _apply(c, fm, fa, fb):
+    z = np.zeros(c.mech.d)
+    plan = (z, (z, z, z), (z, z, z))
+    c._apply_law(0.0, plan, z, z, np.asarray(fm, float), np.asarray(fa, float), np.asarray(fb, float))
+
+
+@pytest.mark.parametrize("fm, fa, fb", [
+    ([np.nan, 1.0], [5.0, 5.0], [5.0, 5.0]),
+    ([1.0, 1.0], [np.inf, 5.0], [5.0, 5.0]),
+    ([-np.inf, 1.0], [5.0, 5.0], [np.inf, 5.0]),  # opposite infinities: their sum is NaN, still caught
+    ([1.0, 1.0], [5.0, 5.0], [5.0, -np.inf]),
+])
+def test_non_finite_law_output_estops_before_anything_is_sent(ctrl, fm, fa, fb):
+    before = ctrl.fm_next.copy()
+    with pytest.raises(SafetyStop) as e:
+        _apply(ctrl, fm, fa, fb)
+    assert e.value.reason is EstopReason.ESTIMATE and "non-finite" in e.value.detail
+    np.testing.assert_array_equal(ctrl.fm_next, before)  # nothing of it reached the next SYNC
+
+
+def test_forces_beyond_the_limit_are_clipped_and_counted(ctrl):
+    lim = ctrl.cfg.control.force_limit
+    _apply(ctrl, [2 * lim, -3 * lim], [5.0, 5.0], [5.0, 5.0])
+    np.testing.assert_array_equal(ctrl.fm_next, [lim, -lim])
+    assert ctrl.saturated == 1
+    _apply(ctrl, [0.0, -2 * lim], [5.0, 5.0], [5.0, 5.0])  # one side only
+    np.testing.assert_array_equal(ctrl.fm_next, [0.0, -lim])
+    assert ctrl.saturated == 2
+    _apply(ctrl, [0.5 * lim, -0.5 * lim], [5.0, 5.0], [5.0, 5.0])
+    np.testing.assert_array_equal(ctrl.fm_next, [0.5 * lim, -0.5 * lim])
+    assert ctrl.saturated == 2
+    np.testing.assert_array_equal(ctrl.rec.tension_pred[-1], [5.0, 5.0, 5.0, 5.0])
+
+
+@pytest.mark.parametrize("p", [[10.0, 0.0], [np.nan, 0.0]])
+def test_estimate_outside_the_pulleys_ball_estops(ctrl, p):
+    with pytest.raises(SafetyStop) as e:
+        ctrl._credible(np.array(p))
+    assert e.value.reason is EstopReason.ESTIMATE and "not credible" in e.value.detail
+    ctrl._credible(np.zeros(2))  # the reference pose is credible
