@@ -141,13 +141,18 @@ def _controller(cfg_path: Path, c, seconds: float, work: Path, tag: str, sim_cpu
                              text=True, timeout=seconds * 3 + 60)
     finally:
         sim.terminate()
-        sim.communicate(timeout=30)
+        sim_out, _ = sim.communicate(timeout=30)
+    try:
+        ss = json.loads(sim_out)
+        sim_summary = {k: ss.get(k) for k in ("cmds", "slack_events", "node_states", "node_faults")}
+    except ValueError:
+        sim_summary = {"error": "no summary from cableloop sim"}
     if not run.stdout.strip():
         raise SystemExit(f"bench_loop: cableloop run failed: {run.stderr}")
     s = json.loads(run.stdout)
     rows = list(csv.DictReader(open(log)))
     col = lambda k: np.array([float(r[k]) for r in rows if r[k]])  # noqa: E731
-    return {"summary": s, "periods": col("period_s"), "computes": col("compute_s"), "sends": col("sync_send_s"),
+    return {"summary": s, "sim": sim_summary, "periods": col("period_s"), "computes": col("compute_s"), "sends": col("sync_send_s"),
             "planned_cycles": int(round(s["preflight"]["duration"] * c.control.rate))}
 
 
@@ -195,7 +200,7 @@ def _inside(a: argparse.Namespace) -> dict:
                "compute_us": _us(run["computes"]), "sync_send_us": _us(run["sends"]),
                "completed": s["completed"], "estop": s["estop"], "guard": s["guard"], "cycles": s["cycles"],
                "planned_cycles": run["planned_cycles"], "late_feedback_cycles": s["late_feedback_cycles"],
-               "realtime_measures": s.get("realtime_measures")}
+               "realtime_measures": s.get("realtime_measures"), "sim": run["sim"]}
         rnd["p99_ratio"] = _ratio(rnd["controller"]["period_error_p99_us"], rnd["c_sleep"]["period_error_p99_us"],
                                   rnd["c_spin"]["period_error_p99_us"])
         res["per_round"].append(rnd)
@@ -236,6 +241,9 @@ def _table(r: dict) -> str:
         if not rnd["completed"]:
             out.append(f"round {i + 1}: controller run ended early: {rnd['cycles']} of {rnd['planned_cycles']} cycles "
                        f"(guard {rnd['guard']}, e-stop {rnd['estop']})")
+        if rnd["sim"].get("slack_events") or set((rnd["sim"].get("node_faults") or {}).values()) - {"NONE"}:
+            out.append(f"round {i + 1}: simulator: slack events {rnd['sim'].get('slack_events')}, "
+                       f"node faults {rnd['sim'].get('node_faults')}")
     cu, su = r["compute_us"], r["sync_send_us"]
     out.append(f"controller compute (estimate + Eq. 11 + guard): p50 {cu['p50']:.0f} µs, p99 {cu['p99']:.0f} µs "
                f"(goal <= 150), max {cu['max']:.0f} µs; per round p99 "
