@@ -16,7 +16,7 @@ exceeds ``deadline_factor·T`` counts as a miss.
 
 Grid phase: Linux fires its scheduler tick at whole multiples of 1/HZ of
 CLOCK_MONOTONIC (``perf_counter`` here); on this VM a tick takes the CPU for
-20-75 µs (measured: spin-loop gaps at 3998.5-3999.4 µs mod 4 ms, HZ = 250). A
+15-75 µs (measured: spin-loop gaps at 3998.5-3999.4 µs mod 4 ms, HZ = 250). A
 grid started at a random instant puts every 4th wake-up into a tick in a few
 % of runs (25-38 % of a run's periods off by 2-14 µs, seen). With ``phase``
 the deadlines sit at ``(k + phase)·T`` of that clock: for ``T`` dividing 1/HZ

@@ -95,3 +95,22 @@ def test_per_cycle_sample1_is_sample(name):
         np.testing.assert_allclose(p, ref.p[k], rtol=1e-12, atol=1e-15)
         np.testing.assert_allclose(v, ref.v[k], rtol=1e-12, atol=1e-14)
         np.testing.assert_allclose(a, ref.a[k], rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", sorted(TRAJS))
+def test_per_cycle_sample2_is_sample_at_both_times(name):
+    """The cycle's two-point sampler (one compiled call for the sinusoid) against the
+    vectorised path, including pairs that straddle the parts of a sequence and the ends."""
+    from controller.trajectory import sample2
+
+    traj = TRAJS[name]()
+    rng = np.random.default_rng(6)
+    t1 = np.concatenate([[-0.1, 0.0, traj.duration - 1e-3, traj.duration], rng.uniform(0, traj.duration, 40)])
+    t2 = t1 + np.concatenate([[0.05, 1.5e-3, 2e-3, 0.3], rng.uniform(0, 0.5, 40)])
+    r1, r2 = traj.sample(t1), traj.sample(t2)
+    for k in range(len(t1)):
+        got = sample2(traj, float(t1[k]), float(t2[k]))
+        for (p, v, a), ref in zip(got, (r1, r2)):
+            np.testing.assert_allclose(p, ref.p[k], rtol=1e-12, atol=1e-15)
+            np.testing.assert_allclose(v, ref.v[k], rtol=1e-12, atol=1e-14)
+            np.testing.assert_allclose(a, ref.a[k], rtol=1e-12, atol=1e-12)
