@@ -130,6 +130,7 @@ class Controller:
         w0 = time.perf_counter()
         now = self.clock() if wake is None else wake
         self._t_sync = now
+        self.stats.starts.append(now)
         period = None if self._last_sync is None else now - self._last_sync
         self._last_sync = now
         self._period = period

@@ -59,6 +59,7 @@ class CycleStats:
     periods: list[float] = field(default_factory=list)
     computes: list[float] = field(default_factory=list)
     sends: list[float] = field(default_factory=list)  # cycle start → CMD handed to the bus (wall)
+    starts: list[float] = field(default_factory=list)  # each cycle's start on the controller's clock (s)
     misses: int = 0
     late_feedback: int = 0
 
@@ -73,14 +74,15 @@ class CycleStats:
         return False
 
     def write_csv(self, path: str | Path) -> None:
-        """Per cycle: period (s; empty for the first), compute and SYNC send times (s)."""
+        """Per cycle: start (s, the controller's clock: CLOCK_MONOTONIC in real time, to line up
+        with kernel traces), period (s; empty for the first), compute and SYNC send times (s)."""
         with open(path, "w", newline="") as f:
             w = csv.writer(f)
-            w.writerow(["cycle", "period_s", "compute_s", "sync_send_s"])
+            w.writerow(["cycle", "t_s", "period_s", "compute_s", "sync_send_s"])
             periods = [None, *self.periods]
-            for k in range(max(len(periods), len(self.computes), len(self.sends))):
-                w.writerow([k] + [repr(x[k]) if k < len(x) and x[k] is not None else ""
-                                  for x in (periods, self.computes, self.sends)])
+            cols = (self.starts, periods, self.computes, self.sends)
+            for k in range(max(map(len, cols))):
+                w.writerow([k] + [repr(x[k]) if k < len(x) and x[k] is not None else "" for x in cols])
 
     def summary(self, window: int | None = None) -> dict[str, float]:
         """Percentiles over all cycles, or the last ``window`` (telemetry: bounded cost)."""

@@ -152,7 +152,7 @@ def _controller(cfg_path: Path, c, seconds: float, work: Path, tag: str, sim_cpu
     s = json.loads(run.stdout)
     rows = list(csv.DictReader(open(log)))
     col = lambda k: np.array([float(r[k]) for r in rows if r[k]])  # noqa: E731
-    return {"summary": s, "sim": sim_summary, "periods": col("period_s"), "computes": col("compute_s"), "sends": col("sync_send_s"),
+    return {"summary": s, "sim": sim_summary, "periods": col("period_s"), "starts": col("t_s"), "computes": col("compute_s"), "sends": col("sync_send_s"),
             "planned_cycles": int(round(s["preflight"]["duration"] * c.control.rate))}
 
 

@@ -87,10 +87,12 @@ def test_timing_log_csv_has_one_row_per_cycle(tmp_path):
             st.add_period(1e-3 + k * 1e-6)
         st.computes.append(5e-5 + k * 1e-6)
         st.sends.append(2e-5)
+        st.starts.append(100.0 + k * 1e-3)
     st.write_csv(tmp_path / "t.csv")
     rows = list(csv.DictReader(open(tmp_path / "t.csv")))
     assert [r["cycle"] for r in rows] == ["0", "1", "2", "3"]
     assert rows[0]["period_s"] == "" and float(rows[3]["period_s"]) == 1e-3 + 3e-6
+    assert [float(r["t_s"]) for r in rows] == st.starts
     assert [float(r["compute_s"]) for r in rows] == st.computes
     assert st.summary()["sync_send_p99_us"] == pytest.approx(20.0)
 

@@ -77,6 +77,8 @@ def test_sim_and_run_as_two_processes(tmp_path):
     rows = list(csv.DictReader(open(out / "timing.csv")))
     assert len(rows) == run["cycles"]
     per = np.array([float(r["period_s"]) for r in rows if r["period_s"]])
+    t = np.array([float(r["t_s"]) for r in rows])
+    np.testing.assert_allclose(np.diff(t), per, rtol=0, atol=1e-9)  # the starts give the periods again
     assert np.percentile(per, 99) * 1e6 == pytest.approx(run["timing"]["period_p99_us"])
     assert all(float(r["sync_send_s"]) > 0 for r in rows)
 
