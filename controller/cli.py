@@ -51,7 +51,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     r = sub.add_parser("run", help="drive the nodes in real time over CAN (hardware or a `cableloop sim`)")
     _common(r)
     r.add_argument("--timing-log", default=None, metavar="CSV",
-                   help="per cycle: period, compute and SYNC send times (s), for timing analysis")
+                   help="per cycle: start (CLOCK_MONOTONIC), period, compute and SYNC send times (s)")
     r.set_defaults(func=_run)
     h = sub.add_parser("hil", help="controller + simulator together (in-process virtual CAN, lockstep)")
     _common(h)

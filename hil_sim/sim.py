@@ -9,7 +9,8 @@ Modes:
   and answer. Deterministic and faster than real time. If no CMD arrives for
   the watchdog time of wall clock, simulated time follows the wall clock
   (so a dead controller still trips the node watchdogs).
-- **realtime**: physics follows the wall clock; CMDs are applied as they arrive.
+- **realtime**: physics follows the wall clock; each frame is handled at its
+  kernel RX instant (physics run up to it first), as RX-interrupt firmware would.
 """
 
 from __future__ import annotations
