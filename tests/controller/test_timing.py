@@ -16,11 +16,16 @@ class FakeClock:
         return self.t
 
 
-@pytest.mark.parametrize("strategy", ["spin", "sleep_spin", "sleep"])
-def test_pacer_hits_absolute_deadlines(strategy, monkeypatch):
+def _fake_pacer(monkeypatch, strategy: str, **kw) -> tuple[FakeClock, Pacer]:
+    """A 1 kHz Pacer on a fake clock whose ``time.sleep`` advances that clock."""
     clk = FakeClock()
     monkeypatch.setattr("time.sleep", lambda dt: setattr(clk, "t", clk.t + dt))
-    p = Pacer(1e-3, strategy, spin_window=2e-4, clock=clk)
+    return clk, Pacer(1e-3, strategy, spin_window=2e-4, clock=clk, **kw)
+
+
+@pytest.mark.parametrize("strategy", ["spin", "sleep_spin", "sleep"])
+def test_pacer_hits_absolute_deadlines(strategy, monkeypatch):
+    clk, p = _fake_pacer(monkeypatch, strategy)
     t0 = p.start()
     clk.t += 1.3e-3  # a cycle overran by 0.3 T: the next one runs at once, the grid does not shift
     wakes = [p.wait() for _ in range(4)]
@@ -32,9 +37,7 @@ def test_pacer_hits_absolute_deadlines(strategy, monkeypatch):
 
 @pytest.mark.parametrize("strategy", ["spin", "sleep_spin", "sleep"])
 def test_pacer_skips_the_slots_a_stall_took(strategy, monkeypatch):
-    clk = FakeClock()
-    monkeypatch.setattr("time.sleep", lambda dt: setattr(clk, "t", clk.t + dt))
-    p = Pacer(1e-3, strategy, spin_window=2e-4, clock=clk)
+    clk, p = _fake_pacer(monkeypatch, strategy)
     t0 = p.start()
     clk.t += 4.6e-3  # a 4.6 T stall: slots 1-4 went by; the loop waits for slot 5, on the grid
     wakes = [p.wait() for _ in range(3)]
@@ -99,11 +102,9 @@ def test_timing_log_csv_has_one_row_per_cycle(tmp_path):
 
 @pytest.mark.parametrize("phase", [0.0, 0.25, 0.5, 1.0])
 def test_pacer_grid_phase_puts_wakeups_at_k_plus_phase_periods(phase, monkeypatch):
-    clk = FakeClock()
+    clk, p = _fake_pacer(monkeypatch, "sleep_spin", phase=phase)
     clk.t = 12.3456789  # s: an arbitrary instant of CLOCK_MONOTONIC
-    monkeypatch.setattr("time.sleep", lambda dt: setattr(clk, "t", clk.t + dt))
-    T = 1e-3
-    p = Pacer(T, "sleep_spin", spin_window=2e-4, clock=clk, phase=phase)
+    T = p.period
     t_start = clk.t
     wakes = [p.start()] + [p.wait() for _ in range(5)]
     assert t_start <= wakes[0] < t_start + T + 5e-6  # the first grid point from now

@@ -155,25 +155,44 @@ def test_delayed_frames_follow_simulated_time_in_lockstep(bus_factory):
     assert sim.stats.delayed > 0 and m.late_feedback > 0
 
 
+def _coasting_realtime_sim(bus, wall: list[float], xd: np.ndarray) -> Simulator:
+    """A realtime simulator on the fake clock ``wall`` (s), noise-free sensors, carriages
+    coasting at ``xd`` (m/s) with no force: the nodes' inputs are applied first (not enabled:
+    hold), so no frame changes them, then the carriages are freed."""
+    cfg = load_config(CONFIGS / "planar.toml")
+    cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, noise_lm=0.0, noise_delta=0.0,
+                                                            encoder_resolution=1e-9))
+    sim = Simulator(cfg, bus, mode="realtime", clock=lambda: wall[0])
+    sim._wall0 = wall[0]
+    n = sim.mech.n
+    sim.plant.set_state(sim.plant.p.copy(), np.zeros(2), sim.plant.x.copy(), xd, sim.plant.h.copy(), np.zeros(n))
+    sim._apply_plant_inputs()
+    sim.plant.hold[:] = 0
+    return sim
+
+
+def _fb_positions(bus) -> dict[int, list[float]]:
+    """``lm`` of every FB frame queued on ``bus``, per node, in order."""
+    from firmware_iface.frames import parse
+
+    got: dict[int, list[float]] = {1: [], 2: []}
+    while (m := bus.recv(0.0)) is not None:
+        if 0x100 < m.arbitration_id <= 0x102:
+            got[m.arbitration_id - 0x100].append(parse(m).position)
+    return got
+
+
 def test_realtime_nodes_sample_at_reception_not_at_the_physics_grid():
     """Real time: the physics stands on whole steps (0.1 ms), a SYNC arrives in between; the
     nodes' sample is the state at the reception instant (first order), as RX-interrupt
     firmware samples, not the state up to half a step away."""
     import can
 
-    cfg = load_config(CONFIGS / "planar.toml")
-    cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, noise_lm=0.0, noise_delta=0.0,
-                                                            encoder_resolution=1e-9))
     wall = [100.0]
+    xd = np.array([0.3, -0.2])
     with can.Bus(interface="virtual", channel="rt-sample") as b1, can.Bus(interface="virtual",
                                                                           channel="rt-sample") as b2:
-        sim = Simulator(cfg, b1, mode="realtime", clock=lambda: wall[0])
-        sim._wall0 = wall[0]
-        n = sim.mech.n
-        xd = np.array([0.3, -0.2])
-        sim.plant.set_state(sim.plant.p.copy(), np.zeros(2), sim.plant.x.copy(), xd, sim.plant.h.copy(),
-                            np.zeros(n))
-        sim.plant.hold[:] = 0  # free carriages: they coast at xd (no force, no friction)
+        sim = _coasting_realtime_sim(b1, wall, xd)
         dt = sim.plant.params.dt
         x0 = sim.plant.x.copy()
         wall[0] += 0.4 * dt  # the SYNC arrives 0.4 step after the physics' last step
@@ -181,15 +200,10 @@ def test_realtime_nodes_sample_at_reception_not_at_the_physics_grid():
         msg.timestamp = 0.0  # no kernel RX timestamp: only the grid offset applies
         sim._handle(msg)
         assert sim.plant.t == 0.0  # round(0.4) = 0 steps: the physics did not move
-        fb = {}
-        while (m := b2.recv(0.0)) is not None:
-            if 0x100 < m.arbitration_id <= 0x102:
-                fb[m.arbitration_id - 0x100] = m
-        from firmware_iface.frames import parse
-
-        lm = [parse(fb[i]).position for i in (1, 2)]
-        np.testing.assert_allclose(lm, x0 + 0.4 * dt * xd, atol=2e-6)  # DBC resolution 1 µm
-        assert abs(lm[0] - x0[0]) > 5e-6  # and not the grid state
+        got = _fb_positions(b2)
+    lm = [got[i][0] for i in (1, 2)]
+    np.testing.assert_allclose(lm, x0 + 0.4 * dt * xd, atol=2e-6)  # DBC resolution 1 µm
+    assert abs(lm[0] - x0[0]) > 5e-6  # and not the grid state
 
 
 def test_realtime_stalled_simulator_catches_up_frame_by_frame():
@@ -202,22 +216,10 @@ def test_realtime_stalled_simulator_catches_up_frame_by_frame():
 
     import can
 
-    from firmware_iface.frames import parse
-
-    cfg = load_config(CONFIGS / "planar.toml")
-    cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, noise_lm=0.0, noise_delta=0.0,
-                                                            encoder_resolution=1e-9))
     wall = [100.0]
     with can.Bus(interface="virtual", channel="rt-stall") as b1, can.Bus(interface="virtual",
                                                                          channel="rt-stall") as b2:
-        sim = Simulator(cfg, b1, mode="realtime", clock=lambda: wall[0])
-        sim._wall0 = wall[0]
-        n = sim.mech.n
-        xd = np.array([0.05, -0.03])  # m/s
-        sim.plant.set_state(sim.plant.p.copy(), np.zeros(2), sim.plant.x.copy(), xd, sim.plant.h.copy(),
-                            np.zeros(n))
-        sim._apply_plant_inputs()  # the nodes' inputs (not enabled: hold), so no CMD changes them ...
-        sim.plant.hold[:] = 0  # ... and free carriages stay free
+        sim = _coasting_realtime_sim(b1, wall, np.array([0.05, -0.03]))
         ref = copy.deepcopy(sim.plant)
         wall[0] += 0.0105  # the process resumes 10.5 ms after the physics' last step
         rx = [0.001 * (k + 1) for k in range(10)]  # s after that step: the kernel RX instants
@@ -228,10 +230,7 @@ def test_realtime_stalled_simulator_catches_up_frame_by_frame():
             msg = make_cmd(k + 1, [0, 0, 0], [0.0, 0.0, 0.0])
             msg.timestamp = time.time() - (0.0105 - t)
             sim._handle(msg)
-        got = {i: [] for i in (1, 2)}
-        while (m := b2.recv(0.0)) is not None:
-            if 0x100 < m.arbitration_id <= 0x102:
-                got[m.arbitration_id - 0x100].append(parse(m).position)
+        got = _fb_positions(b2)
     want = np.array(want)
     assert np.ptp(want[:, 0]) > 1e-4  # the carriages moved: sampling instants matter here
     for i in (1, 2):
