@@ -11,6 +11,7 @@ from typing import Any
 
 from cableloop.cli import emit
 from cableloop.config import Config, load_config
+from hil_sim.faults import FAULT_HELP
 from cableloop.errors import EXIT_ESTOP, EXIT_GUARD, ConfigError
 
 __all__ = ["register", "build_trajectory", "parse_can"]
@@ -55,7 +56,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.set_defaults(func=_run)
     h = sub.add_parser("hil", help="controller + simulator together (in-process virtual CAN, lockstep)")
     _common(h)
-    h.add_argument("--fault", action="append", default=[], help="simulator fault spec, repeatable")
+    h.add_argument("--fault", action="append", default=[], metavar="NAME[:KEY=VALUE,...]", help=FAULT_HELP)
     h.add_argument("--stall", action="append", default=[], metavar="AT:DURATION",
                    help="the controller stalls at simulated time AT (s) for DURATION (s): no SYNC, the "
                         "nodes hold their command (a descheduled PC); repeatable")

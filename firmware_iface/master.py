@@ -51,6 +51,12 @@ class NodeView:
     last_feedback: float | None = None
     feedback: Feedback | None = None
     feedback_cycle: int = -1  # cycle number of the CMD this feedback answers
+    feedback_index: int | None = None  # the same, for the last accepted FB (None: none yet)
+    anchored_cycle: int = -1  # cycle in which feedback_index was last anchored (not unwrapped)
+    suspect: bool = False  # feedback_index not confirmed since the last anchor: nothing is current
+    rx_cycle: int = -1  # cycle in which FBs were last read, and how many
+    rx_count: int = 0
+    prev_rx_count: int = 0  # FBs read in the cycle before rx_cycle
     fb_counter: CounterCheck = field(default_factory=CounterCheck)
     st_counter: CounterCheck = field(default_factory=CounterCheck)
 
@@ -153,9 +159,16 @@ class BusMaster:
                 self.rejects[bad] += 1
                 return
             view.feedback, view.last_feedback = frame, now
-            if frame.counter == self._cmd_counter:  # FB echoes the Counter of the SYNC it answers
-                view.feedback_cycle = self.cycle
-            else:
+            k = self.cycle
+            if view.rx_cycle != k:
+                view.prev_rx_count = view.rx_count if view.rx_cycle == k - 1 else 0
+                view.rx_cycle, view.rx_count = k, 0
+            view.rx_count += 1
+            idx = view.feedback_index = self._answers(view, frame.counter)
+            if view.suspect and idx == k and view.prev_rx_count <= 1 and view.anchored_cycle != k:
+                view.suspect = False  # answering one SYNC per cycle, promptly: the index holds
+            view.feedback_cycle = -1 if view.suspect else idx
+            if view.feedback_cycle != self.cycle:
                 self.late_feedback += 1  # answers an older SYNC: valid, but not this cycle's sample
         elif isinstance(frame, Status):
             bad = view.st_counter.check(frame.counter)
@@ -164,6 +177,37 @@ class BusMaster:
                 return
             view.state, view.fault, view.force = frame.state, frame.fault, frame.force
             view.velocity, view.node_rejects, view.last_status = frame.velocity, frame.rejects, now
+
+    def _answers(self, view: NodeView, counter: int) -> int:
+        """The cycle number of the SYNC an accepted FB answers.
+
+        FBn echoes the 4-bit Counter of its SYNC, so the counter alone aliases every 16
+        cycles: behind a backlog (a node or adapter that held 16+ answers back, then sent
+        them in a burst) the FB of SYNC k-16 carries SYNC k's counter, and taking it as
+        current kept the loop 16 cycles behind for good (one frame read per cycle). A node
+        answers each SYNC at most once and in order, after it was sent: the FB answers the
+        one SYNC with its counter after the node's last accepted FB (or from the first SYNC),
+        if at most 16 SYNCs went out since. Otherwise (a silence or backlog of 16+ cycles)
+        it is anchored at the newest SYNC with that counter (right for a node that was silent,
+        too new by 16s for the head of a burst) and the node is *suspect*: none of its FBs
+        is current until one answers the current SYNC after a cycle in which at most one
+        of its FBs was read (a node answering promptly again, not a backlog draining), and
+        not in the anchor's own cycle. A later FB that would answer a SYNC not sent yet
+        shows the anchor was too new: it is lowered by 16s. While a node is suspect
+        ``collect`` finds nothing current and reads its backlog through. Not decidable
+        from 4 bits: a node answering every SYNC with a constant delay of
+        16+ cycles looks like a prompt one (the node's watchdog and the estimator's
+        credibility check are what remain against it)."""
+        k = self.cycle
+        lo = 1 if view.feedback_index is None else view.feedback_index + 1  # the oldest it can answer
+        if k - lo >= 16:  # more than one SYNC since lo has this counter
+            view.anchored_cycle, view.suspect = k, True
+            return k - (k - counter) % 16
+        idx = lo + (counter - lo) % 16
+        while idx > k:
+            idx -= 16
+            view.suspect = True
+        return idx
 
     def collect(self, deadline: float) -> bool:
         """Receive until every node answered the current cycle or ``deadline`` (clock time).

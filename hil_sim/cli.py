@@ -8,6 +8,7 @@ import signal
 
 from cableloop.cli import emit
 from cableloop.config import load_config
+from hil_sim.faults import FAULT_HELP
 
 __all__ = ["register"]
 
@@ -22,7 +23,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "that keeps time by its CMDs); realtime: physics follows the wall clock (use it "
                         "with `cableloop run`, whose EKF integrates the measured period)")
     p.add_argument("--duration", type=float, default=None, help="s of wall clock (default: until SIGTERM)")
-    p.add_argument("--fault", action="append", default=[], help="fault spec, repeatable (see hil_sim/faults.py)")
+    p.add_argument("--fault", action="append", default=[], metavar="NAME[:KEY=VALUE,...]", help=FAULT_HELP)
     p.add_argument("--json", action="store_true", help="print a summary object at exit")
     from telemetry.session import add_zenoh_args
 

@@ -9,6 +9,7 @@ Syntax, one string each (config ``sim.faults`` or ``--fault``):
 | delay    | rate, by=0.002 (s)                       | frames held back ``by`` seconds with probability ``rate`` |
 | corrupt  | rate                                     | one random bit of the payload flipped with probability ``rate`` |
 | silent   | node, at=0 (s)                           | node stops sending anything from ``at`` |
+| burst    | node, at, duration=0.02 (s)              | node holds back everything it sends from ``at`` for ``duration``, then sends it in one burst (a stalled node or adapter) |
 | freeze   | node, at=0, sensor=lm                    | that sensor reading stops changing |
 | jump     | node, at=0, size=0.001 (m), sensor=lm    | that sensor reading offset by ``size`` |
 | saturate | node, force (N)                          | the actuator's force limit drops to ``force`` |
@@ -21,18 +22,24 @@ from dataclasses import dataclass, field
 
 from cableloop.errors import ConfigError
 
-__all__ = ["FaultSpec", "parse_fault", "parse_faults", "FAULT_KEYS"]
+__all__ = ["FaultSpec", "parse_fault", "parse_faults", "FAULT_KEYS", "FAULT_HELP"]
 
 FAULT_KEYS: dict[str, dict[str, float | str | None]] = {
     "drop": {"rate": None},
     "delay": {"rate": None, "by": 0.002},
     "corrupt": {"rate": None},
     "silent": {"node": None, "at": 0.0},
+    "burst": {"node": None, "at": None, "duration": 0.02},
     "freeze": {"node": None, "at": 0.0, "sensor": "lm"},
     "jump": {"node": None, "at": 0.0, "size": 0.001, "sensor": "lm"},
     "saturate": {"node": None, "force": None},
     "break": {"cable": None, "at": 0.0},
 }
+
+
+FAULT_HELP = ("simulator fault, repeatable: " + "; ".join(
+    f"{name}:" + ",".join(k if v is None else f"{k}={v}" for k, v in keys.items()) for name, keys in FAULT_KEYS.items())
+    + " (keys without a default are required; hil_sim/faults.py)")
 
 
 @dataclass(frozen=True)
@@ -80,6 +87,8 @@ def parse_fault(text: str) -> FaultSpec:
         c = str(params["cable"])
         if len(c) != 2 or c[0] not in "ab" or c[1] not in "123":
             raise ConfigError(f"sim.faults: {text!r}: cable expected a1..a3 or b1..b3")
+    if "duration" in params and not float(params["duration"]) > 0:
+        raise ConfigError(f"sim.faults: {text!r}: duration expected > 0 s")
     if "at" in params and float(params["at"]) < 0:
         raise ConfigError(f"sim.faults: {text!r}: at expected >= 0 s")
     return FaultSpec(name, params)

@@ -90,6 +90,7 @@ class Simulator:
         self._inputs: tuple[list[float], list[int]] = ([], [])  # last (fm, hold) given to the plant
         self._frozen: dict[tuple[int, str], float] = {}
         self._delayed: list[tuple[float, can.Message]] = []
+        self._stalled: dict[int, list[can.Message]] = {}  # node -> frames held by a burst fault
         self._last_cmd_wall = clock()
         self._idle_wall = 0.0
         self._wall0 = clock()
@@ -97,7 +98,7 @@ class Simulator:
         self._sim0 = 0.0
         self._rates = {name: max((float(f["rate"]) for f in self.faults if f.name == name), default=0.0)
                        for name in ("drop", "corrupt", "delay")}
-        self._timed = any(f.name in ("silent", "jump", "freeze", "break") for f in self.faults)
+        self._timed = any(f.name in ("silent", "burst", "jump", "freeze", "break") for f in self.faults)
         self._lossy = any(v > 0 for v in self._rates.values())
         # udp_multicast hands a sender its own frames back; other buses do not (receive_own_messages off)
         self._echoes = type(bus).__name__ == "UdpMulticastBus"
@@ -112,15 +113,25 @@ class Simulator:
             return []
         return [f for f in self.faults if f.name == name and self.plant.t >= float(f.params.get("at", 0.0))]
 
+    def _put(self, msg: can.Message) -> None:
+        """Onto the bus, remembered to recognise its echo (udp_multicast), counted."""
+        self.bus.send(msg)
+        if self._echoes:
+            self._sent.append((msg.arbitration_id, bytes(msg.data)))
+        self.stats.frames_out += 1
+
     def _send(self, msg: can.Message, node: int) -> None:
         if not (self._lossy or self._timed):  # the common case: no fault configured
-            self.bus.send(msg)
-            if self._echoes:
-                self._sent.append((msg.arbitration_id, bytes(msg.data)))
-            self.stats.frames_out += 1
+            self._put(msg)
             return
         if any(int(f["node"]) == node for f in self._active("silent")):
             return
+        if any(int(f["node"]) == node and self.plant.t < float(f["at"]) + float(f["duration"])
+               for f in self._active("burst")):
+            self._stalled.setdefault(node, []).append(msg)  # sent in order when the stall ends
+            self.stats.delayed += 1
+            return
+        self._release_stalled(node)  # a stalled node's backlog goes out before anything newer
         r = self._rates
         if r["drop"] and self.rng.random() < r["drop"]:
             self.stats.dropped += 1
@@ -132,10 +143,15 @@ class Simulator:
             self.stats.delayed += 1
             self._delayed.append((self._now() + by, msg))  # released by _housekeeping
             return
-        self.bus.send(msg)
-        if self._echoes:
-            self._sent.append((msg.arbitration_id, bytes(msg.data)))
-        self.stats.frames_out += 1
+        self._put(msg)
+
+    def _release_stalled(self, node: int | None = None) -> None:
+        """Send the backlog of stalled nodes whose stall is over (``node``: just that one)."""
+        for n in [node] if node is not None else list(self._stalled):
+            if self._stalled.get(n) and not any(int(f["node"]) == n and self.plant.t < float(f["at"]) + float(f["duration"])
+                                                for f in self._active("burst")):
+                for msg in self._stalled.pop(n):
+                    self._put(msg)
 
     def _flip(self, msg: can.Message) -> None:
         bit = int(self.rng.integers(8 * len(msg.data)))
@@ -305,8 +321,10 @@ class Simulator:
                 force = float(self.plant.fm[i]) if n.applies_force else 0.0
                 self._send(n.status(now, min(max(force, -320.0), 320.0),
                                     min(max(float(self.plant.xd[i]), -3.2), 3.2)), n.node)
+        if self._stalled:
+            self._release_stalled()
         while self._delayed and self._delayed[0][0] <= now:
-            self.bus.send(self._delayed.pop(0)[1])
+            self._put(self._delayed.pop(0)[1])
         if self.on_truth is not None and self.plant.t - self._last_truth >= self.truth_period:
             self._last_truth = self.plant.t
             self.on_truth(self.plant.truth())

@@ -54,6 +54,26 @@ def test_frames_dropped_at_5_percent_are_ridden_through():
     assert set(s["node_states"].values()) == {"READY"}
 
 
+def test_node_holding_back_its_answers_then_a_burst_is_ridden_through():
+    """Node 1 holds its answers for 30 ms (30 SYNCs: past the 4-bit counter's wrap), then
+    sends them in one burst: no e-stop (under feedback_timeout_cycles), the stall's cycles
+    and two more (the master confirms the node is answering promptly again) without node
+    1's sample, tracking and estimate as good as without the fault. (The lockstep driver
+    reads the whole queue each cycle; the realtime path, ``BusMaster.collect``, is where
+    the counter's alias kept the loop 16 cycles behind: tests/firmware_iface/
+    test_feedback_index.py.)"""
+    cfg = load_config(CONFIGS / "planar.toml")
+    traj = _traj(cfg)
+    ref = run_hil(cfg, traj).summary
+    res = run_hil(cfg, traj, faults=("burst:node=1,at=1.0,duration=0.03",))
+    s = res.summary
+    assert s["estop"] is None and s["completed"]
+    assert s["sim"]["delayed"] >= 30  # the FBs (and any STATUS) held by the stall
+    assert 30 <= s["late_feedback_cycles"] - ref["late_feedback_cycles"] <= 34  # the stall + 2 to confirm
+    assert s["estimator_rms"] < 2 * ref["estimator_rms"] + 2e-5
+    assert s["tracking_rms"]["truth"] < 0.01 * traj.amplitude
+
+
 def test_one_corrupted_frame_is_counted_and_dropped_never_applied():
     cfg = load_config(CONFIGS / "planar.toml")
     traj = _traj(cfg)

@@ -155,6 +155,36 @@ def test_delayed_frames_follow_simulated_time_in_lockstep(bus_factory):
     assert sim.stats.delayed > 0 and m.late_feedback > 0
 
 
+def test_stalled_node_sends_its_backlog_in_order_before_anything_newer(bus_factory):
+    """``burst`` holds node 1's frames from ``at`` for ``duration`` (simulated time in
+    lockstep), then sends them in their order, ahead of the first answer after the stall;
+    node 2 is not affected."""
+    cfg, sim, m = setup(bus_factory, faults=("burst:node=1,at=0.02,duration=0.02",))
+    enable(sim, m)
+    t_stall = None
+    order: list[tuple[int, int]] = []  # (cycle it arrived after, FB1 Counter)
+    fb2_missing = 0
+    for _ in range(60):
+        m.send_command(m.modes(Mode.FORCE), [0.0, 0.0])
+        while sim.step(0.0):
+            pass
+        if t_stall is None and sim.plant.t >= 0.02:
+            t_stall = m.cycle
+        got2 = False
+        while (msg := m.bus.recv(0.0)) is not None:
+            m.handle(msg)
+            if msg.arbitration_id == 0x101:
+                order.append((m.cycle, msg.data[1] & 0xF))
+            got2 |= msg.arbitration_id == 0x102
+        fb2_missing += not got2
+    assert t_stall is not None and fb2_missing == 0
+    counters = [c for _, c in order]
+    assert all((b - a) % 16 == 1 for a, b in zip(counters, counters[1:])), counters  # none lost, in order
+    per_cycle = [sum(1 for k, _ in order if k == j) for j in range(m.cycle - 59, m.cycle + 1)]
+    assert max(per_cycle) >= 20 and per_cycle.count(0) >= 19  # held ~20 cycles, then one burst
+    assert sim.stats.delayed >= 20
+
+
 def _coasting_realtime_sim(bus, wall: list[float], xd: np.ndarray) -> Simulator:
     """A realtime simulator on the fake clock ``wall`` (s), noise-free sensors, carriages
     coasting at ``xd`` (m/s) with no force: the nodes' inputs are applied first (not enabled:
