@@ -126,6 +126,10 @@ class ControlSection:
                            doc="EKF backend: one numba kernel per cycle, or filterpy (the reference)")
     realtime: bool = _spec("bool", default=False, doc="try SCHED_FIFO + mlockall")
     cpu: int | None = _spec("int", default=None, check=non_negative, doc="pin the loop to this CPU")
+    cpu_dma_latency: int | None = _spec(
+        "int", default=None, check=non_negative,
+        doc="µs, hold the kernel's CPU wake-up latency request (/dev/cpu_dma_latency) during the run; "
+            "0: idle CPUs poll instead of halting (README, real time)")
     cable_stiffness: float = _spec("float", default=0.0, check=non_negative,
                                    doc="N/m, EA/L of one cable segment for the estimator (0: rigid)")
     guard_cycles: int = _spec("int", default=3, check=positive, doc="cycles below the margin before the guard acts")

@@ -15,7 +15,7 @@ from controller.loop import Controller
 from controller.preflight import preflight, require_feasible
 from controller.session import RealtimeDriver, fan_out_events, run_session
 from controller.summary import summarise
-from controller.timing import Pacer, apply_realtime
+from controller.timing import Pacer, apply_realtime, hold_cpu_latency
 from controller.trajectory import Sinusoid, Trajectory
 from firmware_iface.bus import open_bus
 from firmware_iface.canlog import TapBus
@@ -39,13 +39,16 @@ def run_realtime(cfg: Config, traj: Trajectory, *, force: bool = False, interfac
     rep = preflight(mech, cfg.control, traj)
     require_feasible(rep, force)
     rt = apply_realtime(cfg.control.realtime, cfg.control.cpu)
-    for m in rt:
-        log.info("real-time: %s", m)
     stop = []
     old = {s: signal.signal(s, lambda *_: stop.append(1)) for s in (signal.SIGINT, signal.SIGTERM)}
     raw = open_bus(cfg.can, interface, channel)
     bus = TapBus(raw, can_log)
     stack = contextlib.ExitStack()
+    latency = hold_cpu_latency(cfg.control.cpu_dma_latency)  # withdrawn when the run ends
+    stack.callback(latency.release)
+    rt.append(latency.message)
+    for m in rt:
+        log.info("real-time: %s", m)
     try:
         master = BusMaster(bus, list(cfg.can.node_ids or range(1, mech.n + 1)), cfg.can.heartbeat_timeout,
                            clock=time.perf_counter)

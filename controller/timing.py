@@ -31,6 +31,7 @@ import ctypes
 import ctypes.util
 import math
 import os
+import struct
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -38,7 +39,7 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["Pacer", "CycleStats", "apply_realtime", "percentiles_us"]
+__all__ = ["Pacer", "CycleStats", "CpuLatencyHold", "apply_realtime", "hold_cpu_latency", "percentiles_us"]
 
 
 def percentiles_us(x: np.ndarray | list[float]) -> dict[str, float]:
@@ -190,3 +191,43 @@ def apply_realtime(enable: bool, cpu: int | None = None, priority: int = 50) -> 
         except (AttributeError, OSError) as e:
             msgs.append(f"CPU affinity to {cpu} failed ({e})")
     return msgs
+
+
+CPU_DMA_LATENCY = "/dev/cpu_dma_latency"
+
+
+@dataclass
+class CpuLatencyHold:
+    """An open PM QoS CPU-latency request: in force until ``release()`` (or the process ends)."""
+
+    fd: int | None
+    message: str
+
+    def release(self) -> None:
+        if self.fd is not None:
+            os.close(self.fd)
+            self.fd = None
+
+
+def hold_cpu_latency(us: int | None, path: str = CPU_DMA_LATENCY) -> CpuLatencyHold:
+    """Ask the kernel to keep every CPU's wake-up latency <= ``us`` µs while the hold is open.
+
+    Linux's PM QoS interface: write the value (s32, µs) to ``/dev/cpu_dma_latency`` and keep
+    the file open (closing it withdraws the request; cyclictest does the same). The cpuidle
+    governor then skips idle states slower than that; at 0 an idle CPU polls instead of
+    halting. In a VM that matters most: a halted vCPU is woken by the hypervisor (measured
+    here: C ``clock_nanosleep`` loop period-error p99 117-166 µs halting, 8-21 µs polling).
+    Costs: idle CPUs spin (power, and host CPU in a VM). Never raises: says what it did."""
+    if us is None:
+        return CpuLatencyHold(None, "CPU wake-up latency: kernel default ([control] cpu_dma_latency unset)")
+    try:
+        fd = os.open(path, os.O_WRONLY)
+    except OSError as e:
+        return CpuLatencyHold(None, f"{path} not available ({e}); needs root or write access to it")
+    try:
+        os.write(fd, struct.pack("i", int(us)))
+    except OSError as e:
+        os.close(fd)
+        return CpuLatencyHold(None, f"{path}: writing {us} µs failed ({e})")
+    return CpuLatencyHold(fd, f"CPU wake-up latency held at {us} µs ({path})"
+                              + (": idle CPUs poll instead of halting" if us == 0 else ""))

@@ -7,6 +7,8 @@ the VM's drifting noise falls on all three alike, ``--seconds`` per loop in all 
 3. the controller (``cableloop run``) with its ``[control] timing`` strategy (or
    ``--strategy``) against ``cableloop sim`` in another process over udp_multicast, inside
    a private network namespace (needs ``unshare -n``).
+With ``[control] cpu_dma_latency`` set, that wake-up latency request is held for the whole
+benchmark (the C loops run in the same machine state as the controller).
 Placement: with ``[control] cpu`` set (e.g. ``--control cpu=1``) the C loops run on that
 CPU too and the simulator process on the others (the nodes are separate hardware on a real
 rig: the plant must not share the controller's core); without it nothing is pinned.
@@ -182,8 +184,14 @@ def _inside(a: argparse.Namespace) -> dict:
     loop_cpus = {ctrl_cpu} if ctrl_cpu is not None else None
     sim_cpus = (all_cpus - {ctrl_cpu}) or None if ctrl_cpu is not None else None
     chunk = a.seconds / a.rounds
+    # [control] cpu_dma_latency holds for the whole benchmark, C loops included: the same
+    # machine state for all three (the controller takes its own hold as well)
+    from controller.timing import hold_cpu_latency
+
+    latency = hold_cpu_latency(c.control.cpu_dma_latency)
     res: dict = {"rate_hz": c.control.rate, "seconds": a.seconds, "rounds": a.rounds, "deadline_factor": factor,
                  "timing": c.control.timing, "realtime": c.control.realtime, "grid_phase": c.control.grid_phase,
+                 "cpu_dma_latency": c.control.cpu_dma_latency, "cpu_latency_hold": latency.message,
                  "placement": {"controller_and_c_loops": sorted(loop_cpus) if loop_cpus else "any",
                                "simulator": sorted(sim_cpus) if sim_cpus else "any"}, "per_round": []}
     pooled: dict[str, list] = {"c_sleep": [], "c_spin": [], "controller": [], "computes": [], "sends": []}
@@ -215,6 +223,7 @@ def _inside(a: argparse.Namespace) -> dict:
     res["p99_ratio_to_best_baseline"] = _ratio(res["controller"]["period_error_p99_us"],
                                                res["c_sleep"]["period_error_p99_us"], res["c_spin"]["period_error_p99_us"])
     res["p99_ratio_median_of_rounds"] = float(np.median([x["p99_ratio"] for x in res["per_round"]]))
+    latency.release()
     print("bench_loop: receive path ...", file=sys.stderr)
     res["recv"] = _recv_cost()
     return res
@@ -226,7 +235,7 @@ def _table(r: dict) -> str:
     pl = r["placement"]
     out = [f"{r['rate_hz']:g} Hz, {r['seconds']:g} s per loop in {r['rounds']} interleaved rounds; placement: "
            f"controller and C loops on CPU {pl['controller_and_c_loops']}, simulator on {pl['simulator']}; "
-           f"all three on the grid (k + {r['grid_phase']:g})·T of CLOCK_MONOTONIC",
+           f"all three on the grid (k + {r['grid_phase']:g})·T of CLOCK_MONOTONIC; {r['cpu_latency_hold']}",
            f"period error |period - T| in µs, pooled; miss = period > {r['deadline_factor']:g}·T",
            f"{'loop':34s} {'p50':>8s} {'p99':>8s} {'p99.9':>8s} {'max':>9s} {'misses':>7s}   p99 per round"]
     for label, k in rows:

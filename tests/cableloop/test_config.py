@@ -45,10 +45,14 @@ def test_shipped_configs_are_valid(path):
     ("can", "node_ids", [1, 1], r"can\.node_ids: expected distinct"),
     ("can", "node_ids", [1, 2, 3], r"can\.node_ids: expected 2 ids"),
     ("can", "interface", "nonesuch", r"can\.interface: unknown python-can interface"),
+    ("control", "cpu_dma_latency", -1, r"control\.cpu_dma_latency: expected a number >= 0"),
+    ("control", "cpu_dma_latency", 0.5, r"control\.cpu_dma_latency: expected an integer"),
     ("sim", "cable_ea", -5.0, r"sim\.cable_ea: expected a positive"),
     ("sim", "physics_rate", 500.0, r"sim\.physics_rate: physics step"),
     ("sim", "faults", ["meteor"], r"sim\.faults: unknown fault 'meteor'"),
     ("sim", "faults", ["drop:rate=2"], r"rate expected in \[0, 1\]"),
+    ("sim", "faults", ["burst:node=1,at=0.5,duration=0"], r"duration expected > 0 s"),
+    ("sim", "faults", ["burst:node=1"], r"missing at="),
 ])
 def test_bad_values_name_the_key(section, key, value, match):
     with pytest.raises(ConfigError, match=match):
