@@ -116,8 +116,13 @@ class ControlSection:
     stroke_limit: float = _spec("float", default=0.45, check=positive, doc="m, |lm| max")
     feedback_timeout_cycles: int = _spec("int", default=50, check=positive,
                                          doc="cycles without a node's FB before e-stop (= the watchdog at 1 kHz)")
-    e2e_error_limit: int = _spec("int", default=50, check=positive)
-    deadline_miss_limit: int = _spec("int", default=200, check=positive)
+    e2e_error_limit: int = _spec("int", default=20, check=positive,
+                                 doc="frames failing E2E checks within e2e_error_window before e-stop")
+    e2e_error_window: int = _spec("int", default=1000, check=positive, doc="cycles")
+    deadline_miss_limit: int = _spec("int", default=20, check=positive,
+                                     doc="misses within deadline_miss_window before e-stop "
+                                         "(this VM: at most 10 in any 1000 cycles, README)")
+    deadline_miss_window: int = _spec("int", default=1000, check=positive, doc="cycles")
     deadline_factor: float = _spec("float", default=3.0, check=positive, doc="late if period > factor·T")
     sigma_lm: float = _spec("float", default=2e-6, check=positive, doc="m, encoder noise for the KF")
     sigma_delta: float = _spec("float", default=2e-5, check=positive, doc="m, spring sensor noise for the KF")

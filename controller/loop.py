@@ -31,7 +31,7 @@ import numpy as np
 from cableloop.config import Config
 from controller.estimator import CableEKF
 from controller.law import control_law, ekf_and_law
-from controller.safety import EstopReason, SafetyStop, TensionGuard
+from controller.safety import EstopReason, SafetyStop, TensionGuard, WindowCount
 from controller.timing import CycleStats
 from controller.trajectory import Trajectory, sample1, sample2
 from firmware_iface.master import BusMaster
@@ -90,6 +90,9 @@ class Controller:
                         np.zeros(self.mech.n), self.T, (z, z, z), (z, z, z), 1.0, 0.0, 0.0, 0.0)
         self.guard = TensionGuard(c.tension_margin, c.guard_decel, c.guard_cycles)
         self.stats = CycleStats(self.T, c.deadline_factor)
+        self._misses = WindowCount(c.deadline_miss_window)
+        self._e2e = WindowCount(c.e2e_error_window)
+        self._rejects_seen = self._e2e_seen = 0  # the master's totals, as of the last cycle
         self.rec = CycleRecord()
         self.on_event = on_event or (lambda kind, info: None)
         self.tap: Callable[[Controller], None] | None = None
@@ -154,14 +157,20 @@ class Controller:
                 if stale:
                     raise SafetyStop(EstopReason.HEARTBEAT, f"no STATUS from node(s) {stale} for more than "
                                                             f"{m.heartbeat_timeout:g} s")
-        if sum(m.rejects.values()) > c.e2e_error_limit:  # all rejects bound the E2E ones: one C-level sum
+        total = sum(m.rejects.values())  # one C-level sum; the E2E ones only when it moved
+        if total != self._rejects_seen:
+            self._rejects_seen = total
             e2e = sum(m.rejects.get(r, 0) for r in E2E_REASONS)
-            if e2e > c.e2e_error_limit:
-                raise SafetyStop(EstopReason.E2E_ERRORS, f"{e2e} frames failed E2E checks "
-                                                         f"(limit {c.e2e_error_limit}): {dict(m.rejects)}")
-        if self.stats.misses > c.deadline_miss_limit:
-            raise SafetyStop(EstopReason.DEADLINE_MISSES, f"{self.stats.misses} cycles over "
-                                                          f"{c.deadline_factor:g}·T (limit {c.deadline_miss_limit})")
+            self._e2e.add(self.cycles, e2e - self._e2e_seen)
+            self._e2e_seen = e2e
+        if self._e2e.count and self._e2e.expire(self.cycles) > c.e2e_error_limit:
+            raise SafetyStop(EstopReason.E2E_ERRORS, f"{self._e2e.count} frames failed E2E checks in the last "
+                                                     f"{c.e2e_error_window} cycles (limit {c.e2e_error_limit}): "
+                                                     f"{dict(m.rejects)}")
+        if self._misses.count and self._misses.expire(self.cycles) > c.deadline_miss_limit:
+            raise SafetyStop(EstopReason.DEADLINE_MISSES, f"{self._misses.count} cycles over {c.deadline_factor:g}·T "
+                                                          f"in the last {c.deadline_miss_window} "
+                                                          f"(limit {c.deadline_miss_limit})")
         if max(self.missing.values()) >= c.feedback_timeout_cycles:
             for i, k in self.missing.items():
                 if k >= c.feedback_timeout_cycles:
@@ -191,7 +200,8 @@ class Controller:
         self.cycles += 1
         answered, lm_list = self._measure()  # scalar checks in Python: numpy reductions cost µs each
         valid = self._valid = np.array(answered)
-        self.stats.add_period(self._period)
+        if self.stats.add_period(self._period):
+            self._misses.add(self.cycles)
         # The measured period, within [0.2 T, the node watchdog]: a stall is integrated as long
         # as it was (the plant kept moving), a glitch in the clock is not believed.
         dt = self.T if self._period is None else min(max(self._period, 0.2 * self.T), self._dt_max)

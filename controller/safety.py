@@ -3,9 +3,12 @@
 Health (checked every cycle, any hit → ESTOP frame and safe state):
 node in FAULT, a node's feedback missing ``feedback_timeout_cycles`` cycles in
 a row, a heartbeat (STATUS) older than ``[can] heartbeat_timeout``, E2E
-rejects (CRC, DLC, range, counters) above ``e2e_error_limit``, deadline
-misses above ``deadline_miss_limit``, an actuator beyond ``stroke_limit``,
-bus-off / TX failures (``BusFault``).
+rejects (CRC, DLC, range, counters) above ``e2e_error_limit`` within the last
+``e2e_error_window`` cycles, deadline misses above ``deadline_miss_limit``
+within the last ``deadline_miss_window`` cycles, an actuator beyond
+``stroke_limit``, bus-off / TX failures (``BusFault``). The two limits are
+rates (sliding windows), not lifetime totals: a healthy run of any length on a
+machine that misses now and then never adds its way to an e-stop.
 
 Tension guard: the cable forces of Eq. 10 predicted for the commanded
 acceleration at the estimated pose. Below ``tension_margin`` for
@@ -18,9 +21,10 @@ position, with the reason reported. It never speeds back up on its own.
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass
+from collections import deque
+from dataclasses import dataclass, field
 
-__all__ = ["EstopReason", "TensionGuard", "SafetyStop"]
+__all__ = ["EstopReason", "TensionGuard", "SafetyStop", "WindowCount"]
 
 
 class EstopReason(enum.IntEnum):
@@ -75,3 +79,24 @@ class TensionGuard:
     @property
     def stopped(self) -> bool:
         return self.tripped_at is not None and self.s == 0.0
+
+
+@dataclass
+class WindowCount:
+    """Events counted over the last ``window`` cycles: ``add(cycle, n)``, then
+    ``expire(cycle)`` returns the count of cycles ``cycle - window + 1 .. cycle``."""
+
+    window: int
+    count: int = 0
+    _events: deque = field(default_factory=deque)  # (cycle, n), oldest first
+
+    def add(self, cycle: int, n: int = 1) -> None:
+        if n:
+            self._events.append((cycle, n))
+            self.count += n
+
+    def expire(self, cycle: int) -> int:
+        ev, oldest = self._events, cycle - self.window
+        while ev and ev[0][0] <= oldest:
+            self.count -= ev.popleft()[1]
+        return self.count
