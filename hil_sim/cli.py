@@ -60,7 +60,7 @@ def _sim(args: argparse.Namespace) -> int:
     tr = sim.truth()
     s = sim.stats
     out = {"sim_time": tr.t, "cmds": s.cmds, "frames_in": s.frames_in, "frames_out": s.frames_out,
-           "dropped": s.dropped, "corrupted": s.corrupted, "slack_events": tr.slack_events,
+           "dropped": s.dropped, "corrupted": s.corrupted, "delayed": s.delayed, "slack_events": tr.slack_events,
            "node_states": {n.node: n.state.name for n in sim.nodes},
            "node_faults": {n.node: n.fault.name for n in sim.nodes}, "p": tr.p.tolist()}
     emit(out, args.json, f"simulated {tr.t:.3f} s, {s.cmds} commands, nodes "

@@ -340,13 +340,19 @@ class Simulator:
     def step(self, timeout: float = 0.0) -> bool:
         """Handle at most one frame (waiting up to ``timeout``); advance time when idle.
         Returns True if a frame was handled."""
+        before = self.clock()
         msg = self.bus.recv(timeout=timeout)
         if msg is not None:
             self._handle(msg)
             return True
         wall = self.clock()
         if self.mode == "realtime":
-            self._advance_to(wall - self._wall0)
+            # Idle: the physics runs on, but only to the instant before the wait. A process
+            # stalled inside recv() (SIGSTOP, the VM) finds the frames that reached the kernel
+            # meanwhile on its next call; they must still lie ahead of the physics, to be
+            # handled at their RX instants. Running to "now" here had the plant coast the
+            # whole stall on the last forces (40 ms: 8 mm RMS off the plan, cables slack).
+            self._advance_to(before - self._wall0)
             self._housekeeping(self.plant.t)
         elif self.wall_fallback and wall - self._last_cmd_wall > self.cfg.can.command_timeout:
             # Lockstep without SYNCs: simulated time follows the wall clock 1:1.

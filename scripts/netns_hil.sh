@@ -1,11 +1,15 @@
 #!/usr/bin/env bash
 # Cross-process HIL over python-can udp_multicast inside a private network namespace:
 # `cableloop sim` and `cableloop run` as two processes; multicast never leaves the namespace.
-# Usage: unshare -n bash scripts/netns_hil.sh OUTDIR CONFIG [kill|stall]
+# Usage: unshare -n bash scripts/netns_hil.sh OUTDIR CONFIG [kill|stall|burst|simstall]
 #   kill: SIGKILL the controller mid-run; the simulator's summary then shows the nodes'
 #   watchdog faults (COMMAND_TIMEOUT).
 #   stall: SIGSTOP the controller for 0.2 s mid-run (a stall beyond the node watchdog), then
 #   SIGCONT: the nodes fault (COMMAND_TIMEOUT) and the controller e-stops on seeing it.
+#   burst: a normal run, but node 1 holds its answers back for 30 ms (30 SYNCs) 3.5 s after
+#   the simulator started, then sends them in one burst (fault burst: a stalled node).
+#   simstall: SIGSTOP the simulator process for 25 ms mid-run, then SIGCONT: it catches up
+#   the SYNCs that arrived meanwhile and every node's answers come late, interleaved.
 set -euo pipefail
 out=$1; cfg=$2; mode=${3:-normal}
 here=$(cd "$(dirname "$0")/.." && pwd)
@@ -16,7 +20,9 @@ fi
 ip link set lo up
 ip route add 224.0.0.0/4 dev lo
 mkdir -p "$out"
-"$bin" sim "$cfg" --interface udp_multicast --mode realtime --duration 60 --json > "$out/sim.json" 2> "$out/sim.err" &
+faults=()
+[ "$mode" = burst ] && faults=(--fault burst:node=1,at=3.5,duration=0.03)
+"$bin" sim "$cfg" --interface udp_multicast --mode realtime --duration 60 --json "${faults[@]}" > "$out/sim.json" 2> "$out/sim.err" &
 sim=$!
 sleep 1.5   # the simulator's first STATUS frames are what `run` waits for
 if [ "$mode" = kill ]; then
@@ -33,6 +39,18 @@ elif [ "$mode" = stall ]; then
   kill -STOP $run
   sleep 0.2
   kill -CONT $run
+  set +e
+  wait $run
+  echo $? > "$out/run.rc"
+  set -e
+elif [ "$mode" = simstall ]; then
+  "$bin" run "$cfg" --can udp_multicast --periods 2 --ramp-periods 1 --json --can-log "$out/run.log" \
+      > "$out/run.json" 2> "$out/run.err" &
+  run=$!
+  sleep 2.5
+  kill -STOP $sim
+  sleep 0.025
+  kill -CONT $sim
   set +e
   wait $run
   echo $? > "$out/run.rc"

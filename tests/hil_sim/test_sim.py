@@ -267,3 +267,60 @@ def test_realtime_stalled_simulator_catches_up_frame_by_frame():
         # 2 µm: the wall time between stamping and handling a frame (µs) × ẋ, the DBC's 1 µm
         np.testing.assert_allclose(got[i], want[:, i - 1], atol=2e-6)
     assert sim.plant.t == pytest.approx(rx[-1], abs=sim.plant.params.dt)
+
+
+class _StallInsideRecv:
+    """The simulator's bus, but the process stalls ``stall`` s inside the next recv() that
+    finds nothing (a SIGSTOP or VM stall while waiting); meanwhile ``frames`` (message, s
+    before the resume it reached the kernel) arrive, handed out by the following calls,
+    stamped as the kernel would have (on the wall clock, at hand-out: no real time lost)."""
+
+    def __init__(self, bus, wall: list[float], stall: float, frames: list) -> None:
+        self.bus, self.wall, self.stall, self.frames = bus, wall, stall, list(frames)
+
+    def recv(self, timeout=None):
+        if self.stall:
+            self.wall[0] += self.stall
+            self.stall = 0.0
+            return None
+        if not self.frames:
+            return None
+        msg, ago = self.frames.pop(0)
+        msg.timestamp = time.time() - ago
+        return msg
+
+    def send(self, msg, timeout=None):
+        self.bus.send(msg, timeout)
+
+
+def test_realtime_stall_inside_an_idle_wait_does_not_run_the_physics_past_queued_frames():
+    """The process stalls 20.5 ms inside an idle recv() while 20 SYNCs reach the kernel 1 ms
+    apart. The idle step must not run the physics to the resume instant (the plant would
+    coast the whole stall on the old forces and the SYNCs be sampled there): each is
+    handled at its RX instant (a copy of the plant advanced to each), as without the wait."""
+    import copy
+
+    import can
+
+    wall = [100.0]
+    with can.Bus(interface="virtual", channel="rt-idle-stall") as b1, can.Bus(interface="virtual",
+                                                                              channel="rt-idle-stall") as b2:
+        sim = _coasting_realtime_sim(b1, wall, np.array([0.05, -0.03]))
+        ref = copy.deepcopy(sim.plant)
+        rx = [0.001 * (k + 1) for k in range(20)]
+        frames = []
+        for k, t in enumerate(rx):
+            frames.append((make_cmd(k + 1, [0, 0, 0], [0.0, 0.0, 0.0]), 0.0205 - t))
+        sim.bus = _StallInsideRecv(b1, wall, 0.0205, frames)
+        assert not sim.step(0.0)  # the stalled wait: nothing
+        while sim.step(0.0):
+            pass
+        got = _fb_positions(b2)
+    want = []
+    for t in rx:
+        ref.advance(t - ref.t)
+        want.append(ref.x.copy())
+    want = np.array(want)
+    assert np.ptp(want[:, 0]) > 5e-4
+    for i in (1, 2):
+        np.testing.assert_allclose(got[i], want[:, i - 1], atol=2e-6)

@@ -102,3 +102,27 @@ def test_controller_stall_beyond_the_watchdog_ends_in_the_safe_state(tmp_path):
     assert run["timing"]["period_max_us"] > 0.2e6 * 0.9  # the stall is in the run's own figures
     assert set(sim["node_states"].values()) == {"FAULT"}
     assert set(sim["node_faults"].values()) == {"COMMAND_TIMEOUT"}
+
+
+def test_simulator_stall_is_caught_up_like_hardware(tmp_path):
+    """The simulator process stopped 25 ms mid-run (the VM does this): the SYNCs that reach
+    its socket meanwhile are handled at their RX instants on resume, so the plant is what
+    hardware would have done, and the controller, 25 cycles without feedback, tracks on.
+    Before: when the stall landed in an idle wait that then returned nothing, the physics
+    ran to the resume instant first (the plant coasting the whole stall on the last
+    forces): 1.4-6.7 % RMS of the amplitude and 10-267 slack events in 5 runs; after:
+    0.02-0.14 %, none, in 7. Where the wait returns a frame the old code was right too, so
+    this end-to-end check catches that defect in about half its runs; the deterministic
+    one is tests/hil_sim/test_sim.py (stall inside an idle wait)."""
+    out = _run(tmp_path, "simstall")
+    run = json.loads((out / "run.json").read_text())
+    sim = json.loads((out / "sim.json").read_text())
+    if not run["completed"]:
+        # a VM stall on top of ours beyond the feedback timeout or the watchdog: the safe end
+        assert run["estop"]["reason"] in ("feedback_timeout", "node_fault"), run["estop"]
+        return
+    if run["timing"]["period_max_us"] > 20e3:
+        pytest.skip(f"the controller itself stalled {run['timing']['period_max_us'] / 1e3:.0f} ms as well")
+    assert run["late_feedback_cycles"] >= 20  # the stall happened, during the run
+    assert run["tracking_rms_rel"]["estimate"] < 0.01, run["tracking_rms_rel"]
+    assert sim["slack_events"] == 0, sim["slack_events"]
