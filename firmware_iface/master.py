@@ -195,9 +195,9 @@ class BusMaster:
         not in the anchor's own cycle. A later FB that would answer a SYNC not sent yet
         shows the anchor was too new: it is lowered by 16s. While a node is suspect
         ``collect`` finds nothing current and reads its backlog through. Not decidable
-        from 4 bits: a node answering every SYNC with a constant delay of
-        16+ cycles looks like a prompt one (the node's watchdog and the estimator's
-        credibility check are what remain against it)."""
+        from 4 bits: a node answering every SYNC with a constant delay of 16+ cycles looks
+        like a prompt one (the node's watchdog and the estimator's credibility check are
+        what remain against it)."""
         k = self.cycle
         lo = 1 if view.feedback_index is None else view.feedback_index + 1  # the oldest it can answer
         if k - lo >= 16:  # more than one SYNC since lo has this counter

@@ -126,8 +126,7 @@ class Simulator:
             return
         if any(int(f["node"]) == node for f in self._active("silent")):
             return
-        if any(int(f["node"]) == node and self.plant.t < float(f["at"]) + float(f["duration"])
-               for f in self._active("burst")):
+        if self._holding(node):
             self._stalled.setdefault(node, []).append(msg)  # sent in order when the stall ends
             self.stats.delayed += 1
             return
@@ -145,11 +144,16 @@ class Simulator:
             return
         self._put(msg)
 
+    def _holding(self, node: int) -> bool:
+        """A ``burst`` fault holds back what ``node`` sends, now."""
+        t = self.plant.t
+        return any(int(f["node"]) == node and t < float(f["at"]) + float(f["duration"])
+                   for f in self._active("burst"))
+
     def _release_stalled(self, node: int | None = None) -> None:
         """Send the backlog of stalled nodes whose stall is over (``node``: just that one)."""
         for n in [node] if node is not None else list(self._stalled):
-            if self._stalled.get(n) and not any(int(f["node"]) == n and self.plant.t < float(f["at"]) + float(f["duration"])
-                                                for f in self._active("burst")):
+            if self._stalled.get(n) and not self._holding(n):
                 for msg in self._stalled.pop(n):
                     self._put(msg)
 

@@ -78,7 +78,8 @@ def test_losses_beyond_the_counter_window_then_a_burst():
     assert all(cur == k for k, cur in res[-20:])
 
 
-_runs = st.lists(st.tuples(st.sampled_from(["answer", "hold", "trickle", "lose"]), st.integers(1, 25)), min_size=1, max_size=6)
+_runs = st.lists(st.tuples(st.sampled_from(["answer", "hold", "trickle", "lose"]), st.integers(1, 25)),
+                min_size=1, max_size=6)
 
 
 def test_a_held_answer_then_losses_is_not_taken_for_the_new_one():
