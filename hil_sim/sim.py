@@ -90,7 +90,7 @@ class Simulator:
         self._inputs: tuple[list[float], list[int]] = ([], [])  # last (fm, hold) given to the plant
         self._frozen: dict[tuple[int, str], float] = {}
         self._delayed: list[tuple[float, can.Message]] = []
-        self._stalled: dict[int, list[can.Message]] = {}  # node -> frames held by a burst fault
+        self._held: dict[int, list[can.Message]] = {}  # node -> frames a burst fault holds back
         self._last_cmd_wall = clock()
         self._idle_wall = 0.0
         self._wall0 = clock()
@@ -127,10 +127,10 @@ class Simulator:
         if any(int(f["node"]) == node for f in self._active("silent")):
             return
         if self._holding(node):
-            self._stalled.setdefault(node, []).append(msg)  # sent in order when the stall ends
+            self._held.setdefault(node, []).append(msg)  # sent in order when the hold ends
             self.stats.delayed += 1
             return
-        self._release_stalled(node)  # a stalled node's backlog goes out before anything newer
+        self._release_held(node)  # a held backlog goes out before anything newer
         r = self._rates
         if r["drop"] and self.rng.random() < r["drop"]:
             self.stats.dropped += 1
@@ -150,11 +150,11 @@ class Simulator:
         return any(int(f["node"]) == node and t < float(f["at"]) + float(f["duration"])
                    for f in self._active("burst"))
 
-    def _release_stalled(self, node: int | None = None) -> None:
-        """Send the backlog of stalled nodes whose stall is over (``node``: just that one)."""
-        for n in [node] if node is not None else list(self._stalled):
-            if self._stalled.get(n) and not self._holding(n):
-                for msg in self._stalled.pop(n):
+    def _release_held(self, node: int | None = None) -> None:
+        """Send the backlog of nodes whose burst hold is over (``node``: just that one)."""
+        for n in [node] if node is not None else list(self._held):
+            if self._held.get(n) and not self._holding(n):
+                for msg in self._held.pop(n):
                     self._put(msg)
 
     def _flip(self, msg: can.Message) -> None:
@@ -325,8 +325,8 @@ class Simulator:
                 force = float(self.plant.fm[i]) if n.applies_force else 0.0
                 self._send(n.status(now, min(max(force, -320.0), 320.0),
                                     min(max(float(self.plant.xd[i]), -3.2), 3.2)), n.node)
-        if self._stalled:
-            self._release_stalled()
+        if self._held:
+            self._release_held()
         while self._delayed and self._delayed[0][0] <= now:
             self._put(self._delayed.pop(0)[1])
         if self.on_truth is not None and self.plant.t - self._last_truth >= self.truth_period:
