@@ -15,7 +15,9 @@ rig: the plant must not share the controller's core); without it nothing is pinn
 Reports, pooled over the rounds and per round: period error |period - T| p50/p99/p99.9/max
 and missed deadlines (period > ``deadline_factor``·T) for all three; the controller's
 per-cycle compute (estimate + Eq. 11 + guard) and SYNC send times; the ratio of its
-period-error p99 to the better baseline's (goal <= 1.25); the CPU cost of receiving a
+period-error p99 to the better baseline's (goal <= 1.25), and in how many rounds it holds;
+the host's steal time on the loops' CPU during each loop's run (/proc/stat: the share of a
+noisy round that the hypervisor took); the CPU cost of receiving a
 frame on each python-can path (stock VirtualBus, LeanVirtualBus, udp_multicast).
 
 Usage: .venv/bin/python scripts/bench_loop.py [CONFIG] [--seconds S] [--rounds R]
@@ -41,6 +43,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 BIN = Path(sys.executable).with_name("cableloop")
+GOAL_RATIO = 1.25  # the issue's goal: controller p99 <= 1.25x the better baseline's
 RATIO_FLOOR_US = 1.0  # a spinning C loop's p99 is below the clock's resolution here: ratio against >= 1 µs
 
 
@@ -56,6 +59,23 @@ def period_stats(periods: np.ndarray, T: float, factor: float) -> dict:
     return {"cycles": int(p.size), "period_error_p50_us": float(q[0]), "period_error_p99_us": float(q[1]),
             "period_error_p99_9_us": float(q[2]), "period_error_max_us": float(err.max()),
             "deadline_misses": int(np.sum(p > factor * T))}
+
+
+def steal_s(cpus: set[int] | None = None, stat: Path = Path("/proc/stat")) -> float:
+    """Time (s) the hypervisor ran something else while these virtual CPUs wanted to run
+    (``steal`` in /proc/stat; all CPUs for None); NaN where the kernel does not account it."""
+    try:
+        lines = stat.read_text().splitlines()
+    except OSError:
+        return math.nan
+    total, seen = 0, False
+    for line in lines:
+        f = line.split()
+        if not f or not f[0].startswith("cpu") or f[0] == "cpu" or len(f) < 9:
+            continue
+        if cpus is None or int(f[0][3:]) in cpus:
+            total, seen = total + int(f[8]), True
+    return total / os.sysconf("SC_CLK_TCK") if seen else math.nan
 
 
 def _pin(cpus: set[int] | None):
@@ -195,20 +215,32 @@ def _inside(a: argparse.Namespace) -> dict:
                  "placement": {"controller_and_c_loops": sorted(loop_cpus) if loop_cpus else "any",
                                "simulator": sorted(sim_cpus) if sim_cpus else "any"}, "per_round": []}
     pooled: dict[str, list] = {"c_sleep": [], "c_spin": [], "controller": [], "computes": [], "sends": []}
+    steal_sum = {k: [0.0, 0.0] for k in ("c_sleep", "c_spin", "controller")}
     for r in range(a.rounds):
         print(f"bench_loop: round {r + 1}/{a.rounds}: C clock_nanosleep, C spin, controller, {chunk:g} s each ...",
               file=sys.stderr)
         ph = c.control.grid_phase  # the C loops on the controller's grid (same distance from the tick)
+        # the host's steal on the loop's CPU(s) per s of each loop's run (the controller's: its
+        # process from start to exit): says whether a noisy round was the hypervisor's
+        t0, s0 = time.monotonic(), steal_s(loop_cpus)
         sl = _baseline("sleep", c.control.rate, chunk, factor, work, work / f"sleep-{r}.txt", loop_cpus, ph)
+        t1, s1 = time.monotonic(), steal_s(loop_cpus)
         sp = _baseline("spin", c.control.rate, chunk, factor, work, work / f"spin-{r}.txt", loop_cpus, ph)
+        t2, s2 = time.monotonic(), steal_s(loop_cpus)
         run = _controller(cfg_path, c, chunk, work, str(r), sim_cpus)
+        t3, s3 = time.monotonic(), steal_s(loop_cpus)
+        steal = {"c_sleep": (s1 - s0, t1 - t0), "c_spin": (s2 - s1, t2 - t1), "controller": (s3 - s2, t3 - t2)}
+        for k, (st, wall) in steal.items():
+            steal_sum[k][0] += st
+            steal_sum[k][1] += wall
         s = run["summary"]
         rnd = {"c_sleep": period_stats(sl, T, factor), "c_spin": period_stats(sp, T, factor),
                "controller": period_stats(run["periods"], T, factor),
                "compute_us": _us(run["computes"]), "sync_send_us": _us(run["sends"]),
                "completed": s["completed"], "estop": s["estop"], "guard": s["guard"], "cycles": s["cycles"],
                "planned_cycles": run["planned_cycles"], "late_feedback_cycles": s["late_feedback_cycles"],
-               "realtime_measures": s.get("realtime_measures"), "sim": run["sim"]}
+               "realtime_measures": s.get("realtime_measures"), "sim": run["sim"],
+               "steal_ms_per_s": {k: 1e3 * st / wall for k, (st, wall) in steal.items()}}
         rnd["p99_ratio"] = _ratio(rnd["controller"]["period_error_p99_us"], rnd["c_sleep"]["period_error_p99_us"],
                                   rnd["c_spin"]["period_error_p99_us"])
         res["per_round"].append(rnd)
@@ -223,6 +255,8 @@ def _inside(a: argparse.Namespace) -> dict:
     res["p99_ratio_to_best_baseline"] = _ratio(res["controller"]["period_error_p99_us"],
                                                res["c_sleep"]["period_error_p99_us"], res["c_spin"]["period_error_p99_us"])
     res["p99_ratio_median_of_rounds"] = float(np.median([x["p99_ratio"] for x in res["per_round"]]))
+    res["rounds_meeting_goal"] = sum(x["p99_ratio"] <= GOAL_RATIO for x in res["per_round"])
+    res["steal_ms_per_s"] = {k: 1e3 * st / wall for k, (st, wall) in steal_sum.items()}
     latency.release()
     print("bench_loop: receive path ...", file=sys.stderr)
     res["recv"] = _recv_cost()
@@ -245,7 +279,14 @@ def _table(r: dict) -> str:
                    f"{x['period_error_p99_9_us']:8.1f} {x['period_error_max_us']:9.1f} {x['deadline_misses']:7d}   {per}")
     out.append(f"controller p99 / max(better baseline p99, {RATIO_FLOOR_US:g} µs) = {r['p99_ratio_to_best_baseline']:.2f} "
                f"pooled, {r['p99_ratio_median_of_rounds']:.2f} median of rounds "
-               f"({', '.join(format(x['p99_ratio'], '.2f') for x in r['per_round'])}) (goal <= 1.25)")
+               f"({', '.join(format(x['p99_ratio'], '.2f') for x in r['per_round'])}) (goal <= {GOAL_RATIO:g}: "
+               f"met in {r['rounds_meeting_goal']} of {r['rounds']} rounds)")
+    st = r["steal_ms_per_s"]
+    out.append("host steal on the loop's CPU (ms per s of the loop's run; /proc/stat): "
+               + ", ".join(f"{label} {st[k]:.2f}" for label, k in (("C sleep", "c_sleep"), ("C spin", "c_spin"),
+                                                                   ("controller", "controller")))
+               + "; per round controller/C spin " + " ".join(
+                   f"{x['steal_ms_per_s']['controller']:.1f}/{x['steal_ms_per_s']['c_spin']:.1f}" for x in r["per_round"]))
     for i, rnd in enumerate(r["per_round"]):
         if not rnd["completed"]:
             out.append(f"round {i + 1}: controller run ended early: {rnd['cycles']} of {rnd['planned_cycles']} cycles "
@@ -268,7 +309,8 @@ def _table(r: dict) -> str:
 
 
 def _overrides(a: argparse.Namespace) -> dict[str, str]:
-    out = {"timing": f'"{a.strategy}"'} if a.strategy else {}
+    strategy = getattr(a, "strategy", None)
+    out = {"timing": f'"{strategy}"'} if strategy else {}
     for item in a.control:
         key, sep, value = item.partition("=")
         if not sep or not key.strip().isidentifier():

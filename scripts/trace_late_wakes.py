@@ -98,7 +98,9 @@ def _inside(a: argparse.Namespace) -> dict:
     from cableloop.config import load_config
 
     work = Path(tempfile.mkdtemp(prefix="cableloop-trace-"))
-    cfg_path = bench_loop._write_config(Path(a.config), {"cpu": str(a.cpu), "realtime": "true"}, work)
+    overrides = {"cpu": str(a.cpu), "realtime": "true"}
+    overrides.update(bench_loop._overrides(a))
+    cfg_path = bench_loop._write_config(Path(a.config), overrides, work)
     c = load_config(cfg_path)
     sim_cpus = (set(os.sched_getaffinity(0)) - {a.cpu}) or None
     saved = _trace_start(a.cpu)
@@ -118,6 +120,8 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=30.0, help="length of the run (default 30)")
     ap.add_argument("--cpu", type=int, default=1, help="the controller's CPU, traced (default 1)")
     ap.add_argument("--late", type=float, default=5.0, help="µs after the deadline that count as late (default 5)")
+    ap.add_argument("--control", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a [control] key (TOML value), e.g. --control cpu_dma_latency=0; repeatable")
     ap.add_argument("--json", action="store_true", help="one JSON object on stdout")
     ap.add_argument("--inside", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()
@@ -129,6 +133,9 @@ def main() -> None:
                          f"--seconds >= 3 (got {a.seconds:g})")
     cmd = ["unshare", "-n", sys.executable, __file__, "--inside", a.config, "--seconds", str(a.seconds),
            "--cpu", str(a.cpu), "--late", str(a.late)]
+    for item in a.control:
+        cmd += ["--control", item]
+    bench_loop._overrides(a)  # refuse a malformed override before anything runs
     p = subprocess.run(cmd, capture_output=True, text=True)
     if p.returncode != 0:
         raise SystemExit(f"trace_late_wakes: {p.stderr.strip()[-2000:]} (needs root: unshare -n, tracefs)")
