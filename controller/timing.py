@@ -39,6 +39,8 @@ from typing import Callable
 
 import numpy as np
 
+from cableloop.errors import ConfigError
+
 __all__ = ["Pacer", "CycleStats", "CpuLatencyHold", "apply_realtime", "hold_cpu_latency", "percentiles_us"]
 
 
@@ -164,13 +166,65 @@ class Pacer:
         return now
 
 
+RT_RUNTIME = "/proc/sys/kernel/sched_rt_runtime_us"
+RT_PERIOD = "/proc/sys/kernel/sched_rt_period_us"
+
+
+def rt_share(runtime: str = RT_RUNTIME, period: str = RT_PERIOD) -> float | None:
+    """Share of each ``sched_rt_period_us`` that real-time tasks may run on a CPU before the
+    kernel throttles them (``sched_rt_runtime_us / sched_rt_period_us``; Linux default
+    950000 / 1000000); None if throttling is off (-1) or the files are missing."""
+    try:
+        rt, per = int(Path(runtime).read_text()), int(Path(period).read_text())
+    except (OSError, ValueError):
+        return None
+    return None if rt < 0 or per <= 0 else rt / per
+
+
+def spin_limit(period: float, share: float) -> float:
+    """Longest spin window (s) a SCHED_FIFO loop of ``period`` may have under RT throttling of
+    ``share``: half the period is kept for the cycle's own work (SYNC, feedback, compute), the
+    spin must fit in the rest of the budget: ``(share - 1/2)·period`` (450 µs at 1 kHz)."""
+    return max(0.0, (share - 0.5) * period)
+
+
+def check_rt_budget(realtime: bool, strategy: str, spin_window: float, period: float,
+                    share: float | None) -> None:
+    """ConfigError if a SCHED_FIFO loop would spin into the kernel's RT throttling.
+
+    A SCHED_FIFO task runnable for more than ``share`` of a second is stopped by the kernel
+    until that second ends (measured here: a FIFO spin loop stalls 48-52 ms every 950 ms; the
+    controller, which blocks briefly for feedback each cycle, 7-25 ms every ~990 cycles). Such
+    a stall is as long as the nodes' watchdog: refused before anything moves."""
+    if not realtime or share is None:
+        return
+    how = f"the kernel's RT throttling (kernel.sched_rt_runtime_us = {share:.0%} of kernel.sched_rt_period_us)"
+    fix = (f"set control.timing = \"sleep_spin\" with control.spin_window <= {spin_limit(period, share):.6g} s, "
+           "or control.realtime = false, or on a dedicated machine turn the throttling off "
+           "(sysctl kernel.sched_rt_runtime_us=-1)")
+    if strategy == "spin":
+        raise ConfigError(f"control.timing = \"spin\" with control.realtime = true: a SCHED_FIFO loop that spins "
+                          f"all the time is stopped by {how} for up to "
+                          f"{(1 - share) * 1e3:.0f} ms each second; {fix}")
+    if strategy == "sleep_spin" and spin_window > spin_limit(period, share):
+        raise ConfigError(f"control.spin_window = {spin_window:g} s with control.realtime = true: the SCHED_FIFO loop "
+                          f"would spin {min(spin_window / period, 1):.0%} of each {period * 1e3:g} ms period and "
+                          f"{how} stops it for up to {(1 - share) * 1e3:.0f} ms each second; {fix}")
+
+
 def apply_realtime(enable: bool, cpu: int | None = None, priority: int = 50) -> list[str]:
-    """Try ``SCHED_FIFO``, ``mlockall`` and CPU affinity; returns one message per
-    measure saying what was done or why not (never raises: a lab PC without
-    the rights still runs, and says so)."""
+    """Pin to ``cpu`` (whenever it is set), then with ``enable`` try ``SCHED_FIFO`` and
+    ``mlockall``; returns one message per measure saying what was done or why not (never
+    raises: a lab PC without the rights still runs, and says so)."""
     msgs: list[str] = []
+    if cpu is not None:
+        try:
+            os.sched_setaffinity(0, {cpu})
+            msgs.append(f"pinned to CPU {cpu}")
+        except (AttributeError, OSError) as e:
+            msgs.append(f"CPU affinity to {cpu} failed ({e})")
     if not enable:
-        return ["real-time measures off ([control] realtime = false)"]
+        return msgs + ["SCHED_FIFO and mlockall off ([control] realtime = false)"]
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
         msgs.append(f"SCHED_FIFO priority {priority}")
@@ -184,12 +238,6 @@ def apply_realtime(enable: bool, cpu: int | None = None, priority: int = 50) -> 
         msgs.append("mlockall(MCL_CURRENT|MCL_FUTURE)")
     except OSError as e:
         msgs.append(f"mlockall failed ({e}); raise RLIMIT_MEMLOCK (ulimit -l)")
-    if cpu is not None:
-        try:
-            os.sched_setaffinity(0, {cpu})
-            msgs.append(f"pinned to CPU {cpu}")
-        except (AttributeError, OSError) as e:
-            msgs.append(f"CPU affinity to {cpu} failed ({e})")
     return msgs
 
 
