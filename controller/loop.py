@@ -34,6 +34,7 @@ from controller.law import control_law, ekf_and_law
 from controller.safety import EstopReason, SafetyStop, TensionGuard, WindowCount
 from controller.timing import CycleStats
 from controller.trajectory import Trajectory, sample1, sample2
+from firmware_iface.e2e import E2E_REASONS
 from firmware_iface.master import BusMaster
 from firmware_iface.states import Fault, Mode, State
 from mechanism.fast import PointModel
@@ -44,7 +45,6 @@ __all__ = ["Controller", "CycleRecord", "E2E_REASONS"]
 
 log = logging.getLogger(__name__)
 
-E2E_REASONS = ("crc", "dlc", "range", "repeated", "out_of_order")
 
 
 @dataclass
@@ -157,16 +157,19 @@ class Controller:
                 if stale:
                     raise SafetyStop(EstopReason.HEARTBEAT, f"no STATUS from node(s) {stale} for more than "
                                                             f"{m.heartbeat_timeout:g} s")
-        total = sum(m.rejects.values())  # one C-level sum; the E2E ones only when it moved
+        # E2E failures both ways: frames the master rejected, and the controller's frames the
+        # nodes rejected (their STATUS Rejects). One C-level sum; the E2E ones only when it moved.
+        total = sum(m.rejects.values()) + m.node_e2e
         if total != self._rejects_seen:
             self._rejects_seen = total
-            e2e = sum(m.rejects.get(r, 0) for r in E2E_REASONS)
+            e2e = sum(m.rejects.get(r, 0) for r in E2E_REASONS) + m.node_e2e
             self._e2e.add(self.cycles, e2e - self._e2e_seen)
             self._e2e_seen = e2e
         if self._e2e.count and self._e2e.expire(self.cycles) > c.e2e_error_limit:
             raise SafetyStop(EstopReason.E2E_ERRORS, f"{self._e2e.count} frames failed E2E checks in the last "
                                                      f"{c.e2e_error_window} cycles (limit {c.e2e_error_limit}): "
-                                                     f"{dict(m.rejects)}")
+                                                     f"controller {dict(m.rejects)}, nodes "
+                                                     f"{ {i: v.node_rejects for i, v in m.nodes.items()} }")
         if self._misses.count and self._misses.expire(self.cycles) > c.deadline_miss_limit:
             raise SafetyStop(EstopReason.DEADLINE_MISSES, f"{self._misses.count} cycles over {c.deadline_factor:g}·T "
                                                           f"in the last {c.deadline_miss_window} "

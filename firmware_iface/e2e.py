@@ -11,7 +11,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["crc8", "frame_crc", "CounterCheck", "COUNTER_MODULO", "MAX_COUNTER_GAP"]
+__all__ = ["crc8", "frame_crc", "CounterCheck", "COUNTER_MODULO", "MAX_COUNTER_GAP", "E2E_REASONS",
+           "REJECTS_MODULO"]
+
+E2E_REASONS = ("crc", "dlc", "range", "repeated", "out_of_order")
+"""Reject reasons that are end-to-end failures (a frame corrupted, cut, lost in order or
+replayed); a foreign id, a remote or an error frame is not."""
+
+REJECTS_MODULO = 256
+"""STATUS ``Rejects`` counts a node's E2E rejects modulo 256 (it wraps): the controller
+takes differences between STATUS frames, unambiguous while < 256 rejects lie between two."""
 
 COUNTER_MODULO = 16
 MAX_COUNTER_GAP = 7

@@ -15,6 +15,7 @@ import can
 
 from firmware_iface.codec import (CMD_ID, ESTOP_ID, FB_BASE, NODE_CTRL_ID, STATUS_BASE, FrameError, codec,
                                   fb_id, status_id)
+from firmware_iface.e2e import REJECTS_MODULO
 from firmware_iface.states import Fault, Mode, State
 
 __all__ = ["Command", "Feedback", "Status", "NodeCtrl", "Estop", "Frame", "make_cmd", "make_feedback",
@@ -117,7 +118,7 @@ def make_feedback(node: int, counter: int, position: float, deflection: float) -
 def make_status(node: int, counter: int, state: State, fault: Fault, force: float, velocity: float,
                 rejects: int) -> can.Message:
     return _msg(status_id(node), packer(f"STATUS{node}")(counter & 0xF, int(state), int(fault), force, velocity,
-                                                          min(int(rejects), 255)))
+                                                          int(rejects) % REJECTS_MODULO))
 
 
 def make_node_ctrl(counter: int, command: int, node: int = 0) -> can.Message:

@@ -18,7 +18,7 @@ from typing import Callable, Sequence
 import can
 
 from firmware_iface.codec import CMD_ID, ESTOP_ID, FB_BASE, NODE_CTRL_ID, STATUS_BASE, FrameError, RejectCounter
-from firmware_iface.e2e import CounterCheck
+from firmware_iface.e2e import REJECTS_MODULO, CounterCheck
 from firmware_iface.frames import (CTRL_CLEAR_FAULT, CTRL_DISABLE, CTRL_ENABLE, Feedback, Status, make_cmd,
                                    make_estop, make_node_ctrl, parse)
 from firmware_iface.states import Fault, Mode, State
@@ -46,7 +46,8 @@ class NodeView:
     fault: Fault = Fault.NONE
     force: float = 0.0
     velocity: float = 0.0
-    node_rejects: int = 0
+    node_rejects: int = 0  # E2E rejects the node reported (STATUS Rejects) since the master first heard it
+    rejects_field: int | None = None  # the last STATUS Rejects (mod 256); None: no STATUS yet
     last_status: float | None = None
     last_feedback: float | None = None
     feedback: Feedback | None = None
@@ -72,6 +73,7 @@ class BusMaster:
         self.clock = clock
         self.bus_error_limit = bus_error_limit
         self.rejects = RejectCounter()
+        self.node_e2e = 0  # all nodes' node_rejects: frames of the controller's the nodes refused
         self.bus_errors = 0
         self.tx_failures = 0
         self.late_feedback = 0
@@ -175,8 +177,15 @@ class BusMaster:
             if bad:
                 self.rejects[bad] += 1
                 return
+            if view.rejects_field is not None and frame.state is State.ENABLED and view.state is State.ENABLED:
+                new = (frame.rejects - view.rejects_field) % REJECTS_MODULO  # the field wraps
+                view.node_rejects += new
+                self.node_e2e += new
+            # otherwise a baseline: the first STATUS, or around enable, disable, a fault or a
+            # reboot (whose count restarts at 0: never a spurious jump of 255)
+            view.rejects_field = frame.rejects
             view.state, view.fault, view.force = frame.state, frame.fault, frame.force
-            view.velocity, view.node_rejects, view.last_status = frame.velocity, frame.rejects, now
+            view.velocity, view.last_status = frame.velocity, now
 
     def _answers(self, view: NodeView, counter: int) -> int:
         """The cycle number of the SYNC an accepted FB answers.

@@ -19,13 +19,15 @@ from dataclasses import dataclass, field
 
 import can
 
-from firmware_iface.codec import ESTOP_ID, FB_BASE, FrameError, RejectCounter
-from firmware_iface.e2e import CounterCheck
+from firmware_iface.codec import CMD_ID, ESTOP_ID, FB_BASE, NODE_CTRL_ID, FrameError, RejectCounter
+from firmware_iface.e2e import E2E_REASONS, REJECTS_MODULO, CounterCheck
 from firmware_iface.frames import (CTRL_CLEAR_FAULT, CTRL_DISABLE, CTRL_ENABLE, Command, Estop, Frame,
                                    NodeCtrl, make_status, packer, parse)
 from firmware_iface.states import SAFE_STATES, Event, Fault, Mode, State, next_state
 
 __all__ = ["NodeLogic"]
+
+CONTROLLER_IDS = frozenset((ESTOP_ID, CMD_ID, NODE_CTRL_ID))  # the frames a node obeys
 
 
 @dataclass
@@ -39,7 +41,8 @@ class NodeLogic:
     fault: Fault = Fault.NONE
     mode: Mode = Mode.DISABLED
     force_setpoint: float = 0.0
-    rejects: RejectCounter = field(default_factory=RejectCounter)
+    rejects: RejectCounter = field(default_factory=RejectCounter)  # every rejected frame, by reason
+    e2e_rejects: int = 0  # frames for this node (CMD, NODE_CTRL, ESTOP) failing E2E: STATUS Rejects
     last_valid_cmd: float | None = None
     _cmd_counter: CounterCheck = field(default_factory=CounterCheck)
     _ctrl_counter: CounterCheck = field(default_factory=CounterCheck)
@@ -71,6 +74,13 @@ class NodeLogic:
         """A local fault (over-force, stroke, sensor, bus): FAULT at once."""
         self._event(Event.FAULT, fault)
 
+    def _reject(self, reason: str, arbitration_id: int) -> None:
+        """Count a rejected frame; an E2E failure of a frame for this node also goes into
+        STATUS ``Rejects`` (the controller's E2E limit counts it: PROTOCOL.md *Rejects*)."""
+        self.rejects[reason] += 1
+        if reason in E2E_REASONS and arbitration_id in CONTROLLER_IDS:
+            self.e2e_rejects += 1
+
     def on_frame(self, msg: can.Message, now: float, parsed: Frame | FrameError | None = None) -> bool:
         """Handle one received frame; True if it was a valid CMD (sample and send FBn now).
 
@@ -83,17 +93,17 @@ class NodeLogic:
                 parsed = e
         if msg.arbitration_id == ESTOP_ID and not msg.is_extended_id and not msg.is_error_frame:
             if isinstance(parsed, FrameError):
-                self.rejects[parsed.reason] += 1  # counted, but obeyed all the same
+                self._reject(parsed.reason, msg.arbitration_id)  # counted, but obeyed all the same
             self._event(Event.ESTOP, Fault.ESTOP)
             return False
         if isinstance(parsed, FrameError):
-            self.rejects[parsed.reason] += 1
+            self._reject(parsed.reason, msg.arbitration_id)
             return False
         frame = parsed
         if isinstance(frame, Command):
             bad = self._cmd_counter.check(frame.counter)
             if bad:
-                self.rejects[bad] += 1
+                self._reject(bad, msg.arbitration_id)
                 return False
             self.last_valid_cmd = now
             self._sync_counter = frame.counter  # FBn echoes it: the controller matches answer to SYNC
@@ -104,7 +114,7 @@ class NodeLogic:
         if isinstance(frame, NodeCtrl) and frame.node in (0, self.node):
             bad = self._ctrl_counter.check(frame.counter)
             if bad:
-                self.rejects[bad] += 1
+                self._reject(bad, msg.arbitration_id)
                 return False
             if frame.command == CTRL_ENABLE and self.state is State.READY:
                 self.last_valid_cmd = now  # the watchdog starts at enable
@@ -146,4 +156,4 @@ class NodeLogic:
         self._last_status, self._state_changed = now, False
         self._status_counter = (self._status_counter + 1) & 0xF
         return make_status(self.node, self._status_counter, self.state, self.fault, force, velocity,
-                           sum(self.rejects.values()))
+                           self.e2e_rejects % REJECTS_MODULO)

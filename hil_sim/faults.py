@@ -22,12 +22,14 @@ from dataclasses import dataclass, field
 
 from cableloop.errors import ConfigError
 
-__all__ = ["FaultSpec", "parse_fault", "parse_faults", "FAULT_KEYS", "FAULT_HELP"]
+__all__ = ["FaultSpec", "parse_fault", "parse_faults", "FAULT_KEYS", "FAULT_HELP", "CORRUPT_DIRS"]
+
+CORRUPT_DIRS = ("both", "to_nodes", "from_nodes")
 
 FAULT_KEYS: dict[str, dict[str, float | str | None]] = {
     "drop": {"rate": None},
     "delay": {"rate": None, "by": 0.002},
-    "corrupt": {"rate": None},
+    "corrupt": {"rate": None, "dir": "both"},
     "silent": {"node": None, "at": 0.0},
     "burst": {"node": None, "at": None, "duration": 0.02},
     "freeze": {"node": None, "at": 0.0, "sensor": "lm"},
@@ -65,7 +67,7 @@ def parse_fault(text: str) -> FaultSpec:
         if not eq or key not in allowed:
             raise ConfigError(f"sim.faults: {text!r}: expected key=value with key in "
                               f"{list(allowed)}, got {item!r}")
-        if key in ("sensor", "cable"):
+        if key in ("sensor", "cable", "dir"):
             params[key] = val
         else:
             try:
@@ -83,6 +85,9 @@ def parse_fault(text: str) -> FaultSpec:
         raise ConfigError(f"sim.faults: {text!r}: node expected 1, 2 or 3 (actuator index)")
     if "sensor" in params and params["sensor"] not in ("lm", "delta"):
         raise ConfigError(f"sim.faults: {text!r}: sensor expected 'lm' or 'delta'")
+    if "dir" in params and params["dir"] not in CORRUPT_DIRS:
+        raise ConfigError(f"sim.faults: {text!r}: dir expected one of {', '.join(CORRUPT_DIRS)} "
+                          "(the frames to the nodes, from the nodes, or both)")
     if "cable" in params:
         c = str(params["cable"])
         if len(c) != 2 or c[0] not in "ab" or c[1] not in "123":

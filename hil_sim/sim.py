@@ -97,7 +97,10 @@ class Simulator:
         self._node_now = 0.0  # the latest time the nodes were given (s, simulator time)
         self._sim0 = 0.0
         self._rates = {name: max((float(f["rate"]) for f in self.faults if f.name == name), default=0.0)
-                       for name in ("drop", "corrupt", "delay")}
+                       for name in ("drop", "delay")}
+        for way in ("to_nodes", "from_nodes"):  # corrupt: per direction (dir=both is both)
+            self._rates["corrupt_" + way] = max((float(f["rate"]) for f in self.faults if f.name == "corrupt"
+                                                 and f["dir"] in ("both", way)), default=0.0)
         self._timed = any(f.name in ("silent", "burst", "jump", "freeze", "break") for f in self.faults)
         self._lossy = any(v > 0 for v in self._rates.values())
         # udp_multicast hands a sender its own frames back; other buses do not (receive_own_messages off)
@@ -135,7 +138,7 @@ class Simulator:
         if r["drop"] and self.rng.random() < r["drop"]:
             self.stats.dropped += 1
             return
-        if r["corrupt"] and self.rng.random() < r["corrupt"]:
+        if r["corrupt_from_nodes"] and self.rng.random() < r["corrupt_from_nodes"]:
             self._flip(msg)
         if r["delay"] and self.rng.random() < r["delay"]:
             by = max(float(f["by"]) for f in self.faults if f.name == "delay")
@@ -268,7 +271,7 @@ class Simulator:
                 self._advance_to(self.plant.t + self.period)
                 self._housekeeping(self.plant.t)
             return
-        if self._lossy and r["corrupt"] and self.rng.random() < r["corrupt"]:
+        if self._lossy and r["corrupt_to_nodes"] and self.rng.random() < r["corrupt_to_nodes"]:
             msg = can.Message(arbitration_id=msg.arbitration_id, data=bytearray(msg.data),
                               is_extended_id=msg.is_extended_id)
             self._flip(msg)

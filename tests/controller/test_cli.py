@@ -60,6 +60,7 @@ def test_dry_run_prints_the_preflight(capsys):
     (["--csv", "/nonexistent.csv"], "--csv: cannot read"),
     (["--duration", "-1"], "--duration"),
     (["--fault", "melt:node=1"], "melt"),
+    (["--fault", "corrupt:rate=0.1,dir=sideways"], "dir expected one of both, to_nodes, from_nodes"),
 ])
 def test_bad_trajectory_options_exit_2_naming_the_option(capsys, args, match):
     rc = main(["hil", str(CONFIGS / "planar.toml"), *args])

@@ -15,7 +15,7 @@ from controller.hil import run_hil
 from controller.loop import Controller
 from controller.session import LockstepDriver, run_session
 from controller.trajectory import Sinusoid
-from firmware_iface.frames import make_feedback
+from firmware_iface.frames import make_cmd, make_feedback
 from firmware_iface.leanbus import LeanVirtualBus
 from firmware_iface.master import BusMaster
 from firmware_iface.states import Fault, State
@@ -91,11 +91,44 @@ def test_one_corrupted_frame_is_counted_and_dropped_never_applied():
     res = run_hil(cfg, traj, on_cycle=inject)
     s = res.summary
     assert seen and s["rejects"]["controller"]["crc"] == 1
-    # every receiver on the bus rejected it: the controller and each node (reported in STATUS)
-    assert s["rejects"]["nodes"] == {1: 1, 2: 1} and s["frames_rejected"] == 3
+    # the nodes drop it too, but it is not one of the controller's frames: not in their STATUS Rejects
+    assert s["rejects"]["nodes"] == {1: 0, 2: 0} and s["frames_rejected"] == 1
     assert s["estop"] is None and s["completed"]
     # never applied: the estimate never jumped towards the bogus 0.2 m reading
     assert s["tracking_max"]["estimate"] < 1e-3
+
+
+def test_a_corrupted_cmd_is_refused_by_every_node_and_reported_in_status():
+    cfg = load_config(CONFIGS / "planar.toml")
+    seen = {}
+
+    def inject(ctrl, truth):
+        if ctrl.cycles == 1500 and "done" not in seen:
+            bad = make_cmd(9, [1, 1], [150.0, 150.0])  # full force on both actuators...
+            bad.data = bytearray(bad.data)
+            bad.data[0] ^= 0x5A  # ...with a CRC that no longer matches
+            with LeanVirtualBus(channel=ctrl.master.bus.inner.channel_id) as b:
+                b.send(bad)
+            seen["done"] = ctrl.cycles
+
+    res = run_hil(cfg, _traj(cfg), on_cycle=inject)
+    s = res.summary
+    assert seen and all(n.rejects["crc"] == 1 and n.e2e_rejects == 1 for n in res.simulator.nodes)
+    assert s["rejects"]["nodes"] == {1: 1, 2: 1} and s["frames_rejected"] == 2  # via their STATUS
+    assert s["estop"] is None and s["completed"] and s["tracking_max"]["estimate"] < 1e-3
+
+
+def test_e2e_errors_on_the_way_to_the_nodes_estop():
+    """Corrupted CMDs are dropped by the nodes; the controller sees no bad frame itself, only
+    a missing answer now and then (never 50 in a row): the nodes' STATUS Rejects is what
+    tells it, and the same E2E limit stops the run."""
+    cfg = load_config(CONFIGS / "planar.toml")
+    res = run_hil(cfg, _traj(cfg, periods=10), faults=("corrupt:rate=0.03,dir=to_nodes",))
+    s = res.summary
+    assert s["estop"]["reason"] == "e2e_errors" and "nodes {1: " in s["estop"]["detail"]
+    assert sum(s["rejects"]["controller"].values()) == 0  # nothing corrupted reached the controller
+    assert all(n.state is State.FAULT for n in res.simulator.nodes)
+    assert _all_held(res)
 
 
 def test_e2e_errors_above_the_limit_estop():

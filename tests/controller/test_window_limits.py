@@ -61,10 +61,10 @@ def test_misses_bunched_up_estop():
 
 
 def test_a_low_e2e_error_rate_is_ridden_through_for_any_length():
-    """0.2 % of frames corrupted over ~4 s: about 4 rejected per 1000 cycles, some 16 in
-    all; limit 10 per 1000 cycles: ridden through (a lifetime total of 10 would not)."""
+    """0.2 % of the nodes' frames corrupted over ~4 s: about 4 rejected per 1000 cycles, some
+    16 in all; limit 10 per 1000 cycles: ridden through (a lifetime total of 10 would not)."""
     cfg = _cfg(e2e_error_limit=10, e2e_error_window=1000)
-    s = run_hil(cfg, _traj(cfg, periods=5), faults=("corrupt:rate=0.002",)).summary
+    s = run_hil(cfg, _traj(cfg, periods=5), faults=("corrupt:rate=0.002,dir=from_nodes",)).summary
     e2e = sum(v for k, v in s["rejects"]["controller"].items() if k in ("crc", "dlc", "range", "repeated",
                                                                           "out_of_order"))
     assert e2e > 10, s["rejects"]
