@@ -131,6 +131,9 @@ class ControlSection:
                            doc="EKF backend: one numba kernel per cycle, or filterpy (the reference)")
     realtime: bool = _spec("bool", default=False, doc="try SCHED_FIFO + mlockall")
     cpu: int | None = _spec("int", default=None, check=non_negative, doc="pin the loop to this CPU")
+    wait_policy: str = _spec("str", default="fifo", choices=("fifo", "other"),
+                             doc="with realtime: wait for the deadline at SCHED_FIFO, or drop to SCHED_OTHER "
+                                 "for the wait (spins then escape the kernel's RT throttling; README)")
     cpu_dma_latency: int | None = _spec(
         "int", default=None, check=non_negative,
         doc="µs, hold the kernel's CPU wake-up latency request (/dev/cpu_dma_latency) during the run; "

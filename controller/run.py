@@ -15,7 +15,8 @@ from controller.loop import Controller
 from controller.preflight import preflight, require_feasible
 from controller.session import RealtimeDriver, fan_out_events, run_session
 from controller.summary import summarise
-from controller.timing import Pacer, apply_realtime, check_rt_budget, hold_cpu_latency, rt_share
+from controller.timing import (Pacer, apply_realtime, check_rt_budget, hold_cpu_latency, normal_priority_wait,
+                               rt_share)
 from controller.trajectory import Sinusoid, Trajectory
 from firmware_iface.bus import open_bus
 from firmware_iface.canlog import TapBus
@@ -40,12 +41,18 @@ def run_realtime(cfg: Config, traj: Trajectory, *, force: bool = False, interfac
     require_feasible(rep, force)
     T = 1.0 / cfg.control.rate
     share = rt_share()
-    check_rt_budget(cfg.control.realtime, cfg.control.timing, cfg.control.spin_window, T, share)
-    rt = apply_realtime(cfg.control.realtime, cfg.control.cpu)
-    if cfg.control.realtime:
+    c = cfg.control
+    check_rt_budget(c.realtime, c.timing, c.spin_window, T, share, c.wait_policy)
+    rt = apply_realtime(c.realtime, c.cpu)
+    around = normal_priority_wait() if c.realtime and c.wait_policy == "other" else None
+    if c.realtime:
         rt.append("RT throttling: none (kernel.sched_rt_runtime_us = -1 or absent)" if share is None else
-                  f"RT throttling at {share:.0%} of each kernel.sched_rt_period_us: the loop spins at most "
-                  f"{cfg.control.spin_window if cfg.control.timing == 'sleep_spin' else 0.0:g} s per period")
+                  f"RT throttling at {share:.0%} of each kernel.sched_rt_period_us")
+        if around is not None:
+            rt.append("waits at SCHED_OTHER, works at SCHED_FIFO (wait_policy = other)")
+        elif c.wait_policy == "fifo":
+            spin = min(c.spin_window, T) if c.timing == "sleep_spin" else T if c.timing == "spin" else 0.0
+            rt.append(f"waits at SCHED_FIFO, spinning at most {spin:g} s per period")
     stop = []
     old = {s: signal.signal(s, lambda *_: stop.append(1)) for s in (signal.SIGINT, signal.SIGTERM)}
     raw = open_bus(cfg.can, interface, channel)
@@ -70,7 +77,7 @@ def run_realtime(cfg: Config, traj: Trajectory, *, force: bool = False, interfac
                           on_event=fan_out_events(on_event, tel, time.perf_counter))
         if tel is not None:
             ctrl.tap = tel.controller_tap
-        driver = RealtimeDriver(Pacer(T, cfg.control.timing, cfg.control.spin_window, phase=cfg.control.grid_phase), feedback_wait=0.6 * T)
+        driver = RealtimeDriver(Pacer(T, c.timing, c.spin_window, phase=c.grid_phase, around_wait=around), feedback_wait=0.6 * T)
         gc.collect()
         gc.freeze()
         gc.disable()

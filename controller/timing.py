@@ -110,15 +110,19 @@ class Pacer:
     """Wait for absolute deadlines ``t0 + k·period`` with one of the strategies."""
 
     def __init__(self, period: float, strategy: str = "sleep_spin", spin_window: float = 0.0015,
-                 clock: Callable[[], float] = time.perf_counter, phase: float | None = None) -> None:
+                 clock: Callable[[], float] = time.perf_counter, phase: float | None = None,
+                 around_wait: tuple[Callable[[], None], Callable[[], None]] | None = None) -> None:
         """``phase`` (fraction of ``period``, [0, 1]): deadlines at ``(k + phase)·period`` of
-        ``clock``; None: ``start()`` + ``k·period`` (whatever instant start() is called)."""
+        ``clock``; None: ``start()`` + ``k·period`` (whatever instant start() is called).
+        ``around_wait``: (called before each wait, called after each wake-up, once the wake-up
+        time is taken), e.g. :func:`normal_priority_wait`'s pair."""
         if strategy not in ("sleep", "sleep_spin", "spin"):
             raise ValueError(f"control.timing: expected sleep, sleep_spin or spin, got {strategy!r}")
         if phase is not None and not 0.0 <= phase <= 1.0:
             raise ValueError(f"control.grid_phase: expected a number in [0, 1], got {phase!r}")
         self.period, self.strategy, self.spin_window, self.clock = period, strategy, spin_window, clock
         self.phase = phase
+        self.around_wait = around_wait
         self.t0: float | None = None
         self.k = 0
         self.skipped = 0  # grid slots skipped after overruns of more than one period
@@ -136,6 +140,16 @@ class Pacer:
 
     def wait(self) -> float:
         """Block until the next deadline; returns the wake-up time."""
+        if self.around_wait is None:
+            return self._wait()
+        before, after = self.around_wait
+        before()
+        try:
+            return self._wait()
+        finally:
+            after()
+
+    def _wait(self) -> float:
         assert self.t0 is not None, "call start() first"
         self.k += 1
         deadline = self.t0 + self.k * self.period
@@ -189,17 +203,18 @@ def spin_limit(period: float, share: float) -> float:
 
 
 def check_rt_budget(realtime: bool, strategy: str, spin_window: float, period: float,
-                    share: float | None) -> None:
+                    share: float | None, wait_policy: str = "fifo") -> None:
     """ConfigError if a SCHED_FIFO loop would spin into the kernel's RT throttling.
 
     A SCHED_FIFO task runnable for more than ``share`` of a second is stopped by the kernel
     until that second ends (measured here: a FIFO spin loop stalls 48-52 ms every 950 ms; the
     controller, which blocks briefly for feedback each cycle, 7-25 ms every ~990 cycles). Such
     a stall is as long as the nodes' watchdog: refused before anything moves."""
-    if not realtime or share is None:
-        return
+    if not realtime or share is None or wait_policy == "other":
+        return  # not FIFO, not throttled, or the wait runs at SCHED_OTHER
     how = f"the kernel's RT throttling (kernel.sched_rt_runtime_us = {share:.0%} of kernel.sched_rt_period_us)"
     fix = (f"set control.timing = \"sleep_spin\" with control.spin_window <= {spin_limit(period, share):.6g} s, "
+           "or control.wait_policy = \"other\" (wait at SCHED_OTHER, work at SCHED_FIFO), "
            "or control.realtime = false, or on a dedicated machine turn the throttling off "
            "(sysctl kernel.sched_rt_runtime_us=-1)")
     if strategy == "spin":
@@ -212,7 +227,30 @@ def check_rt_budget(realtime: bool, strategy: str, spin_window: float, period: f
                           f"{how} stops it for up to {(1 - share) * 1e3:.0f} ms each second; {fix}")
 
 
-def apply_realtime(enable: bool, cpu: int | None = None, priority: int = 50) -> list[str]:
+FIFO_PRIORITY = 50  # SCHED_FIFO priority of the loop
+
+
+def normal_priority_wait(priority: int = FIFO_PRIORITY) -> tuple[Callable[[], None], Callable[[], None]] | None:
+    """The ``around_wait`` pair of a SCHED_FIFO loop that waits at SCHED_OTHER
+    (``[control] wait_policy = "other"``): it drops to SCHED_OTHER before each wait and
+    takes SCHED_FIFO ``priority`` back at the wake-up, so the wait (a spin included) does not
+    count against the kernel's RT throttling while the cycle's work keeps FIFO. The price:
+    while it waits, another task on its CPU shares the CPU with it (pin it where nothing
+    else runs). None if this process is not SCHED_FIFO (nothing to drop)."""
+    if os.sched_getscheduler(0) != os.SCHED_FIFO:
+        return None
+    other, fifo = os.sched_param(0), os.sched_param(priority)
+
+    def before() -> None:
+        os.sched_setscheduler(0, os.SCHED_OTHER, other)
+
+    def after() -> None:
+        os.sched_setscheduler(0, os.SCHED_FIFO, fifo)
+
+    return before, after
+
+
+def apply_realtime(enable: bool, cpu: int | None = None, priority: int = FIFO_PRIORITY) -> list[str]:
     """Pin to ``cpu`` (whenever it is set), then with ``enable`` try ``SCHED_FIFO`` and
     ``mlockall``; returns one message per measure saying what was done or why not (never
     raises: a lab PC without the rights still runs, and says so)."""

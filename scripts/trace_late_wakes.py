@@ -98,7 +98,7 @@ def _inside(a: argparse.Namespace) -> dict:
     from cableloop.config import load_config
 
     work = Path(tempfile.mkdtemp(prefix="cableloop-trace-"))
-    overrides = {"cpu": str(a.cpu), "realtime": "true"}
+    overrides = {"cpu": str(a.cpu), "realtime": "true", "spin_window": "0.0003"}  # under the RT throttling
     overrides.update(bench_loop._overrides(a))
     cfg_path = bench_loop._write_config(Path(a.config), overrides, work)
     c = load_config(cfg_path)

@@ -72,3 +72,73 @@ def test_cpu_is_pinned_without_sched_fifo_too():
             f"m = apply_realtime(False, {cpu}); print(sorted(os.sched_getaffinity(0)), os.sched_getscheduler(0), m)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.startswith(f"[{cpu}] {os.SCHED_OTHER} ") and "pinned to CPU" in out and "realtime = false" in out
+
+
+def test_waiting_at_sched_other_escapes_the_check():
+    check_rt_budget(True, "spin", 0.0, 1e-3, 0.95, wait_policy="other")
+
+
+def test_pacer_drops_priority_only_around_the_wait():
+    from controller.timing import Pacer
+
+    events: list = []
+    t = [0.0]
+
+    def clock():
+        t[0] += 1e-4
+        events.append(("clock", t[0]))
+        return t[0]
+
+    p = Pacer(1e-3, "spin", clock=clock, around_wait=(lambda: events.append("before"),
+                                                     lambda: events.append("after")))
+    p.start()
+    for _ in range(3):
+        events.clear()
+        woke = p.wait()
+        assert events[0] == "before" and events[-1] == "after"
+        assert events[-2] == ("clock", woke)  # the wake-up time is taken before the policy goes back
+        assert woke >= p.t0 + p.k * p.period
+
+
+def test_the_real_policy_switch_in_a_child_process():
+    import os
+    import subprocess
+    import sys
+
+    code = """
+import os
+from controller.timing import Pacer, normal_priority_wait
+try:
+    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+except PermissionError:
+    raise SystemExit(77)
+seen = []
+import time
+def clock():
+    seen.append(os.sched_getscheduler(0))
+    return time.perf_counter()
+p = Pacer(1e-3, "spin", clock=clock, around_wait=normal_priority_wait(10))
+p.start()
+after = []
+for _ in range(20):
+    seen.clear()
+    p.wait()
+    after.append(os.sched_getscheduler(0))
+    assert set(seen) == {os.SCHED_OTHER}, seen
+assert set(after) == {os.SCHED_FIFO}, after
+assert os.sched_getparam(0).sched_priority == 10
+print("ok")
+"""
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    if p.returncode == 77:
+        pytest.skip("SCHED_FIFO not permitted here")
+    assert p.returncode == 0 and p.stdout.strip() == "ok", p.stderr
+
+
+def test_nothing_to_drop_without_sched_fifo():
+    import os
+
+    from controller.timing import normal_priority_wait
+
+    assert os.sched_getscheduler(0) != os.SCHED_FIFO  # pytest runs at SCHED_OTHER
+    assert normal_priority_wait() is None
