@@ -46,7 +46,6 @@ __all__ = ["Controller", "CycleRecord", "E2E_REASONS"]
 log = logging.getLogger(__name__)
 
 
-
 @dataclass
 class CycleRecord:
     """What one run did, cycle by cycle (arrays filled by the controller)."""

@@ -41,7 +41,8 @@ import numpy as np
 
 from cableloop.errors import ConfigError
 
-__all__ = ["Pacer", "CycleStats", "CpuLatencyHold", "apply_realtime", "hold_cpu_latency", "percentiles_us"]
+__all__ = ["Pacer", "CycleStats", "CpuLatencyHold", "apply_realtime", "hold_cpu_latency", "percentiles_us",
+           "rt_share", "spin_limit", "check_rt_budget", "normal_priority_wait", "FIFO_PRIORITY"]
 
 
 def percentiles_us(x: np.ndarray | list[float]) -> dict[str, float]:
@@ -208,7 +209,7 @@ def check_rt_budget(realtime: bool, strategy: str, spin_window: float, period: f
 
     A SCHED_FIFO task runnable for more than ``share`` of a second is stopped by the kernel
     until that second ends (measured here: a FIFO spin loop stalls 48-52 ms every 950 ms; the
-    controller, which blocks briefly for feedback each cycle, 7-25 ms every ~990 cycles). Such
+    controller, which blocks briefly for feedback each cycle, 4-25 ms once a second). Such
     a stall is as long as the nodes' watchdog: refused before anything moves."""
     if not realtime or share is None or wait_policy == "other":
         return  # not FIFO, not throttled, or the wait runs at SCHED_OTHER
