@@ -4,6 +4,8 @@ say what to do (e.g. how to create vcan0)."""
 from __future__ import annotations
 
 import logging
+import time
+from collections import deque
 from typing import Any
 
 import can
@@ -11,7 +13,7 @@ import can
 from cableloop.config import CanSection
 from cableloop.errors import CableloopError
 
-__all__ = ["BusOpenError", "open_bus", "bus_kwargs", "VCAN_HELP"]
+__all__ = ["BusOpenError", "open_bus", "bus_kwargs", "VCAN_HELP", "OwnEchoFilter"]
 
 log = logging.getLogger(__name__)
 
@@ -48,6 +50,47 @@ def bus_kwargs(sec: CanSection, interface: str | None = None, channel: str | Non
     return kw
 
 
+class OwnEchoFilter(can.BusABC):
+    """``inner`` without the sender's own frames coming back: a CAN bus opened without
+    ``receive_own_messages``. python-can's udp_multicast documents that option as off but
+    the kernel loops every multicast datagram back to the sending socket too (needed: the
+    other processes on this host receive through the same loopback), so each frame sent
+    was also received: the controller's CAN log held every CMD twice and its bus load
+    counted them twice (0.50 against 0.37 in the same run lockstep). A received frame equal
+    in id and data to one sent and not yet seen back is that echo, dropped once; a frame
+    from another sender that is byte-identical to one of ours still in flight is dropped
+    with it (only a second sender on our own ids can send one)."""
+
+    def __init__(self, inner: can.BusABC, window: int = 64, **kwargs: Any) -> None:
+        self.inner = inner
+        self.echoes = 0  # own frames seen back and dropped
+        self._pending: deque[tuple[int, bytes]] = deque(maxlen=window)  # sent, echo not yet seen
+        self.channel_info = f"no-echo({inner.channel_info})"
+        super().__init__(channel=getattr(inner, "channel", None), **kwargs)
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self.inner.send(msg, timeout)
+        self._pending.append((msg.arbitration_id, bytes(msg.data)))
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        end = None if timeout is None else time.monotonic() + timeout
+        while True:
+            left = None if end is None else max(0.0, end - time.monotonic())
+            msg = self.inner.recv(left)
+            if msg is None:
+                return None, False
+            key = (msg.arbitration_id, bytes(msg.data))
+            if self._pending and key in self._pending:
+                self._pending.remove(key)
+                self.echoes += 1
+                continue  # the next one, within what is left of the timeout
+            return msg, False
+
+    def shutdown(self) -> None:
+        super().shutdown()
+        self.inner.shutdown()
+
+
 def open_bus(sec: CanSection, interface: str | None = None, channel: str | None = None) -> can.BusABC:
     """A python-can bus for ``[can]`` (overridable); raises BusOpenError with a remedy."""
     kw = bus_kwargs(sec, interface, channel)
@@ -56,6 +99,8 @@ def open_bus(sec: CanSection, interface: str | None = None, channel: str | None 
             from firmware_iface.leanbus import LeanVirtualBus
 
             return LeanVirtualBus(channel=kw["channel"], receive_own_messages=kw["receive_own_messages"])
+        if kw["interface"] == "udp_multicast":
+            return OwnEchoFilter(can.Bus(**kw))
         return can.Bus(**kw)
     except (OSError, can.CanError, ImportError, ValueError) as e:
         ch = kw["channel"]

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import logging
 import time
-from collections import deque
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -25,7 +24,7 @@ import can
 import numpy as np
 
 from cableloop.config import Config
-from firmware_iface.codec import CMD_ID, FrameError, fb_id, status_id
+from firmware_iface.codec import CMD_ID, FrameError
 from firmware_iface.frames import parse
 from firmware_iface.node import NodeLogic
 from firmware_iface.states import Fault, State
@@ -48,7 +47,6 @@ class SimStats:
     dropped: int = 0
     corrupted: int = 0
     delayed: int = 0
-    echoes: int = 0
     node_faults: dict[int, str] = field(default_factory=dict)
 
 
@@ -72,8 +70,6 @@ class Simulator:
                            gravity=None if s.gravity is None else np.array(s.gravity))
         self.faults: tuple[FaultSpec, ...] = parse_faults(tuple(s.faults) + tuple(extra_faults))
         self.node_ids = list(cfg.can.node_ids or range(1, self.mech.n + 1))
-        self._sent: deque[tuple[int, bytes]] = deque(maxlen=64)  # recent frames, to recognise echoes
-        self._own_ids = frozenset([fb_id(i) for i in self.node_ids] + [status_id(i) for i in self.node_ids])
         self.nodes = [NodeLogic(i, command_timeout=cfg.can.command_timeout, status_period=cfg.can.status_period)
                       for i in self.node_ids]
         for n in self.nodes:
@@ -103,8 +99,6 @@ class Simulator:
                                                  and f["dir"] in ("both", way)), default=0.0)
         self._timed = any(f.name in ("silent", "burst", "jump", "freeze", "break") for f in self.faults)
         self._lossy = any(v > 0 for v in self._rates.values())
-        # udp_multicast hands a sender its own frames back; other buses do not (receive_own_messages off)
-        self._echoes = type(bus).__name__ == "UdpMulticastBus"
         for f in self.faults:
             if f.name == "saturate":
                 self.plant.force_max[int(f["node"]) - 1] = float(f["force"])
@@ -117,10 +111,9 @@ class Simulator:
         return [f for f in self.faults if f.name == name and self.plant.t >= float(f.params.get("at", 0.0))]
 
     def _put(self, msg: can.Message) -> None:
-        """Onto the bus, remembered to recognise its echo (udp_multicast), counted."""
+        """Onto the bus, counted (udp_multicast's loopback of our own frames is dropped by
+        ``firmware_iface.bus.OwnEchoFilter``, as on a CAN bus)."""
         self.bus.send(msg)
-        if self._echoes:
-            self._sent.append((msg.arbitration_id, bytes(msg.data)))
         self.stats.frames_out += 1
 
     def _send(self, msg: can.Message, node: int) -> None:
@@ -253,12 +246,6 @@ class Simulator:
             self.plant.advance(dt)
 
     def _handle(self, msg: can.Message) -> None:
-        if self._echoes and msg.arbitration_id in self._own_ids and (msg.arbitration_id, bytes(msg.data)) in self._sent:
-            # our own FB/STATUS looped back (udp_multicast delivers a sender its own frames);
-            # anything else on our ids (a duplicate node id, a forged frame) is handled and rejected
-            self._sent.remove((msg.arbitration_id, bytes(msg.data)))
-            self.stats.echoes += 1
-            return
         self.stats.frames_in += 1
         r = self._rates
         if self._lossy and r["drop"] and self.rng.random() < r["drop"]:

@@ -68,7 +68,22 @@ def test_sim_and_run_as_two_processes(tmp_path):
     stalled = run["timing"]["period_max_us"] > 3000.0
     assert sim["slack_events"] == 0 or not run["completed"] or stalled, (
         sim["slack_events"], run["timing"], run["deadline_misses"], run["min_predicted_tension"])
-    assert (out / "run.log").stat().st_size > 0
+    # The CAN log holds every frame once: each CMD as sent (T), never again as received (R):
+    # udp_multicast loops a sender's datagrams back to it, and the bus drops that echo.
+    from firmware_iface.canlog import read_log
+    from firmware_iface.codec import CMD_ID
+
+    cmds = [m for m in read_log(out / "run.log") if m.arbitration_id == CMD_ID]
+    assert len(cmds) == run["cycles"] and not any(m.is_rx for m in cmds)
+    # Bus load as the traffic of the run predicts it (independent of the tap's counting):
+    # per cycle one CMD (8 B) and an FB (6 B) per node, each node's STATUS (8 B) every
+    # status_period; worst-case stuffing. Counting the echoes too made it 0.50 against 0.37.
+    from firmware_iface.busload import frame_bits
+
+    cfg = load_config(CONFIGS / "planar.toml")
+    bits = frame_bits(8) + 2 * frame_bits(6) + 2 * frame_bits(8) / (cfg.can.status_period * cfg.control.rate)
+    expected = bits * cfg.control.rate / cfg.can.bitrate
+    assert run["bus_load"] == pytest.approx(expected, rel=0.1), (run["bus_load"], expected)
     # --timing-log: one row per cycle; its periods give the summary's percentiles again.
     import csv
 
