@@ -176,6 +176,10 @@ def _run(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
     traj = build_trajectory(cfg, args)
     if args.dry_run:
+        from controller.timing import check_rt_budget, rt_share
+
+        c = cfg.control  # what the run would refuse, the dry run refuses too
+        check_rt_budget(c.realtime, c.timing, c.spin_window, 1.0 / c.rate, rt_share(), c.wait_policy)
         return _preflight_only(cfg, traj, args)
     iface, ch = parse_can(args.can)
     from telemetry.session import apply_overrides

@@ -61,6 +61,19 @@ def test_run_refuses_before_the_bus_opens(capsys, monkeypatch, tmp_path):
     assert opened == []  # neither SCHED_FIFO nor the bus
 
 
+def test_dry_run_refuses_it_too(capsys, monkeypatch, tmp_path):
+    import controller.timing
+
+    cfg = (CONFIGS / "planar.toml").read_text().replace("[control]", "[control]\nrealtime = true", 1)
+    path = tmp_path / "rt.toml"
+    path.write_text(cfg)
+    monkeypatch.setattr(controller.timing, "rt_share", lambda: 0.95)
+    assert main(["run", str(path), "--dry-run"]) == 2
+    assert "control.spin_window = 0.0015" in capsys.readouterr().err
+    path.write_text(cfg.replace("realtime = true", "realtime = true\nspin_window = 0.0003", 1))
+    assert main(["run", str(path), "--dry-run"]) == 0
+
+
 def test_cpu_is_pinned_without_sched_fifo_too():
     # [control] cpu pins the loop whatever [control] realtime says (in a child: not this process)
     import os
@@ -101,7 +114,6 @@ def test_pacer_drops_priority_only_around_the_wait():
 
 
 def test_the_real_policy_switch_in_a_child_process():
-    import os
     import subprocess
     import sys
 
