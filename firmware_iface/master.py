@@ -167,7 +167,7 @@ class BusMaster:
                 view.rx_cycle, view.rx_count = k, 0
             view.rx_count += 1
             idx = view.feedback_index = self._answers(view, frame.counter)
-            if view.suspect and idx == k and view.prev_rx_count <= 1 and view.anchored_cycle != k:
+            if view.suspect and idx == k and view.rx_count == 1 and view.prev_rx_count <= 1 and view.anchored_cycle != k:
                 view.suspect = False  # answering one SYNC per cycle, promptly: the index holds
             view.feedback_cycle = -1 if view.suspect else idx
             if view.feedback_cycle != self.cycle:
@@ -199,9 +199,10 @@ class BusMaster:
         if at most 16 SYNCs went out since. Otherwise (a silence or backlog of 16+ cycles)
         it is anchored at the newest SYNC with that counter (right for a node that was silent,
         too new by 16s for the head of a burst) and the node is *suspect*: none of its FBs
-        is current until one answers the current SYNC after a cycle in which at most one
-        of its FBs was read (a node answering promptly again, not a backlog draining), and
-        not in the anchor's own cycle. A later FB that would answer a SYNC not sent yet
+        is current until one answers the current SYNC as the only FB of its cycle, after a
+        cycle in which at most one of its FBs was read (a node answering promptly again, not
+        a backlog draining: inside a burst the answer 16 SYNCs old carries the current
+        counter), and not in the anchor's own cycle. A later FB that would answer a SYNC not sent yet
         shows the anchor was too new: it is lowered by 16s. While a node is suspect
         ``collect`` finds nothing current and reads its backlog through. Not decidable
         from 4 bits: a node answering every SYNC with a constant delay of 16+ cycles looks

@@ -91,6 +91,19 @@ def test_a_held_answer_then_losses_is_not_taken_for_the_new_one():
     assert all(cur == k for k, cur in res[-9:])
 
 
+def test_one_answer_of_a_backlog_then_the_rest_in_one_burst():
+    """Seen in a two-process run after the simulator process was stopped for 28 ms: the
+    first answer of the backlog arrives alone in one cycle (anchored 16 too late), the rest
+    in the next, where the answer 16 SYNCs old carries the current counter. Being read after
+    a cycle with one FB made it look prompt: fused as current (the estimate jumped 20 mm,
+    the cables went slack), and the master stayed 16 behind while the burst was read one
+    cycle at a time. A prompt answer is the only FB of its cycle."""
+    for hold in (17, 20, 28):
+        res = _run(["answer"] * 5 + ["hold"] * hold + ["trickle1"] + ["answer"] * 20)
+        assert all(cur is None or cur == k for k, cur in res), hold
+        assert all(cur == k for k, cur in res[-5:]), hold
+
+
 def test_a_backlog_delivered_over_several_cycles():
     """40 held (more than two counter wraps), then sent three per cycle: read to its end
     each cycle, the stale head never passes for current."""
