@@ -11,8 +11,8 @@ from typing import Any
 
 from cableloop.cli import emit
 from cableloop.config import Config, load_config
-from hil_sim.faults import FAULT_HELP
 from cableloop.errors import EXIT_ESTOP, EXIT_GUARD, ConfigError
+from hil_sim.faults import FAULT_HELP
 
 __all__ = ["register", "build_trajectory", "parse_can"]
 
@@ -176,10 +176,9 @@ def _run(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
     traj = build_trajectory(cfg, args)
     if args.dry_run:
-        from controller.timing import check_rt_budget, rt_share
+        from controller.timing import check_rt_config
 
-        c = cfg.control  # what the run would refuse, the dry run refuses too
-        check_rt_budget(c.realtime, c.timing, c.spin_window, 1.0 / c.rate, rt_share(), c.wait_policy)
+        check_rt_config(cfg.control)  # what the run would refuse, the dry run refuses too
         return _preflight_only(cfg, traj, args)
     iface, ch = parse_can(args.can)
     from telemetry.session import apply_overrides

@@ -15,8 +15,7 @@ from controller.loop import Controller
 from controller.preflight import preflight, require_feasible
 from controller.session import RealtimeDriver, fan_out_events, run_session
 from controller.summary import summarise
-from controller.timing import (Pacer, apply_realtime, check_rt_budget, hold_cpu_latency, normal_priority_wait,
-                               rt_share)
+from controller.timing import Pacer, apply_realtime, check_rt_config, hold_cpu_latency, normal_priority_wait
 from controller.trajectory import Sinusoid, Trajectory
 from firmware_iface.bus import open_bus
 from firmware_iface.canlog import TapBus
@@ -39,10 +38,9 @@ def run_realtime(cfg: Config, traj: Trajectory, *, force: bool = False, interfac
     mech = Mechanism.from_config(cfg)
     rep = preflight(mech, cfg.control, traj)
     require_feasible(rep, force)
-    T = 1.0 / cfg.control.rate
-    share = rt_share()
     c = cfg.control
-    check_rt_budget(c.realtime, c.timing, c.spin_window, T, share, c.wait_policy)
+    T = 1.0 / c.rate
+    share = check_rt_config(c)
     rt = apply_realtime(c.realtime, c.cpu)
     around = normal_priority_wait() if c.realtime and c.wait_policy == "other" else None
     if c.realtime:

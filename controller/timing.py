@@ -42,7 +42,8 @@ import numpy as np
 from cableloop.errors import ConfigError
 
 __all__ = ["Pacer", "CycleStats", "CpuLatencyHold", "apply_realtime", "hold_cpu_latency", "percentiles_us",
-           "rt_share", "spin_limit", "check_rt_budget", "normal_priority_wait", "FIFO_PRIORITY"]
+           "rt_share", "spin_limit", "check_rt_budget", "check_rt_config", "normal_priority_wait",
+           "FIFO_PRIORITY"]
 
 
 def percentiles_us(x: np.ndarray | list[float]) -> dict[str, float]:
@@ -226,6 +227,15 @@ def check_rt_budget(realtime: bool, strategy: str, spin_window: float, period: f
         raise ConfigError(f"control.spin_window = {spin_window:g} s with control.realtime = true: the SCHED_FIFO loop "
                           f"would spin {min(spin_window / period, 1):.0%} of each {period * 1e3:g} ms period and "
                           f"{how} stops it for up to {(1 - share) * 1e3:.0f} ms each second; {fix}")
+
+
+def check_rt_config(control) -> float | None:
+    """:func:`check_rt_budget` for a ``[control]`` section on this machine's throttling
+    (``rt_share()``), which it returns: the one check ``run`` and ``run --dry-run`` share."""
+    share = rt_share()
+    check_rt_budget(control.realtime, control.timing, control.spin_window, 1.0 / control.rate, share,
+                    control.wait_policy)
+    return share
 
 
 FIFO_PRIORITY = 50  # SCHED_FIFO priority of the loop

@@ -202,8 +202,8 @@ class BusMaster:
         is current until one answers the current SYNC as the only FB of its cycle, after a
         cycle in which at most one of its FBs was read (a node answering promptly again, not
         a backlog draining: inside a burst the answer 16 SYNCs old carries the current
-        counter), and not in the anchor's own cycle. A later FB that would answer a SYNC not sent yet
-        shows the anchor was too new: it is lowered by 16s. While a node is suspect
+        counter), and not in the anchor's own cycle. A later FB that would answer a SYNC not
+        sent yet shows the anchor was too new: it is lowered by 16s. While a node is suspect
         ``collect`` finds nothing current and reads its backlog through. Not decidable
         from 4 bits: a node answering every SYNC with a constant delay of 16+ cycles looks
         like a prompt one (the node's watchdog and the estimator's credibility check are

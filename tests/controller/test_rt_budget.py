@@ -3,6 +3,7 @@
 import pytest
 
 import controller.run
+import controller.timing
 from cableloop.cli import main
 from cableloop.errors import ConfigError
 from controller.timing import check_rt_budget, rt_share, spin_limit
@@ -52,7 +53,7 @@ def test_run_refuses_before_the_bus_opens(capsys, monkeypatch, tmp_path):
     cfg = (CONFIGS / "planar.toml").read_text().replace("[control]", "[control]\nrealtime = true", 1)
     path = tmp_path / "rt.toml"
     path.write_text(cfg)
-    monkeypatch.setattr(controller.run, "rt_share", lambda: 0.95)
+    monkeypatch.setattr(controller.timing, "rt_share", lambda: 0.95)
     opened = []
     monkeypatch.setattr(controller.run, "open_bus", lambda *a, **k: opened.append(a))
     monkeypatch.setattr(controller.run, "apply_realtime", lambda *a, **k: opened.append("fifo") or [])
@@ -62,8 +63,6 @@ def test_run_refuses_before_the_bus_opens(capsys, monkeypatch, tmp_path):
 
 
 def test_dry_run_refuses_it_too(capsys, monkeypatch, tmp_path):
-    import controller.timing
-
     cfg = (CONFIGS / "planar.toml").read_text().replace("[control]", "[control]\nrealtime = true", 1)
     path = tmp_path / "rt.toml"
     path.write_text(cfg)
