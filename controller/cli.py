@@ -60,11 +60,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     h.add_argument("--stall", action="append", default=[], metavar="AT:DURATION",
                    help="the controller stalls at simulated time AT (s) for DURATION (s): no SYNC, the "
                         "nodes hold their command (a descheduled PC); repeatable")
+    h.add_argument("--late-sync", action="append", default=[], metavar="AT:DELAY",
+                   help="the controller loses the CPU for DELAY (s) between its wake-up at simulated "
+                        "time AT (s) and sending that cycle's SYNC (the wake is on time, the SYNC late); "
+                        "repeatable")
     h.set_defaults(func=_hil)
 
 
-def parse_stalls(items: list[str]) -> tuple[tuple[float, float], ...]:
-    """``--stall AT:DURATION`` values; ConfigError naming the bad one."""
+def parse_stalls(items: list[str], option: str = "--stall") -> tuple[tuple[float, float], ...]:
+    """``--stall AT:DURATION`` (or ``--late-sync AT:DELAY``) values; ConfigError naming the bad one."""
     out = []
     for item in items:
         at, sep, dur = item.partition(":")
@@ -73,7 +77,7 @@ def parse_stalls(items: list[str]) -> tuple[tuple[float, float], ...]:
         except ValueError:
             pair = None
         if not sep or pair is None or not (pair[0] >= 0 and pair[1] > 0) or not all(map(math.isfinite, pair)):
-            raise ConfigError(f"--stall {item!r}: expected AT:DURATION in s, AT >= 0, DURATION > 0")
+            raise ConfigError(f"{option} {item!r}: expected AT:DURATION in s, AT >= 0, DURATION > 0")
         out.append(pair)
     return tuple(out)
 
@@ -205,6 +209,7 @@ def _hil(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
     parse_faults(args.fault)
     stalls = parse_stalls(args.stall)
+    late_syncs = parse_stalls(args.late_sync, "--late-sync")
     traj = build_trajectory(cfg, args)
     if args.dry_run:
         return _preflight_only(cfg, traj, args)
@@ -213,7 +218,8 @@ def _hil(args: argparse.Namespace) -> int:
 
     tel = apply_overrides(cfg.telemetry, args)
     res = run_hil(cfg, traj, force=args.force, faults=tuple(args.fault), interface=iface, channel=ch,
-                  can_log=args.can_log, max_cycles=_max_cycles(cfg, args), telemetry=tel, stalls=stalls)
+                  can_log=args.can_log, max_cycles=_max_cycles(cfg, args), telemetry=tel, stalls=stalls,
+                  late_syncs=late_syncs)
     s = res.summary
     if args.plot:
         from controller.plots import plot_run

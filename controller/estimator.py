@@ -142,10 +142,9 @@ class CableEKF:
         SYNCs: a late cycle must not be integrated as a short one."""
         self._flush()
         self._u = np.array(fm, dtype=float)  # a copy: the caller may reuse its array
-        if dt is not None and abs(dt - self._dt) > 0.02 * self.dt:
+        dt = self.dt if dt is None else dt
+        if dt != self._dt:  # exactly: a SYNC interval 1.5 % long, integrated as T, is a 15 µm step at 1 m/s
             self._set_dt(dt)
-        elif dt is None and self._dt != self.dt:
-            self._set_dt(self.dt)
         if self.backend == "compiled":
             self._pending = True  # done with the update, in one kernel call
             return

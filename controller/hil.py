@@ -49,9 +49,11 @@ def run_hil(cfg: Config, traj: Trajectory, *, force: bool = False, faults: tuple
             max_cycles: int | None = None, on_event: Callable[[str, dict], None] | None = None,
             on_cycle: Callable[[Controller, Any], None] | None = None,
             telemetry: TelemetrySection | None = None,
-            stalls: tuple[tuple[float, float], ...] = ()) -> HilResult:
+            stalls: tuple[tuple[float, float], ...] = (),
+            late_syncs: tuple[tuple[float, float], ...] = ()) -> HilResult:
     """Pre-flight ``traj`` (refused with InfeasibleError unless ``force``), then run it in HIL.
-    ``stalls``: ``(at, duration)`` (s, simulated) controller stalls (``LockstepDriver``)."""
+    ``stalls``: ``(at, duration)`` (s, simulated) controller stalls; ``late_syncs``:
+    ``(at, delay)`` preemptions between a cycle's wake-up and its SYNC (``LockstepDriver``)."""
     mech = Mechanism.from_config(cfg)
     rep = preflight(mech, cfg.control, traj)
     require_feasible(rep, force)
@@ -75,7 +77,8 @@ def run_hil(cfg: Config, traj: Trajectory, *, force: bool = False, faults: tuple
             stack.callback(tel.close)
         events = fan_out_events(on_event, tel, lambda: sim.plant.t)
         ctrl = Controller(cfg, master, traj, clock=lambda: sim.plant.t, on_event=events)
-        driver = LockstepDriver(sim, frame_wait=0.0 if interface in (None, "virtual") else 0.02, stalls=stalls)
+        driver = LockstepDriver(sim, frame_wait=0.0 if interface in (None, "virtual") else 0.02, stalls=stalls,
+                                late_syncs=late_syncs)
         if tel is not None:
             ctrl.tap = tel.controller_tap
         if on_cycle is not None or tel is not None:

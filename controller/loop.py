@@ -105,8 +105,13 @@ class Controller:
         self.saturated = 0
         self.missing = {i: 0 for i in self.node_ids}
         self.cycles = 0
-        self._last_sync: float | None = None
+        self._last_wake: float | None = None  # the pacer's wake-ups: period statistics
+        self._last_send: float | None = None  # the SYNCs going out (clock): the plant's dt
         self._t_sync = 0.0
+        self._period: float | None = None
+        self._send_dt: float | None = None
+        self._echo_last: tuple[int, float] | None = None  # (cycle, bus time stamp) of the last SYNC's echo
+        self.sync_echo_cycles = 0  # cycles whose dt came from the bus's time stamps
         self.finished = False
         self.estop: SafetyStop | None = None
         self._p_fk = np.array(self.mech.p_ref, dtype=float)
@@ -122,26 +127,52 @@ class Controller:
     def sync(self, wake: float | None = None) -> None:
         """Send this cycle's CMD (the SYNC) with the forces computed last cycle.
 
-        ``wake``: the instant the pacer started this cycle (the controller's clock), the
-        cycle's time stamp and what its period is measured between (the C baselines of
+        ``wake``: the instant the pacer started this cycle (the controller's clock), what the
+        cycle's period statistics are measured between (the C baselines of
         ``scripts/bench_loop.py`` measure the same: their wake-ups); None reads the clock.
-        Nothing but the send happens here, so the SYNC goes out at a steady phase of the
-        period; how long it took to hand it to the bus is recorded (``CycleStats.sends``,
-        wall time). A late FB of the previous SYNC is recognised by its counter
-        (FBn echoes the CMD counter) and never fused as this cycle's."""
+        The plant's time is another matter: the nodes sample and switch forces when the SYNC
+        reaches them, so the ``dt`` the estimator and the plan advance by is the time between
+        two SYNCs going out (:meth:`_sync_interval`), not between two wake-ups: a 1.5 ms
+        preemption between the wake and the send, timed from the wakes, is a 1.5 ms error in
+        ``dt`` twice over (±40 N of feedback at 1 m/s). Nothing but the send happens here, so
+        the SYNC goes out at a steady phase of the period; how long it took to hand it to the
+        bus is recorded (``CycleStats.sends``, wall time). A late FB of the previous SYNC is
+        recognised by its counter (FBn echoes the CMD counter) and never fused as this cycle's."""
         w0 = time.perf_counter()
         now = self.clock() if wake is None else wake
-        self._t_sync = now
         self.stats.starts.append(now)
-        period = None if self._last_sync is None else now - self._last_sync
-        self._last_sync = now
-        self._period = period
+        self._period = None if self._last_wake is None else now - self._last_wake
+        self._last_wake = now
         self.fm_prev, self.fm_applied = self.fm_applied, self.fm_next.copy()
         forces = [0.0] * 3
         for k, i in enumerate(self.node_ids):
             forces[i - 1] = float(self.fm_applied[k]) if self.mode is Mode.FORCE else 0.0
-        self.master.send_command(self.master.modes(self.mode), forces)
+        modes = self.master.modes(self.mode)
+        t_send = self.clock()  # just before the send: what the bus's echo, if any, refines
+        self.master.send_command(modes, forces)
         self.stats.sends.append(time.perf_counter() - w0)  # wall time, like compute
+        self._send_dt = None if self._last_send is None else t_send - self._last_send
+        self._last_send = self._t_sync = t_send
+
+    def _sync_interval(self) -> float | None:
+        """Time (s) between the last two SYNCs going out: from the bus's time stamps of our
+        own CMDs coming back where the bus gives them (``BusMaster.sync_echo``: the kernel's
+        instant, unaffected by this process's scheduling after the send), else from the
+        controller's clock just before each send (exact in lockstep, where it is the
+        simulator's). An echo interval outside [0.2 T, the node watchdog] (a clock step) is
+        not believed."""
+        dt = self._send_dt
+        echo = self.master.sync_echo
+        if echo is not None and echo[0] == self.master.cycle:
+            last, self._echo_last = self._echo_last, echo
+            if last is not None and last[0] == echo[0] - 1:
+                dt_echo = echo[1] - last[1]
+                if 0.2 * self.T <= dt_echo <= self._dt_max:
+                    self.sync_echo_cycles += 1
+                    return dt_echo
+        else:
+            self._echo_last = None
+        return dt
 
     def _health(self) -> None:
         m, c = self.master, self.cfg.control
@@ -204,9 +235,11 @@ class Controller:
         valid = self._valid = np.array(answered)
         if self.stats.add_period(self._period):
             self._misses.add(self.cycles)
-        # The measured period, within [0.2 T, the node watchdog]: a stall is integrated as long
-        # as it was (the plant kept moving), a glitch in the clock is not believed.
-        dt = self.T if self._period is None else min(max(self._period, 0.2 * self.T), self._dt_max)
+        # The time between the last two SYNCs sent, within [0.2 T, the node watchdog]: a stall
+        # is integrated as long as it was (the plant kept moving), a glitch in the clock is not
+        # believed.
+        sync_dt = self._sync_interval()
+        dt = self.T if sync_dt is None else min(max(sync_dt, 0.2 * self.T), self._dt_max)
         if self.mode is Mode.FORCE and abs(dt - self.T) > 1e-3 * self.T:
             # The plan is a function of time: a SYNC that went out late is at plan time
             # τ + s·period, not τ + s·T (the plant moved on under the held forces; without

@@ -53,7 +53,7 @@ def run_realtime(cfg: Config, traj: Trajectory, *, force: bool = False, interfac
             rt.append(f"waits at SCHED_FIFO, spinning at most {spin:g} s per period")
     stop = []
     old = {s: signal.signal(s, lambda *_: stop.append(1)) for s in (signal.SIGINT, signal.SIGTERM)}
-    raw = open_bus(cfg.can, interface, channel)
+    raw = open_bus(cfg.can, interface, channel, own_echoes=True)  # SYNCs timed by the bus: Controller._sync_interval
     bus = TapBus(raw, can_log)
     stack = contextlib.ExitStack()
     latency = hold_cpu_latency(cfg.control.cpu_dma_latency)  # withdrawn when the run ends

@@ -84,15 +84,20 @@ class LockstepDriver:
     """In-process simulator pumped after each SYNC; records the ground truth per cycle."""
 
     def __init__(self, sim, frame_wait: float = 0.0,
-                 stalls: Iterable[tuple[float, float]] = ()) -> None:  # sim: hil_sim.sim.Simulator
+                 stalls: Iterable[tuple[float, float]] = (),
+                 late_syncs: Iterable[tuple[float, float]] = ()) -> None:  # sim: hil_sim.sim.Simulator
         """``frame_wait`` (s, wall): how long to wait for frames after pumping the simulator;
         0 for the in-process bus (delivery is synchronous), a few ms on a kernel bus.
         ``stalls``: ``(at, duration)`` pairs (s, simulated): the controller stalls once the
         clock passes ``at``: ``duration`` passes with no SYNC (the nodes hold their last
-        command, their watchdogs run), as a descheduled controller process would."""
+        command, their watchdogs run), as a descheduled controller process would.
+        ``late_syncs``: ``(at, delay)`` pairs (s, simulated): the first cycle to wake once the
+        clock passes ``at`` wakes on time, then loses the CPU for ``delay`` before its SYNC
+        goes out (a preemption between the pacer's wake-up and the send)."""
         self.sim = sim
         self.frame_wait = frame_wait
         self.stalls = sorted(stalls)
+        self.late_syncs = sorted(late_syncs)
         self.truth_p: list[np.ndarray] = []
         self.min_tension = float("inf")
         self.on_truth: Callable[[object], None] | None = None
@@ -101,6 +106,10 @@ class LockstepDriver:
         time.sleep(0)  # between cycles: other threads (telemetry's worker) run here, not mid-cycle
         while self.stalls and self.sim.plant.t >= self.stalls[0][0]:
             self.sim.idle_step(self.stalls.pop(0)[1])
+        if self.late_syncs and self.sim.plant.t >= self.late_syncs[0][0]:
+            wake = self.sim.plant.t
+            self.sim.idle_step(self.late_syncs.pop(0)[1])
+            return wake
         return None  # the controller reads its (simulated) clock
 
     def exchange(self, ctrl: Controller) -> None:

@@ -79,6 +79,9 @@ def summarise(ctrl: Controller, truth_p: np.ndarray | None = None, min_tension: 
                     "stopped": ctrl.guard.stopped}
     out["force_saturations"] = ctrl.saturated
     out["late_feedback_cycles"] = ctrl.stats.late_feedback
+    # how the plant's dt was timed: by the bus's echo of each SYNC, or the controller's clock
+    out["sync_timing"] = {"bus_echo_cycles": ctrl.sync_echo_cycles,
+                          "clock_cycles": ctrl.cycles - ctrl.sync_echo_cycles}
     out["node_states"] = {i: v.state.name for i, v in m.nodes.items()}
     out["node_faults"] = {i: v.fault.name for i, v in m.nodes.items()}
     out["completed"] = bool(ctrl.finished and ctrl.estop is None and not ctrl.guard.stopped)

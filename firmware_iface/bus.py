@@ -26,12 +26,15 @@ class BusOpenError(CableloopError):
     exit_code = 2
 
 
-def bus_kwargs(sec: CanSection, interface: str | None = None, channel: str | None = None) -> dict[str, Any]:
+def bus_kwargs(sec: CanSection, interface: str | None = None, channel: str | None = None,
+               own_echoes: bool = False) -> dict[str, Any]:
     iface = interface or sec.interface
     ch = channel or sec.channel
     kw: dict[str, Any] = {"interface": iface, "channel": ch}
     if iface == "socketcan":
         kw["fd"] = sec.fd
+        if own_echoes:
+            kw["receive_own_messages"] = True
     elif iface == "udp_multicast":
         # Only ever inside a private network namespace (see README): the group must not leave the host.
         if ch == "cableloop":
@@ -51,8 +54,9 @@ def bus_kwargs(sec: CanSection, interface: str | None = None, channel: str | Non
 
 
 class OwnEchoFilter(can.BusABC):
-    """``inner`` without the sender's own frames coming back: a CAN bus opened without
-    ``receive_own_messages``. python-can's udp_multicast documents that option as off but
+    """``inner`` without the sender's own frames coming back (a CAN bus opened without
+    ``receive_own_messages``), or with them marked as echoes (``keep``: ``is_rx = False``,
+    as SocketCAN marks them, the kernel's time stamp kept: when the frame went out). python-can's udp_multicast documents that option as off but
     the kernel loops every multicast datagram back to the sending socket too (needed: the
     other processes on this host receive through the same loopback), so each frame sent
     was also received: the controller's CAN log held every CMD twice and its bus load
@@ -61,9 +65,10 @@ class OwnEchoFilter(can.BusABC):
     from another sender that is byte-identical to one of ours still in flight is dropped
     with it (only a second sender on our own ids can send one)."""
 
-    def __init__(self, inner: can.BusABC, window: int = 64, **kwargs: Any) -> None:
+    def __init__(self, inner: can.BusABC, window: int = 64, keep: bool = False, **kwargs: Any) -> None:
         self.inner = inner
-        self.echoes = 0  # own frames seen back and dropped
+        self.keep = keep
+        self.echoes = 0  # own frames seen back (dropped, or passed on marked)
         self._pending: deque[tuple[int, bytes]] = deque(maxlen=window)  # sent, echo not yet seen
         self.channel_info = f"no-echo({inner.channel_info})"
         super().__init__(channel=getattr(inner, "channel", None), **kwargs)
@@ -83,6 +88,9 @@ class OwnEchoFilter(can.BusABC):
             if self._pending and key in self._pending:
                 self._pending.remove(key)
                 self.echoes += 1
+                if self.keep:
+                    msg.is_rx = False
+                    return msg, False
                 continue  # the next one, within what is left of the timeout
             return msg, False
 
@@ -91,16 +99,22 @@ class OwnEchoFilter(can.BusABC):
         self.inner.shutdown()
 
 
-def open_bus(sec: CanSection, interface: str | None = None, channel: str | None = None) -> can.BusABC:
-    """A python-can bus for ``[can]`` (overridable); raises BusOpenError with a remedy."""
-    kw = bus_kwargs(sec, interface, channel)
+def open_bus(sec: CanSection, interface: str | None = None, channel: str | None = None,
+             own_echoes: bool = False) -> can.BusABC:
+    """A python-can bus for ``[can]`` (overridable); raises BusOpenError with a remedy.
+
+    ``own_echoes``: also receive the frames this bus sent, marked ``is_rx = False`` with the
+    kernel's time stamp of when they went out (SocketCAN ``receive_own_messages``;
+    udp_multicast's loopback): the controller times its SYNCs by them. Interfaces without
+    echoes (the in-process virtual bus) give none; the caller falls back to its clock."""
+    kw = bus_kwargs(sec, interface, channel, own_echoes)
     try:
         if kw["interface"] == "virtual":  # same channels as python-can's, without its per-frame deepcopy
             from firmware_iface.leanbus import LeanVirtualBus
 
             return LeanVirtualBus(channel=kw["channel"], receive_own_messages=kw["receive_own_messages"])
         if kw["interface"] == "udp_multicast":
-            return OwnEchoFilter(can.Bus(**kw))
+            return OwnEchoFilter(can.Bus(**kw), keep=own_echoes)
         return can.Bus(**kw)
     except (OSError, can.CanError, ImportError, ValueError) as e:
         ch = kw["channel"]

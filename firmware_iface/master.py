@@ -79,13 +79,22 @@ class BusMaster:
         self.late_feedback = 0
         self.error_passive = False
         self.cycle = 0
+        # (cycle, time stamp) of the last CMD of ours the bus handed back (a bus opened with
+        # own_echoes): the kernel's instant it went out (udp_multicast: delivered to the nodes'
+        # sockets; SocketCAN on hardware: on the wire), on the frames' clock (time.time())
+        self.sync_echo: tuple[int, float] | None = None
+        self.own_echoes = 0
         self._cmd_counter = 0
         self._ctrl_counter = 0
         self._estop_counter = 0
-        ids = [FB_BASE + i for i in node_ids] + [STATUS_BASE + i for i in node_ids]
+        ids = [FB_BASE + i for i in node_ids] + [STATUS_BASE + i for i in node_ids] + [CMD_ID]  # + our echo
         # Kernel-side filtering on SocketCAN only: there error frames bypass the id
-        # filters; python-can's software filters elsewhere would drop them.
-        if type(bus).__name__ == "SocketcanBus":
+        # filters; python-can's software filters elsewhere would drop them. The SocketCAN bus
+        # may sit under wrappers (TapBus, OwnEchoFilter: ``inner``); they pass filters down.
+        base = bus
+        while hasattr(base, "inner"):
+            base = base.inner
+        if type(base).__name__ == "SocketcanBus":
             bus.set_filters([{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in ids])
 
     # ------------------------------------------------------------------ send
@@ -144,8 +153,14 @@ class BusMaster:
             if self.bus_errors >= self.bus_error_limit:
                 raise BusFault(f"{self.bus_errors} CAN error frames")
             return
+        if not msg.is_rx:  # our own frame back (receive_own_messages): when the SYNC went out
+            self.own_echoes += 1
+            if (msg.arbitration_id == CMD_ID and len(msg.data) >= 2 and msg.timestamp
+                    and msg.data[1] & 0xF == self._cmd_counter):
+                self.sync_echo = (self.cycle, msg.timestamp)
+            return
         if msg.arbitration_id in (CMD_ID, NODE_CTRL_ID, ESTOP_ID):
-            return  # our own frames echoed (receive_own_messages, udp_multicast's loopback)
+            return  # the controller's ids from elsewhere (an echo not marked as one) are never applied
         try:
             frame = parse(msg)
         except FrameError as e:

@@ -97,3 +97,35 @@ def test_compiled_backend_is_filterpys_filter(name, kc):
 def test_unknown_backend_is_refused():
     with pytest.raises(ValueError, match="estimator backend 'ukf'"):
         CableEKF(MECHS["planar"], 1e-3, 2e-6, 2e-5, 5.0, backend="ukf")
+
+
+@pytest.mark.parametrize("backend", ["compiled", "filterpy"])
+def test_each_sync_interval_is_integrated_as_it_was(backend):
+    """SYNC intervals that jitter by a few % (their bus time stamps over udp_multicast here:
+    1-99 % at 961-1034 µs): each predict must integrate the interval it is given. Predicts
+    that kept the last interval while the new one was within 2 % of it (the old rule,
+    there to spare the filterpy backend rebuilding F and Q) integrated up to 20 µs wrong per
+    cycle: 1.2 µm RMS here against 0.012 µm now, and 120-320 µm of tracking error over
+    udp_multicast once the loop was timed by the bus."""
+    mech = MECHS["planar"]
+    d, T = mech.d, 1e-3
+    rng = np.random.default_rng(3)
+    e = np.ones(d) / np.sqrt(d)
+    dts = T * (1.0 + 0.035 * rng.uniform(-1.0, 1.0, 600))
+    ts = np.concatenate([[0.0], np.cumsum(dts)])
+    x = np.concatenate([0.05 * np.sin(8 * ts[0]) * e, 0.4 * np.cos(8 * ts[0]) * e])
+    ekf = CableEKF(mech, T, 2e-6, 2e-5, process_accel=0.5, backend=backend)
+    ekf.reset(x[:d], x[d:], sigma_p=1e-6, sigma_v=1e-4)
+    err = []
+    for k, dt in enumerate(dts):
+        t = ts[k]
+        fm = actuator_force(mech, 0.05 * np.sin(8 * t) * e, 0.4 * np.cos(8 * t) * e, -3.2 * np.sin(8 * t) * e)
+        sol = solve_ivp(lambda _, y: np.concatenate([y[d:], forward_dynamics(mech, y[:d], y[d:], fm)]),
+                        (0, dt), x, rtol=1e-10, atol=1e-12)
+        x = sol.y[:, -1]
+        delta, lm = inverse(mech, x[:d])
+        ekf.predict(fm, dt)
+        ekf.update(lm, delta)  # exact measurements: what is left is the integration
+        if k > 100:
+            err.append(np.linalg.norm(ekf.p - x[:d]))
+    assert float(np.sqrt(np.mean(np.square(err)))) < 0.1e-6

@@ -19,14 +19,15 @@ from mechanism.geometry import Mechanism
 from tests.conftest import CONFIGS
 
 
-def _run(stall: float):
+def _run(stall: float, late_sync: float = 0.0):
     cfg = load_config(CONFIGS / "planar.toml")
     mech = Mechanism.from_config(cfg)
     e = direction_vector(mech, "centre")
     amp = 0.5 * default_amplitude(mech, "centre")
     w = 0.5 * feasible_frequency(mech, e, amp, cfg.control.tension_margin).omega_max
     traj = Sinusoid(e, amp, w, periods=2, ramp_periods=1)
-    res = run_hil(cfg, traj, stalls=((1.0, stall),))
+    res = run_hil(cfg, traj, stalls=((1.0, stall),) if stall else (),
+                  late_syncs=((1.0, late_sync),) if late_sync else ())
     return cfg, traj, res
 
 
@@ -58,6 +59,49 @@ def test_without_a_stall_no_correction_is_made():
     force = np.asarray(res.controller.rec.force)
     steps = np.diff(tau[force])
     assert np.allclose(steps[steps > 0], 1.0 / cfg.control.rate, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("delay", [0.0015, 0.004])
+def test_a_sync_sent_late_after_an_on_time_wake_is_timed_by_its_send(delay):
+    """The process loses the CPU between the pacer's wake-up and the send (seen over
+    udp_multicast here: a 1.47 ms send, then ±40 N commanded and the guard tripped). The
+    nodes sample when the SYNC arrives, so the plant's interval is send to send; timed from
+    the wake-ups the estimator and the plan were wrong by ``delay`` twice over (measured
+    before the fix: 1.76 mm max error and 2.2 N true minimum tension at 1.5 ms; at 4 ms 4.7 mm,
+    8 slack events)."""
+    cfg, traj, res = _run(0.0, late_sync=delay)
+    s, rec = res.summary, res.controller.rec
+    T = 1.0 / cfg.control.rate
+    t, tau, force = np.asarray(rec.t), np.asarray(rec.tau), np.asarray(rec.force)
+    k = int(np.argmax(np.diff(t))) + 1  # the late SYNC
+    assert t[k] - t[k - 1] == pytest.approx(T + delay, abs=1e-9)  # stamped when it went out
+    assert t[k + 1] - t[k] == pytest.approx(T, abs=1e-9)  # the next wake kept the grid
+    assert force[k - 1] and force[k] and force[k + 1]
+    assert tau[k] - tau[k - 1] == pytest.approx(T + delay, abs=1e-9)  # the plan follows the SYNCs
+    assert tau[k + 1] - tau[k] == pytest.approx(T, abs=1e-9)
+    # the period statistics stay the wake-ups' (what the C baselines measure): the late send
+    # shows as the next wake's long period, never as a deadline miss of its own
+    periods = np.asarray(res.controller.stats.periods)
+    assert periods.max() == pytest.approx(T + delay, abs=1e-9)
+    lag_error = float(np.linalg.norm(traj.sample(tau[k]).v)) * delay
+    assert lag_error > 1e-3  # a fast part of the plan: the old timing's error would show
+    err = np.linalg.norm(res.truth_p - np.asarray(rec.p_plan), axis=1)[force]
+    assert err.max() < 0.05 * lag_error
+    assert s["slack_events"] == 0 and s["estop"] is None and s["guard"]["tripped_at"] is None
+    assert s["min_tension"] > cfg.control.tension_margin
+
+
+def test_cli_late_sync_option_runs_and_is_checked(tmp_path):
+    base = [sys.executable, "-m", "cableloop", "hil", str(CONFIGS / "planar.toml"), "--periods", "1",
+            "--ramp-periods", "1", "--json"]
+    out = subprocess.run(base + ["--late-sync", "0.8:0.002"], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    import json
+
+    s = json.loads(out.stdout)
+    assert s["estop"] is None and s["completed"] and s["period_max_us"] == pytest.approx(3000, abs=1)
+    bad = subprocess.run(base + ["--late-sync", "0.8"], capture_output=True, text=True)
+    assert bad.returncode == 2 and "--late-sync '0.8'" in bad.stderr
 
 
 @pytest.mark.parametrize("bad", ["1", "x:0.01", "1:0", "-1:0.01", "1:nan", "1:inf"])

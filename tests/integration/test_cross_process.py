@@ -56,11 +56,15 @@ def test_sim_and_run_as_two_processes(tmp_path):
     assert rc in ("0", "6"), (out / "run.err").read_text() + json.dumps(run.get("timing"))
     assert run["estop"] is None and (run["completed"] or run["guard"]["stopped"])
     assert run["cycles"] == sim["cmds"]  # every SYNC crossed the process boundary and was applied
+    # the plant's dt from the kernel's time stamps of our own CMDs coming back (the instant the
+    # simulator's nodes sample at), every cycle after the first
+    assert run["sync_timing"]["bus_echo_cycles"] >= 0.99 * run["cycles"], run["sync_timing"]
     assert set(sim["node_states"].values()) == {"READY"} and set(sim["node_faults"].values()) == {"NONE"}
     # Real time over UDP between two Python processes (the simulator in --mode realtime) on a
-    # shared 2-core VM: a stalled process shows up as tracking error, typically 0.2-1 % of the
-    # amplitude, up to ~6 % when the machine is busy. The bound says it tracked the motion at
-    # all; the 1 % tracking requirement is checked in lockstep (tests/controller/test_hil.py).
+    # shared 2-core VM: 5-17 µm RMS (0.003-0.012 % of the amplitude) in 6 runs once the SYNCs
+    # were timed by the bus, 17-73 µm before; sessions before saw up to ~6 % when the machine
+    # was busy. The bound says it tracked the motion at all; the 1 % tracking requirement is
+    # checked in lockstep (tests/controller/test_hil.py).
     if run["completed"]:
         assert run["tracking_rms_rel"]["estimate"] < 0.10
     # Slack at half ω_max only where the loop demonstrably stalled (a period over 3·T: forces

@@ -86,3 +86,5 @@ def test_sim_and_run_processes_over_vcan(vcan, tmp_path):
     assert set(s["node_states"].values()) == {"READY"}
     assert r["late_feedback_cycles"] < 0.2 * r["cycles"], r["late_feedback_cycles"]  # FB fused, not lost
     assert r["tracking_rms_rel"]["estimate"] < 0.10
+    # SocketCAN's receive_own_messages: each SYNC timed by the kernel's stamp of its echo
+    assert r["sync_timing"]["bus_echo_cycles"] >= 0.9 * r["cycles"], r["sync_timing"]
