@@ -1,12 +1,18 @@
 """Real-time benchmark: the controller's loop against this machine's timing floor, same run.
 
-Three loops at ``[control] rate``, interleaved in ``--rounds`` rounds (default 3) so that
-the VM's drifting noise falls on all three alike, ``--seconds`` per loop in all (default 60):
-1. C baseline ``clock_nanosleep(TIMER_ABSTIME)`` loop, doing nothing;
-2. C baseline spin loop, doing nothing;
-3. the controller (``cableloop run``) with its ``[control] timing`` strategy (or
+Loops at ``[control] rate``, interleaved in ``--rounds`` rounds (default 3) so that the
+VM's drifting noise falls on all alike, ``--seconds`` per loop in all (default 60):
+1. the controller (``cableloop run``) with its ``[control] timing`` strategy (or
    ``--strategy``) against ``cableloop sim`` in another process over udp_multicast, inside
-   a private network namespace (needs ``unshare -n``).
+   a private network namespace (needs ``unshare -n``);
+2. C baseline ``clock_nanosleep(TIMER_ABSTIME)`` loop, doing nothing;
+3. C baseline spin loop, doing nothing;
+2 and 3 twice (``--neighbour both``, the default): with the other CPUs idle, and with a
+periodic load on them (``scripts/c/neighbour_load.c``) using the CPU share the simulator
+process used during that round's controller run: the controller never runs with an idle
+neighbour, and on this VM a busy neighbour vCPU worsens a loop's floor (measured: the C spin
+loop's per-round p99 0.1-0.4 µs instead of 0.02, five times the > 2·T stalls). The goal
+ratio is given against both floors.
 With ``[control] cpu_dma_latency`` set, that wake-up latency request is held for the whole
 benchmark (the C loops run in the same machine state as the controller).
 Placement: with ``[control] cpu`` set (e.g. ``--control cpu=1``) the C loops run on that
@@ -21,7 +27,8 @@ noisy round that the hypervisor took); the CPU cost of receiving a
 frame on each python-can path (stock VirtualBus, LeanVirtualBus, udp_multicast).
 
 Usage: .venv/bin/python scripts/bench_loop.py [CONFIG] [--seconds S] [--rounds R]
-       [--strategy sleep|sleep_spin|spin] [--control KEY=VALUE ...] [--json]
+       [--strategy sleep|sleep_spin|spin] [--control KEY=VALUE ...]
+       [--neighbour idle|loaded|both] [--json]
 Timing numbers are never asserted in tests: this machine is a shared VM.
 """
 
@@ -45,6 +52,8 @@ ROOT = Path(__file__).resolve().parent.parent
 BIN = Path(sys.executable).with_name("cableloop")
 GOAL_RATIO = 1.25  # the issue's goal: controller p99 <= 1.25x the better baseline's
 RATIO_FLOOR_US = 1.0  # a spinning C loop's p99 is below the clock's resolution here: ratio against >= 1 µs
+# the C loops of each floor: with the simulator's CPUs idle, and loaded as the simulator loads them
+FLOORS = {"idle": ("c_sleep", "c_spin"), "loaded": ("c_sleep_loaded", "c_spin_loaded")}
 
 
 def period_stats(periods: np.ndarray, T: float, factor: float) -> dict:
@@ -82,19 +91,43 @@ def _pin(cpus: set[int] | None):
     return None if not cpus else (lambda: os.sched_setaffinity(0, cpus))
 
 
-def _baseline(mode: str, rate: float, seconds: float, factor: float, build: Path, raw: Path,
-              cpus: set[int] | None, phase: float) -> np.ndarray:
-    """Run one C loop; its periods (s)."""
-    exe = build / "timing_baseline"
+def _exe(name: str, build: Path) -> Path:
+    """scripts/c/NAME.c compiled into ``build`` (once)."""
+    exe = build / name
     if not exe.exists():
         cc = shutil.which("cc") or shutil.which("gcc")
         if cc is None:
             raise SystemExit("bench_loop: needs a C compiler (apt-get install gcc)")
         subprocess.run([cc, "-O2", "-Wall", "-Wextra", "-Werror", "-std=c11", "-o", str(exe),
-                        str(ROOT / "scripts/c/timing_baseline.c"), "-lm"], check=True)
-    subprocess.run([str(exe), mode, str(rate), str(seconds), str(factor), str(raw), str(phase)], check=True,
-                   capture_output=True, text=True, preexec_fn=_pin(cpus))
-    return np.loadtxt(raw, ndmin=1)
+                        str(ROOT / f"scripts/c/{name}.c"), "-lm"], check=True)
+    return exe
+
+
+def _baseline(mode: str, rate: float, seconds: float, factor: float, build: Path, raw: Path,
+              cpus: set[int] | None, phase: float, neighbour: tuple[set[int] | None, float] | None = None
+              ) -> tuple[np.ndarray, float | None]:
+    """Run one C loop, with ``neighbour = (cpus, duty)`` a periodic load beside it; its
+    periods (s) and the CPU share the load used (None without one)."""
+    load = None
+    if neighbour is not None:
+        load = subprocess.Popen([str(_exe("neighbour_load", build)), str(rate), str(seconds + 1.0),
+                                 f"{neighbour[1]:.4f}", str(phase)], stdout=subprocess.PIPE, text=True,
+                                preexec_fn=_pin(neighbour[0]))
+    try:
+        subprocess.run([str(_exe("timing_baseline", build)), mode, str(rate), str(seconds), str(factor), str(raw),
+                        str(phase)], check=True, capture_output=True, text=True, preexec_fn=_pin(cpus))
+    finally:
+        share = None
+        if load is not None:
+            out, _ = load.communicate(timeout=seconds + 30)
+            share = float(json.loads(out)["cpu_share"]) if load.returncode == 0 else None
+    return np.loadtxt(raw, ndmin=1), share
+
+
+def _cpu_s(pid: int) -> float:
+    """CPU time (s, user + system) of process ``pid`` so far (/proc/PID/stat)."""
+    f = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def _recv_cost(n: int = 20000) -> dict:
@@ -158,9 +191,11 @@ def _controller(cfg_path: Path, c, seconds: float, work: Path, tag: str, sim_cpu
                            preexec_fn=_pin(sim_cpus))
     try:
         time.sleep(2.0)
+        cpu0 = _cpu_s(sim.pid)
         run = subprocess.run([str(BIN), "run", str(cfg_path), "--can", "udp_multicast", "--periods", str(periods),
                               "--ramp-periods", "1", "--json", "--timing-log", str(log)], capture_output=True,
                              text=True, timeout=seconds * 3 + 60)
+        sim_cpu = _cpu_s(sim.pid) - cpu0
     finally:
         sim.terminate()
         sim_out, _ = sim.communicate(timeout=30)
@@ -172,6 +207,8 @@ def _controller(cfg_path: Path, c, seconds: float, work: Path, tag: str, sim_cpu
     if not run.stdout.strip():
         raise SystemExit(f"bench_loop: cableloop run failed: {run.stderr}")
     s = json.loads(run.stdout)
+    # the simulator's CPU share over the controller's loop (it idles while `run` starts up)
+    sim_summary["cpu_share"] = min(0.95, sim_cpu / max(s["cycles"] / c.control.rate, 1e-3))
     rows = list(csv.DictReader(open(log)))
     col = lambda k: np.array([float(r[k]) for r in rows if r[k]])  # noqa: E731
     return {"summary": s, "sim": sim_summary, "periods": col("period_s"), "starts": col("t_s"), "computes": col("compute_s"), "sends": col("sync_send_s"),
@@ -214,48 +251,75 @@ def _inside(a: argparse.Namespace) -> dict:
                  "cpu_dma_latency": c.control.cpu_dma_latency, "cpu_latency_hold": latency.message,
                  "placement": {"controller_and_c_loops": sorted(loop_cpus) if loop_cpus else "any",
                                "simulator": sorted(sim_cpus) if sim_cpus else "any"}, "per_round": []}
-    pooled: dict[str, list] = {"c_sleep": [], "c_spin": [], "controller": [], "computes": [], "sends": []}
-    steal_sum = {k: [0.0, 0.0] for k in ("c_sleep", "c_spin", "controller")}
+    floors = [f for f in ("idle", "loaded") if a.neighbour in (f, "both")]
+    if loop_cpus is None and "loaded" in floors:
+        # unpinned, the load could share the C loop's CPU: that would be a load on the loop, not beside it
+        floors = ["idle"]
+        res["neighbour_note"] = "neighbour load skipped: it needs [control] cpu (e.g. --control cpu=1)"
+        print(f"bench_loop: {res['neighbour_note']}", file=sys.stderr)
+    c_loops = [k for f in floors for k in FLOORS[f]]
+    loops = ["controller"] + c_loops
+    pooled: dict[str, list] = {k: [] for k in loops + ["computes", "sends"]}
+    steal_sum = {k: [0.0, 0.0] for k in loops}
+    shares: list[float] = []
     for r in range(a.rounds):
-        print(f"bench_loop: round {r + 1}/{a.rounds}: C clock_nanosleep, C spin, controller, {chunk:g} s each ...",
-              file=sys.stderr)
+        print(f"bench_loop: round {r + 1}/{a.rounds}: controller, then " + ", ".join(c_loops)
+              + f", {chunk:g} s each ...", file=sys.stderr)
         ph = c.control.grid_phase  # the C loops on the controller's grid (same distance from the tick)
         # the host's steal on the loop's CPU(s) per s of each loop's run (the controller's: its
         # process from start to exit): says whether a noisy round was the hypervisor's
+        steal: dict[str, tuple[float, float]] = {}
+        periods: dict[str, np.ndarray] = {}
         t0, s0 = time.monotonic(), steal_s(loop_cpus)
-        sl = _baseline("sleep", c.control.rate, chunk, factor, work, work / f"sleep-{r}.txt", loop_cpus, ph)
-        t1, s1 = time.monotonic(), steal_s(loop_cpus)
-        sp = _baseline("spin", c.control.rate, chunk, factor, work, work / f"spin-{r}.txt", loop_cpus, ph)
-        t2, s2 = time.monotonic(), steal_s(loop_cpus)
         run = _controller(cfg_path, c, chunk, work, str(r), sim_cpus)
-        t3, s3 = time.monotonic(), steal_s(loop_cpus)
-        steal = {"c_sleep": (s1 - s0, t1 - t0), "c_spin": (s2 - s1, t2 - t1), "controller": (s3 - s2, t3 - t2)}
+        steal["controller"] = (steal_s(loop_cpus) - s0, time.monotonic() - t0)
+        periods["controller"] = run["periods"]
+        share = run["sim"].get("cpu_share") or 0.0
+        shares.append(share)
+        load_share = None
+        for k in c_loops:
+            mode = "sleep" if k.startswith("c_sleep") else "spin"
+            nb = (sim_cpus, share) if k.endswith("_loaded") else None
+            t0, s0 = time.monotonic(), steal_s(loop_cpus)
+            periods[k], got = _baseline(mode, c.control.rate, chunk, factor, work, work / f"{k}-{r}.txt", loop_cpus,
+                                        ph, nb)
+            steal[k] = (steal_s(loop_cpus) - s0, time.monotonic() - t0)
+            load_share = got if got is not None else load_share
         for k, (st, wall) in steal.items():
             steal_sum[k][0] += st
             steal_sum[k][1] += wall
         s = run["summary"]
-        rnd = {"c_sleep": period_stats(sl, T, factor), "c_spin": period_stats(sp, T, factor),
-               "controller": period_stats(run["periods"], T, factor),
-               "compute_us": _us(run["computes"]), "sync_send_us": _us(run["sends"]),
-               "completed": s["completed"], "estop": s["estop"], "guard": s["guard"], "cycles": s["cycles"],
-               "planned_cycles": run["planned_cycles"], "late_feedback_cycles": s["late_feedback_cycles"],
-               "realtime_measures": s.get("realtime_measures"), "sim": run["sim"],
-               "steal_ms_per_s": {k: 1e3 * st / wall for k, (st, wall) in steal.items()}}
-        rnd["p99_ratio"] = _ratio(rnd["controller"]["period_error_p99_us"], rnd["c_sleep"]["period_error_p99_us"],
-                                  rnd["c_spin"]["period_error_p99_us"])
+        rnd = {k: period_stats(periods[k], T, factor) for k in loops}
+        rnd.update({"compute_us": _us(run["computes"]), "sync_send_us": _us(run["sends"]),
+                    "completed": s["completed"], "estop": s["estop"], "guard": s["guard"], "cycles": s["cycles"],
+                    "planned_cycles": run["planned_cycles"], "late_feedback_cycles": s["late_feedback_cycles"],
+                    "tracking_rms_um": 1e6 * s["tracking_rms"]["estimate"], "sync_timing": s.get("sync_timing"),
+                    "realtime_measures": s.get("realtime_measures"), "sim": run["sim"],
+                    "neighbour_load_share": load_share,
+                    "steal_ms_per_s": {k: 1e3 * st / wall for k, (st, wall) in steal.items()}})
+        for f in floors:
+            sl, sp = FLOORS[f]
+            rnd[f"p99_ratio_{f}"] = _ratio(rnd["controller"]["period_error_p99_us"], rnd[sl]["period_error_p99_us"],
+                                           rnd[sp]["period_error_p99_us"])
         res["per_round"].append(rnd)
-        for k, x in (("c_sleep", sl), ("c_spin", sp), ("controller", run["periods"]), ("computes", run["computes"]),
-                     ("sends", run["sends"])):
-            pooled[k].append(x)
+        for k in loops:
+            pooled[k].append(periods[k])
+        pooled["computes"].append(run["computes"])
+        pooled["sends"].append(run["sends"])
     cat = {k: np.concatenate(v) for k, v in pooled.items()}
-    for k in ("c_sleep", "c_spin", "controller"):
+    for k in loops:
         res[k] = period_stats(cat[k], T, factor)
     res["compute_us"], res["sync_send_us"] = _us(cat["computes"]), _us(cat["sends"])
-    res["best_baseline_p99_us"] = min(res["c_sleep"]["period_error_p99_us"], res["c_spin"]["period_error_p99_us"])
-    res["p99_ratio_to_best_baseline"] = _ratio(res["controller"]["period_error_p99_us"],
-                                               res["c_sleep"]["period_error_p99_us"], res["c_spin"]["period_error_p99_us"])
-    res["p99_ratio_median_of_rounds"] = float(np.median([x["p99_ratio"] for x in res["per_round"]]))
-    res["rounds_meeting_goal"] = sum(x["p99_ratio"] <= GOAL_RATIO for x in res["per_round"])
+    res["simulator_cpu_share"] = shares
+    res["floors"] = floors
+    for f in floors:
+        sl, sp = FLOORS[f]
+        g = {"best_baseline_p99_us": min(res[sl]["period_error_p99_us"], res[sp]["period_error_p99_us"]),
+             "p99_ratio_pooled": _ratio(res["controller"]["period_error_p99_us"], res[sl]["period_error_p99_us"],
+                                        res[sp]["period_error_p99_us"]),
+             "p99_ratio_median_of_rounds": float(np.median([x[f"p99_ratio_{f}"] for x in res["per_round"]])),
+             "rounds_meeting_goal": sum(x[f"p99_ratio_{f}"] <= GOAL_RATIO for x in res["per_round"])}
+        res[f"goal_{f}"] = g
     res["steal_ms_per_s"] = {k: 1e3 * st / wall for k, (st, wall) in steal_sum.items()}
     latency.release()
     print("bench_loop: receive path ...", file=sys.stderr)
@@ -265,28 +329,38 @@ def _inside(a: argparse.Namespace) -> dict:
 
 def _table(r: dict) -> str:
     name = f"controller ({r['timing']}{', SCHED_FIFO' if r['realtime'] else ''})"
-    rows = [("C clock_nanosleep", "c_sleep"), ("C spin", "c_spin"), (name, "controller")]
+    labels = {"c_sleep": "C clock_nanosleep", "c_spin": "C spin",
+              "c_sleep_loaded": "C clock_nanosleep, neighbour load", "c_spin_loaded": "C spin, neighbour load",
+              "controller": name}
+    keys = [k for f in r["floors"] for k in FLOORS[f]] + ["controller"]
     pl = r["placement"]
+    sh = r["simulator_cpu_share"]
     out = [f"{r['rate_hz']:g} Hz, {r['seconds']:g} s per loop in {r['rounds']} interleaved rounds; placement: "
-           f"controller and C loops on CPU {pl['controller_and_c_loops']}, simulator on {pl['simulator']}; "
-           f"all three on the grid (k + {r['grid_phase']:g})·T of CLOCK_MONOTONIC; {r['cpu_latency_hold']}",
-           f"period error |period - T| in µs, pooled; miss = period > {r['deadline_factor']:g}·T",
-           f"{'loop':34s} {'p50':>8s} {'p99':>8s} {'p99.9':>8s} {'max':>9s} {'misses':>7s}   p99 per round"]
-    for label, k in rows:
+           f"controller and C loops on CPU {pl['controller_and_c_loops']}, simulator (and the neighbour load) on "
+           f"{pl['simulator']}; all loops on the grid (k + {r['grid_phase']:g})·T of CLOCK_MONOTONIC; "
+           f"{r['cpu_latency_hold']}",
+           f"simulator CPU share during the controller runs (the neighbour load's duty): median "
+           f"{float(np.median(sh)):.2f}, {min(sh):.2f}-{max(sh):.2f}",
+           f"period error |period - T| in µs, pooled; miss = period > {r['deadline_factor']:g}·T"
+           + (f" ({r['neighbour_note']})" if r.get("neighbour_note") else ""),
+           f"{'loop':38s} {'p50':>8s} {'p99':>8s} {'p99.9':>8s} {'max':>9s} {'misses':>7s}   p99 per round"]
+    for k in keys:
         x = r[k]
         per = " ".join(f"{rnd[k]['period_error_p99_us']:.1f}" for rnd in r["per_round"])
-        out.append(f"{label:34s} {x['period_error_p50_us']:8.1f} {x['period_error_p99_us']:8.1f} "
+        out.append(f"{labels[k]:38s} {x['period_error_p50_us']:8.1f} {x['period_error_p99_us']:8.1f} "
                    f"{x['period_error_p99_9_us']:8.1f} {x['period_error_max_us']:9.1f} {x['deadline_misses']:7d}   {per}")
-    out.append(f"controller p99 / max(better baseline p99, {RATIO_FLOOR_US:g} µs) = {r['p99_ratio_to_best_baseline']:.2f} "
-               f"pooled, {r['p99_ratio_median_of_rounds']:.2f} median of rounds "
-               f"({', '.join(format(x['p99_ratio'], '.2f') for x in r['per_round'])}) (goal <= {GOAL_RATIO:g}: "
-               f"met in {r['rounds_meeting_goal']} of {r['rounds']} rounds)")
+    for f in r["floors"]:
+        g = r[f"goal_{f}"]
+        out.append(f"controller p99 / max(better C p99 with the neighbour {f}, {RATIO_FLOOR_US:g} µs) = "
+                   f"{g['p99_ratio_pooled']:.2f} pooled, {g['p99_ratio_median_of_rounds']:.2f} median of rounds "
+                   f"({', '.join(format(x[f'p99_ratio_{f}'], '.2f') for x in r['per_round'])}) (goal <= {GOAL_RATIO:g}: "
+                   f"met in {g['rounds_meeting_goal']} of {r['rounds']} rounds)")
     st = r["steal_ms_per_s"]
     out.append("host steal on the loop's CPU (ms per s of the loop's run; /proc/stat): "
-               + ", ".join(f"{label} {st[k]:.2f}" for label, k in (("C sleep", "c_sleep"), ("C spin", "c_spin"),
-                                                                   ("controller", "controller")))
-               + "; per round controller/C spin " + " ".join(
-                   f"{x['steal_ms_per_s']['controller']:.1f}/{x['steal_ms_per_s']['c_spin']:.1f}" for x in r["per_round"]))
+               + ", ".join(f"{labels[k]} {st[k]:.2f}" for k in keys))
+    tr = [x["tracking_rms_um"] for x in r["per_round"]]
+    out.append(f"controller tracking (estimate vs plan) RMS per round: median {float(np.median(tr)):.1f} µm, "
+               f"max {max(tr):.1f} µm")
     for i, rnd in enumerate(r["per_round"]):
         if not rnd["completed"]:
             out.append(f"round {i + 1}: controller run ended early: {rnd['cycles']} of {rnd['planned_cycles']} cycles "
@@ -329,6 +403,9 @@ def main() -> None:
     ap.add_argument("--control", action="append", default=[], metavar="KEY=VALUE",
                     help="override a [control] key for the controller run (TOML value), e.g. "
                          "--control realtime=true --control spin_window=0.0003; repeatable")
+    ap.add_argument("--neighbour", choices=("idle", "loaded", "both"), default="both",
+                    help="the C baselines with the simulator's CPUs idle, loaded with the simulator's measured "
+                         "CPU share (scripts/c/neighbour_load.c), or both (default)")
     ap.add_argument("--json", action="store_true", help="one JSON object on stdout")
     ap.add_argument("--inside", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()
@@ -339,6 +416,7 @@ def main() -> None:
         cmd = ["unshare", "-n", sys.executable, __file__, "--inside", a.config, "--seconds", str(a.seconds),
                "--rounds", str(a.rounds)]
         cmd += ["--strategy", a.strategy] if a.strategy else []
+        cmd += ["--neighbour", a.neighbour]
         for item in a.control:
             cmd += ["--control", item]
         _overrides(a)  # refuse a malformed override before anything runs
