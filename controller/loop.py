@@ -231,6 +231,10 @@ class Controller:
         t0 = time.perf_counter()  # compute time is always wall time (the clock may be simulated)
         c = self.cfg.control
         self.cycles += 1
+        if self._last_wake is not None:
+            inside = self.clock() - self._last_wake
+            if inside > self.stats.wake_to_compute_max:
+                self.stats.wake_to_compute_max = inside
         answered, lm_list = self._measure()  # scalar checks in Python: numpy reductions cost µs each
         valid = self._valid = np.array(answered)
         if self.stats.add_period(self._period):

@@ -67,6 +67,10 @@ class CycleStats:
     starts: list[float] = field(default_factory=list)  # each cycle's start on the controller's clock (s)
     misses: int = 0
     late_feedback: int = 0
+    # longest wake-up → compute start (s, the controller's clock): a stall inside a cycle (in the
+    # send or the feedback wait) that ends the run before the next wake-up shows in no period.
+    # Over the whole run, in the windowed summary too (one running max, no per-cycle list).
+    wake_to_compute_max: float = 0.0
 
     def add_period(self, period: float | None) -> bool:
         """Record one cycle's period (None: the first); True if it missed its deadline."""
@@ -101,7 +105,8 @@ class CycleStats:
                 "period_p50_us": per["p50"], "period_p99_us": per["p99"], "period_max_us": per["max"],
                 "period_error_p50_us": err["p50"], "period_error_p99_us": err["p99"],
                 "period_error_p99_9_us": err["p99_9"], "period_error_max_us": err["max"],
-                "compute_p50_us": comp["p50"], "compute_p99_us": comp["p99"], "compute_max_us": comp["max"]}
+                "compute_p50_us": comp["p50"], "compute_p99_us": comp["p99"], "compute_max_us": comp["max"],
+                "wake_to_compute_max_us": 1e6 * self.wake_to_compute_max}
 
 
 YIELD_EVERY = 1e-4  # s: GIL hand-over interval while spinning

@@ -56,7 +56,8 @@ def bus_kwargs(sec: CanSection, interface: str | None = None, channel: str | Non
 class OwnEchoFilter(can.BusABC):
     """``inner`` without the sender's own frames coming back (a CAN bus opened without
     ``receive_own_messages``), or with them marked as echoes (``keep``: ``is_rx = False``,
-    as SocketCAN marks them, the kernel's time stamp kept: when the frame went out). python-can's udp_multicast documents that option as off but
+    as SocketCAN marks them, the kernel's time stamp kept: when the frame went out).
+    python-can's udp_multicast documents that option as off but
     the kernel loops every multicast datagram back to the sending socket too (needed: the
     other processes on this host receive through the same loopback), so each frame sent
     was also received: the controller's CAN log held every CMD twice and its bus load

@@ -90,7 +90,7 @@ class BusMaster:
         ids = [FB_BASE + i for i in node_ids] + [STATUS_BASE + i for i in node_ids] + [CMD_ID]  # + our echo
         # Kernel-side filtering on SocketCAN only: there error frames bypass the id
         # filters; python-can's software filters elsewhere would drop them. The SocketCAN bus
-        # may sit under wrappers (TapBus, OwnEchoFilter: ``inner``); they pass filters down.
+        # may sit under a wrapper (TapBus: ``inner``), which passes the filters down.
         base = bus
         while hasattr(base, "inner"):
             base = base.inner

@@ -83,6 +83,9 @@ def test_a_sync_sent_late_after_an_on_time_wake_is_timed_by_its_send(delay):
     # shows as the next wake's long period, never as a deadline miss of its own
     periods = np.asarray(res.controller.stats.periods)
     assert periods.max() == pytest.approx(T + delay, abs=1e-9)
+    # ... and the cycle it happened in as its wake-to-compute time (lockstep: the delay, then
+    # the simulator's period of physics before the feedback)
+    assert s["timing"]["wake_to_compute_max_us"] == pytest.approx(1e6 * (delay + T), abs=1e-3)
     lag_error = float(np.linalg.norm(traj.sample(tau[k]).v)) * delay
     assert lag_error > 1e-3  # a fast part of the plan: the old timing's error would show
     err = np.linalg.norm(res.truth_p - np.asarray(rec.p_plan), axis=1)[force]
