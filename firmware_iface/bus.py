@@ -6,7 +6,7 @@ from __future__ import annotations
 import logging
 import time
 from collections import deque
-from typing import Any
+from typing import Any, Callable
 
 import can
 
@@ -54,22 +54,27 @@ def bus_kwargs(sec: CanSection, interface: str | None = None, channel: str | Non
 
 
 class OwnEchoFilter(can.BusABC):
-    """``inner`` without the sender's own frames coming back (a CAN bus opened without
-    ``receive_own_messages``), or with them marked as echoes (``keep``: ``is_rx = False``,
-    as SocketCAN marks them, the kernel's time stamp kept: when the frame went out).
-    python-can's udp_multicast documents that option as off but
+    """``inner`` without the sender's own frames coming back: a CAN bus opened without
+    ``receive_own_messages``. python-can's udp_multicast documents that option as off but
     the kernel loops every multicast datagram back to the sending socket too (needed: the
     other processes on this host receive through the same loopback), so each frame sent
     was also received: the controller's CAN log held every CMD twice and its bus load
     counted them twice (0.50 against 0.37 in the same run lockstep). A received frame equal
     in id and data to one sent and not yet seen back is that echo, dropped once; a frame
     from another sender that is byte-identical to one of ours still in flight is dropped
-    with it (only a second sender on our own ids can send one)."""
+    with it (only a second sender on our own ids can send one).
 
-    def __init__(self, inner: can.BusABC, window: int = 64, keep: bool = False, **kwargs: Any) -> None:
+    ``report_echoes``: each echo is handed to ``on_echo`` (set by its user, the bus master)
+    before it is dropped: its kernel time stamp is when the frame went out. Matching bytes
+    against what was sent is the only test that works everywhere: python-can's ``is_rx`` on
+    SocketCAN is False for every frame sent from this host (MSG_DONTROUTE), a simulator's on
+    vcan included, not only for this socket's own."""
+
+    def __init__(self, inner: can.BusABC, window: int = 64, report_echoes: bool = False, **kwargs: Any) -> None:
         self.inner = inner
-        self.keep = keep
-        self.echoes = 0  # own frames seen back (dropped, or passed on marked)
+        self.report_echoes = report_echoes
+        self.on_echo: Callable[[can.Message], None] | None = None
+        self.echoes = 0  # own frames seen back and dropped
         self._pending: deque[tuple[int, bytes]] = deque(maxlen=window)  # sent, echo not yet seen
         self.channel_info = f"no-echo({inner.channel_info})"
         super().__init__(channel=getattr(inner, "channel", None), **kwargs)
@@ -89,11 +94,15 @@ class OwnEchoFilter(can.BusABC):
             if self._pending and key in self._pending:
                 self._pending.remove(key)
                 self.echoes += 1
-                if self.keep:
-                    msg.is_rx = False
-                    return msg, False
+                if self.on_echo is not None:
+                    self.on_echo(msg)
                 continue  # the next one, within what is left of the timeout
             return msg, False
+
+    def set_filters(self, filters: Any = None) -> None:
+        """Filters go to ``inner`` (on SocketCAN the kernel's); none are applied here."""
+        self._filters = None
+        self.inner.set_filters(filters)
 
     def shutdown(self) -> None:
         super().shutdown()
@@ -104,18 +113,19 @@ def open_bus(sec: CanSection, interface: str | None = None, channel: str | None 
              own_echoes: bool = False) -> can.BusABC:
     """A python-can bus for ``[can]`` (overridable); raises BusOpenError with a remedy.
 
-    ``own_echoes``: also receive the frames this bus sent, marked ``is_rx = False`` with the
-    kernel's time stamp of when they went out (SocketCAN ``receive_own_messages``;
-    udp_multicast's loopback): the controller times its SYNCs by them. Interfaces without
-    echoes (the in-process virtual bus) give none; the caller falls back to its clock."""
+    ``own_echoes``: the frames this bus sent come back (SocketCAN ``receive_own_messages``;
+    udp_multicast's loopback always) and are reported to ``OwnEchoFilter.on_echo`` with the
+    kernel's time stamp of when they went out, then dropped: the controller times its SYNCs
+    by them. Interfaces without echoes (the in-process virtual bus) report none; the caller
+    falls back to its clock."""
     kw = bus_kwargs(sec, interface, channel, own_echoes)
     try:
         if kw["interface"] == "virtual":  # same channels as python-can's, without its per-frame deepcopy
             from firmware_iface.leanbus import LeanVirtualBus
 
             return LeanVirtualBus(channel=kw["channel"], receive_own_messages=kw["receive_own_messages"])
-        if kw["interface"] == "udp_multicast":
-            return OwnEchoFilter(can.Bus(**kw), keep=own_echoes)
+        if kw["interface"] == "udp_multicast" or (own_echoes and kw["interface"] == "socketcan"):
+            return OwnEchoFilter(can.Bus(**kw), report_echoes=own_echoes)
         return can.Bus(**kw)
     except (OSError, can.CanError, ImportError, ValueError) as e:
         ch = kw["channel"]

@@ -43,8 +43,6 @@ class TapBus(can.BusABC):
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         msg = self.inner.recv(timeout)
-        if msg is not None and not msg.is_rx:
-            return msg, True  # our own frame back (receive_own_messages): logged and counted when sent
         if msg is not None and not msg.is_error_frame:
             self.frames += 1
             self.bits += frame_bits(len(msg.data))

@@ -79,20 +79,26 @@ class BusMaster:
         self.late_feedback = 0
         self.error_passive = False
         self.cycle = 0
-        # (cycle, time stamp) of the last CMD of ours the bus handed back (a bus opened with
-        # own_echoes): the kernel's instant it went out (udp_multicast: delivered to the nodes'
-        # sockets; SocketCAN on hardware: on the wire), on the frames' clock (time.time())
+        # (cycle, time stamp) of the last CMD of ours the bus reported back (a bus opened with
+        # own_echoes: OwnEchoFilter.on_echo): the kernel's instant it went out (udp_multicast:
+        # delivered to the nodes' sockets; SocketCAN on hardware: on the wire), on the frames'
+        # clock (time.time())
         self.sync_echo: tuple[int, float] | None = None
         self.own_echoes = 0
         self._cmd_counter = 0
         self._ctrl_counter = 0
         self._estop_counter = 0
-        ids = [FB_BASE + i for i in node_ids] + [STATUS_BASE + i for i in node_ids] + [CMD_ID]  # + our echo
+        # + our own ids: their echoes, where the bus gives them, are consumed (OwnEchoFilter)
+        ids = [FB_BASE + i for i in node_ids] + [STATUS_BASE + i for i in node_ids] + [CMD_ID, NODE_CTRL_ID, ESTOP_ID]
         # Kernel-side filtering on SocketCAN only: there error frames bypass the id
         # filters; python-can's software filters elsewhere would drop them. The SocketCAN bus
-        # may sit under a wrapper (TapBus: ``inner``), which passes the filters down.
+        # may sit under wrappers (TapBus, OwnEchoFilter: ``inner``), which pass the filters down.
         base = bus
-        while hasattr(base, "inner"):
+        while True:
+            if getattr(base, "report_echoes", False):
+                base.on_echo = self._own_echo
+            if not hasattr(base, "inner"):
+                break
             base = base.inner
         if type(base).__name__ == "SocketcanBus":
             bus.set_filters([{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in ids])
@@ -138,6 +144,14 @@ class BusMaster:
                 log.error("ESTOP send failed: %s", e)
 
     # --------------------------------------------------------------- receive
+    def _own_echo(self, msg: can.Message) -> None:
+        """One of our frames back from the bus (``OwnEchoFilter.on_echo``): the CMD of this
+        cycle (its counter) gives the instant the SYNC went out."""
+        self.own_echoes += 1
+        if (msg.arbitration_id == CMD_ID and len(msg.data) >= 2 and msg.timestamp
+                and msg.data[1] & 0xF == self._cmd_counter):
+            self.sync_echo = (self.cycle, msg.timestamp)
+
     def handle(self, msg: can.Message) -> None:
         """Account one received frame (feedback, status or reject)."""
         now = self.clock()
@@ -153,14 +167,8 @@ class BusMaster:
             if self.bus_errors >= self.bus_error_limit:
                 raise BusFault(f"{self.bus_errors} CAN error frames")
             return
-        if not msg.is_rx:  # our own frame back (receive_own_messages): when the SYNC went out
-            self.own_echoes += 1
-            if (msg.arbitration_id == CMD_ID and len(msg.data) >= 2 and msg.timestamp
-                    and msg.data[1] & 0xF == self._cmd_counter):
-                self.sync_echo = (self.cycle, msg.timestamp)
-            return
         if msg.arbitration_id in (CMD_ID, NODE_CTRL_ID, ESTOP_ID):
-            return  # the controller's ids from elsewhere (an echo not marked as one) are never applied
+            return  # our own frames echoed (receive_own_messages, udp_multicast's loopback)
         try:
             frame = parse(msg)
         except FrameError as e:

@@ -1,5 +1,6 @@
-"""The controller's own CMD back from the bus (``open_bus(own_echoes=True)``): marked as an
-echo, never applied, never logged twice, and its time stamp taken as when the SYNC went out."""
+"""The controller's own CMD back from the bus (``open_bus(own_echoes=True)``): reported to the
+master with its time stamp (when the SYNC went out), then dropped: never applied, never
+logged twice, never counted as a reject."""
 
 from __future__ import annotations
 
@@ -9,31 +10,32 @@ import can
 
 from firmware_iface.bus import OwnEchoFilter
 from firmware_iface.canlog import TapBus, read_log
-from firmware_iface.codec import CMD_ID
+from firmware_iface.codec import CMD_ID, ESTOP_ID, NODE_CTRL_ID
 from firmware_iface.master import BusMaster
 
 _channels = itertools.count()
 
 
-def _pair():
-    """(controller's bus with echoes kept, a node's bus): python-can's virtual bus with
-    receive_own_messages=True models udp_multicast's loopback (time stamps: time.time())."""
+def _pair(report: bool = True):
+    """(controller's bus reporting its echoes, a node's bus): python-can's virtual bus with
+    receive_own_messages=True models the loopback (time stamps: time.time())."""
     ch = f"sync-echo-{next(_channels)}"
     looped = can.Bus(interface="virtual", channel=ch, receive_own_messages=True)
-    return OwnEchoFilter(looped, keep=True), can.Bus(interface="virtual", channel=ch)
+    return OwnEchoFilter(looped, report_echoes=report), can.Bus(interface="virtual", channel=ch)
 
 
-def test_kept_echoes_are_marked_and_keep_their_time_stamp():
+def test_echoes_are_reported_with_their_time_stamp_then_dropped():
     a, b = _pair()
+    seen = []
+    a.on_echo = seen.append
     with a, b:
-        msg = can.Message(arbitration_id=0x010, data=b"\x00\x01", is_extended_id=False)
-        a.send(msg)
+        a.send(can.Message(arbitration_id=0x010, data=b"\x00\x01", is_extended_id=False))
         b.send(can.Message(arbitration_id=0x101, data=b"\x07", is_extended_id=False))
-        echo, other = a.recv(timeout=0.05), a.recv(timeout=0.05)
-        assert not echo.is_rx and echo.arbitration_id == 0x010 and echo.timestamp > 0 and a.echoes == 1
-        assert other.is_rx and other.arbitration_id == 0x101
+        other = a.recv(timeout=0.05)
+        assert other.arbitration_id == 0x101 and a.recv(timeout=0.02) is None  # the echo never came out
+        assert len(seen) == 1 and seen[0].arbitration_id == 0x010 and a.echoes == 1
         node_copy = b.recv(timeout=0.05)
-        assert node_copy.is_rx and abs(node_copy.timestamp - echo.timestamp) < 0.01  # the same send
+        assert abs(node_copy.timestamp - seen[0].timestamp) < 0.01  # the same send, the same instant
 
 
 def test_master_takes_the_echo_of_this_cycles_sync_only(tmp_path):
@@ -42,6 +44,7 @@ def test_master_takes_the_echo_of_this_cycles_sync_only(tmp_path):
     tap = TapBus(a, log)
     with b:
         m = BusMaster(tap, [1, 2])
+        assert a.on_echo == m._own_echo  # found under the tap
         m.send_command([1, 1], [0.5, -0.5])
         m.drain()
         assert m.sync_echo is not None and m.sync_echo[0] == m.cycle == 1
@@ -49,18 +52,28 @@ def test_master_takes_the_echo_of_this_cycles_sync_only(tmp_path):
         # the second SYNC's echo, read only after a third SYNC went out (the counter moved on):
         # it is not this cycle's, so it does not time it
         m.send_command([1, 1], [0.5, -0.5])
-        m._send(can.Message(arbitration_id=0x020, data=b"\x00\x01\x10\x00", is_extended_id=False))  # NODE_CTRL
-        m._cmd_counter = (m._cmd_counter + 1) & 0xF  # as if the third CMD had been sent ...
+        m.send_ctrl(1)
+        m._cmd_counter = (m._cmd_counter + 1) & 0xF
         m.cycle += 1
-        m.drain()  # ... before the second's echo was read
+        m.drain()
         assert m.sync_echo == (1, t1)
-        assert sum(m.rejects.values()) == 0 and m.own_echoes == 3  # echoes are neither rejects nor frames
+        assert sum(m.rejects.values()) == 0 and m.own_echoes == 3
         assert all(v.feedback is None for v in m.nodes.values())
         tap.shutdown()
+        a.shutdown()
     frames = read_log(log)
-    cmds = [f for f in frames if f.arbitration_id == CMD_ID]
-    assert len(cmds) == 2 and not any(f.is_rx for f in frames)  # each sent frame logged once, as sent
-    assert tap.frames == 3
+    assert len([f for f in frames if f.arbitration_id == CMD_ID]) == 2  # each sent frame logged once
+    assert not any(f.is_rx for f in frames) and tap.frames == 3
+
+
+def test_a_bus_opened_without_echo_reports_gives_the_master_none():
+    a, b = _pair(report=False)
+    with a, b:
+        m = BusMaster(a, [1, 2])
+        assert a.on_echo is None
+        m.send_command([1, 1], [0.0, 0.0])
+        m.drain()
+        assert m.sync_echo is None and a.echoes == 1  # dropped all the same
 
 
 def test_a_foreign_frame_on_our_ids_is_not_taken_for_an_echo():
@@ -70,37 +83,37 @@ def test_a_foreign_frame_on_our_ids_is_not_taken_for_an_echo():
         m.send_command([1, 1], [0.0, 0.0])
         m.drain()
         first = m.sync_echo
-        # another sender's CMD with our counter: is_rx, so neither an echo nor applied
-        data = bytearray(can.Message(arbitration_id=CMD_ID, data=b"\x00" * 8).data)
-        data[1] = m._cmd_counter
+        # another sender's CMD with the next counter: not one of ours in flight
+        data = bytearray(8)
+        data[1] = (m._cmd_counter + 1) & 0xF
         b.send(can.Message(arbitration_id=CMD_ID, data=bytes(data), is_extended_id=False))
         m.drain()
-        assert m.sync_echo == first and m.own_echoes == 1
+        assert m.sync_echo == first and m.own_echoes == 1 and sum(m.rejects.values()) == 0
 
 
-def test_kernel_filters_reach_a_socketcan_bus_under_the_tap(tmp_path):
-    """The run's master talks to TapBus(SocketCAN): the kernel filters (FB, STATUS and our own
-    CMD echo) must still be installed on the SocketCAN bus beneath (they were not: the check
-    looked only at the outermost bus)."""
+class SocketcanBus(can.BusABC):  # stands in for python-can's, by the name the master checks
+    def __init__(self):
+        self.installed = None
+        self.channel_info = "fake-socketcan"
+        super().__init__(channel="vcan0")
 
-    class SocketcanBus(can.BusABC):  # stands in for python-can's, by the name the master checks
-        def __init__(self):
-            self.installed = None
-            self.channel_info = "fake-socketcan"
-            super().__init__(channel="vcan0")
+    def set_filters(self, filters=None):
+        self.installed = filters
 
-        def set_filters(self, filters=None):
-            self.installed = filters
+    def send(self, msg, timeout=None):
+        pass
 
-        def send(self, msg, timeout=None):
-            pass
+    def _recv_internal(self, timeout):
+        return None, False
 
-        def _recv_internal(self, timeout):
-            return None, False
 
-    inner = SocketcanBus()
-    tap = TapBus(inner, None)
-    BusMaster(tap, [1, 2])
-    ids = sorted(f["can_id"] for f in inner.installed)
-    assert ids == [CMD_ID, 0x101, 0x102, 0x701, 0x702]
-    assert all(f["can_mask"] == 0x7FF and not f["extended"] for f in inner.installed)
+def test_kernel_filters_reach_a_socketcan_bus_under_the_wrappers():
+    """The run's master talks to TapBus(OwnEchoFilter(SocketCAN)): the kernel filters (FB,
+    STATUS, and our own ids for their echoes) must reach the SocketCAN bus beneath (they did
+    not even under the tap alone: the check looked only at the outermost bus)."""
+    for wrap in (lambda b: TapBus(b, None), lambda b: TapBus(OwnEchoFilter(b, report_echoes=True), None)):
+        inner = SocketcanBus()
+        BusMaster(wrap(inner), [1, 2])
+        ids = sorted(f["can_id"] for f in inner.installed)
+        assert ids == sorted([CMD_ID, NODE_CTRL_ID, ESTOP_ID, 0x101, 0x102, 0x701, 0x702])
+        assert all(f["can_mask"] == 0x7FF and not f["extended"] for f in inner.installed)
