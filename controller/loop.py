@@ -179,6 +179,9 @@ class Controller:
         now, hb = m.clock(), m.heartbeat_timeout
         for v in m.nodes.values():  # the common case in one pass; the checks below name the node
             if v.state is State.FAULT or v.last_status is None or now - v.last_status > hb:
+                # Judge on everything the nodes sent: after a stall of this process the STATUS
+                # frames saying why (their watchdog's FAULT) may still be queued, unread.
+                m.drain()
                 faults = m.faults()
                 if faults:
                     i, f = next(iter(faults.items()))

@@ -68,3 +68,24 @@ def test_estimate_outside_the_pulleys_ball_estops(ctrl, p):
         ctrl._credible(np.array(p))
     assert e.value.reason is EstopReason.ESTIMATE and "not credible" in e.value.detail
     ctrl._credible(np.zeros(2))  # the reference pose is credible
+
+
+def test_a_stale_heartbeat_is_judged_on_the_status_frames_still_queued():
+    """After a stall of the controller process the nodes' FAULT STATUS (their watchdog) may
+    still sit unread in the socket while the last STATUS read is older than the heartbeat
+    timeout: the e-stop must name the node's fault, not a lost heartbeat (a CI run of the
+    0.2 s SIGSTOP test e-stopped `heartbeat`: the reason was in the queue)."""
+    from firmware_iface.frames import make_status
+    from firmware_iface.states import Fault, State
+
+    cfg = load_config(CONFIGS / "planar.toml")
+    mech = Mechanism.from_config(cfg)
+    with LeanVirtualBus(channel="stale-hb") as bus, LeanVirtualBus(channel="stale-hb") as node_bus:
+        m = BusMaster(bus, [1, 2])
+        c = Controller(cfg, m, Sinusoid(direction_vector(mech, "centre"), 0.01, 5.0))
+        for i in (1, 2):
+            m.nodes[i].last_status = m.clock() - 10 * m.heartbeat_timeout  # long ago: stale
+            node_bus.send(make_status(i, 1, State.FAULT, Fault.COMMAND_TIMEOUT, 0.0, 0.0, 0))
+        with pytest.raises(SafetyStop) as e:
+            c._health()
+        assert e.value.reason is EstopReason.NODE_FAULT and "COMMAND_TIMEOUT" in e.value.detail
