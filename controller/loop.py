@@ -106,8 +106,7 @@ class Controller:
         self.missing = {i: 0 for i in self.node_ids}
         self.cycles = 0
         self._last_wake: float | None = None  # the pacer's wake-ups: period statistics
-        self._last_send: float | None = None  # the SYNCs going out (clock): the plant's dt
-        self._t_sync = 0.0
+        self._t_sync: float | None = None  # the last SYNC going out (clock): its time stamp, the plant's dt
         self._period: float | None = None
         self._send_dt: float | None = None
         self._echo_last: tuple[int, float] | None = None  # (cycle, bus time stamp) of the last SYNC's echo
@@ -151,8 +150,8 @@ class Controller:
         t_send = self.clock()  # just before the send: what the bus's echo, if any, refines
         self.master.send_command(modes, forces)
         self.stats.sends.append(time.perf_counter() - w0)  # wall time, like compute
-        self._send_dt = None if self._last_send is None else t_send - self._last_send
-        self._last_send = self._t_sync = t_send
+        self._send_dt = None if self._t_sync is None else t_send - self._t_sync
+        self._t_sync = t_send
 
     def _sync_interval(self) -> float | None:
         """Time (s) between the last two SYNCs going out: from the bus's time stamps of our

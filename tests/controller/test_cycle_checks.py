@@ -70,7 +70,7 @@ def test_estimate_outside_the_pulleys_ball_estops(ctrl, p):
     ctrl._credible(np.zeros(2))  # the reference pose is credible
 
 
-def test_a_stale_heartbeat_is_judged_on_the_status_frames_still_queued():
+def test_a_stale_heartbeat_is_judged_on_the_status_frames_still_queued(ctrl):
     """After a stall of the controller process the nodes' FAULT STATUS (their watchdog) may
     still sit unread in the socket while the last STATUS read is older than the heartbeat
     timeout: the e-stop must name the node's fault, not a lost heartbeat (a CI run of the
@@ -78,14 +78,11 @@ def test_a_stale_heartbeat_is_judged_on_the_status_frames_still_queued():
     from firmware_iface.frames import make_status
     from firmware_iface.states import Fault, State
 
-    cfg = load_config(CONFIGS / "planar.toml")
-    mech = Mechanism.from_config(cfg)
-    with LeanVirtualBus(channel="stale-hb") as bus, LeanVirtualBus(channel="stale-hb") as node_bus:
-        m = BusMaster(bus, [1, 2])
-        c = Controller(cfg, m, Sinusoid(direction_vector(mech, "centre"), 0.01, 5.0))
+    m = ctrl.master
+    with LeanVirtualBus(channel="cycle-checks") as node_bus:
         for i in (1, 2):
             m.nodes[i].last_status = m.clock() - 10 * m.heartbeat_timeout  # long ago: stale
             node_bus.send(make_status(i, 1, State.FAULT, Fault.COMMAND_TIMEOUT, 0.0, 0.0, 0))
         with pytest.raises(SafetyStop) as e:
-            c._health()
-        assert e.value.reason is EstopReason.NODE_FAULT and "COMMAND_TIMEOUT" in e.value.detail
+            ctrl._health()
+    assert e.value.reason is EstopReason.NODE_FAULT and "COMMAND_TIMEOUT" in e.value.detail
