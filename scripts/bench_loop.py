@@ -21,14 +21,17 @@ rig: the plant must not share the controller's core); without it nothing is pinn
 Reports, pooled over the rounds and per round: period error |period - T| p50/p99/p99.9/max
 and missed deadlines (period > ``deadline_factor``·T) for all three; the controller's
 per-cycle compute (estimate + Eq. 11 + guard) and SYNC send times; the ratio of its
-period-error p99 to the better baseline's (goal <= 1.25), and in how many rounds it holds;
+period-error p99 to the better baseline's (goal <= 1.25), and in how many rounds it holds,
+with how well the rounds resolve it (``bench_stats``: the ratio's spread over resamplings of
+the rounds, the share of periods over 1.25 µs per loop, a sign test of the noisy rounds);
 the host's steal time on the loops' CPU during each loop's run (/proc/stat: the share of a
 noisy round that the hypervisor took); the CPU cost of receiving a
 frame on each python-can path (stock VirtualBus, LeanVirtualBus, udp_multicast).
 
 Usage: .venv/bin/python scripts/bench_loop.py [CONFIG] [--seconds S] [--rounds R]
        [--strategy sleep|sleep_spin|spin] [--control KEY=VALUE ...]
-       [--neighbour idle|loaded|both] [--json]
+       [--neighbour idle|loaded|both] [--keep DIR] [--plot PNG] [--json]
+       .venv/bin/python scripts/bench_loop.py --report DIR [--plot PNG] [--json]
 Timing numbers are never asserted in tests: this machine is a shared VM.
 """
 
@@ -47,13 +50,14 @@ import time
 from pathlib import Path
 
 import numpy as np
+from bench_stats import GOAL_RATIO, RATIO_FLOOR_US, bootstrap_ratio, noisy_rounds, pooled_ratio, ratio, share_over
 
 ROOT = Path(__file__).resolve().parent.parent
 BIN = Path(sys.executable).with_name("cableloop")
-GOAL_RATIO = 1.25  # the issue's goal: controller p99 <= 1.25x the better baseline's
-RATIO_FLOOR_US = 1.0  # a spinning C loop's p99 is below the clock's resolution here: ratio against >= 1 µs
 # the C loops of each floor: with the simulator's CPUs idle, and loaded as the simulator loads them
 FLOORS = {"idle": ("c_sleep", "c_spin"), "loaded": ("c_sleep_loaded", "c_spin_loaded")}
+LABELS = {"c_sleep": "C clock_nanosleep", "c_spin": "C spin", "c_sleep_loaded": "C clock_nanosleep, neighbour load",
+          "c_spin_loaded": "C spin, neighbour load", "controller": "controller"}
 
 
 def period_stats(periods: np.ndarray, T: float, factor: float) -> dict:
@@ -222,17 +226,25 @@ def _us(x: np.ndarray) -> dict:
     return {"p50": float(q[0]), "p99": float(q[1]), "max": float(np.max(x) * 1e6)}
 
 
-def _ratio(ctrl_p99: float, c_sleep_p99: float, c_spin_p99: float) -> float:
-    return ctrl_p99 / max(min(c_sleep_p99, c_spin_p99), RATIO_FLOOR_US)
-
-
 def _inside(a: argparse.Namespace) -> dict:
+    """In the private namespace: the benchmark, its raw files in ``--keep`` or a temporary
+    directory removed afterwards."""
     subprocess.run(["ip", "link", "set", "lo", "up"], check=True)
     subprocess.run(["ip", "route", "add", "224.0.0.0/4", "dev", "lo"], check=True)
     os.environ["CABLELOOP_NETNS"] = "1"
+    if a.keep:
+        work = Path(a.keep)
+        work.mkdir(parents=True, exist_ok=True)
+        res = _bench(a, work)
+        (work / "bench.json").write_text(json.dumps(res))
+        return res
+    with tempfile.TemporaryDirectory(prefix="cableloop-bench-") as d:
+        return _bench(a, Path(d))
+
+
+def _bench(a: argparse.Namespace, work: Path) -> dict:
     from cableloop.config import load_config
 
-    work = Path(tempfile.mkdtemp(prefix="cableloop-bench-"))
     cfg_path = _write_config(Path(a.config), _overrides(a), work)
     c = load_config(cfg_path)
     T, factor = 1.0 / c.control.rate, c.control.deadline_factor
@@ -299,7 +311,7 @@ def _inside(a: argparse.Namespace) -> dict:
                     "steal_ms_per_s": {k: 1e3 * st / wall for k, (st, wall) in steal.items()}})
         for f in floors:
             sl, sp = FLOORS[f]
-            rnd[f"p99_ratio_{f}"] = _ratio(rnd["controller"]["period_error_p99_us"], rnd[sl]["period_error_p99_us"],
+            rnd[f"p99_ratio_{f}"] = ratio(rnd["controller"]["period_error_p99_us"], rnd[sl]["period_error_p99_us"],
                                            rnd[sp]["period_error_p99_us"])
         res["per_round"].append(rnd)
         for k in loops:
@@ -312,14 +324,10 @@ def _inside(a: argparse.Namespace) -> dict:
     res["compute_us"], res["sync_send_us"] = _us(cat["computes"]), _us(cat["sends"])
     res["simulator_cpu_share"] = shares
     res["floors"] = floors
-    for f in floors:
-        sl, sp = FLOORS[f]
-        g = {"best_baseline_p99_us": min(res[sl]["period_error_p99_us"], res[sp]["period_error_p99_us"]),
-             "p99_ratio_pooled": _ratio(res["controller"]["period_error_p99_us"], res[sl]["period_error_p99_us"],
-                                        res[sp]["period_error_p99_us"]),
-             "p99_ratio_median_of_rounds": float(np.median([x[f"p99_ratio_{f}"] for x in res["per_round"]])),
-             "rounds_meeting_goal": sum(x[f"p99_ratio_{f}"] <= GOAL_RATIO for x in res["per_round"])}
-        res[f"goal_{f}"] = g
+    errors = {k: [np.abs(p - T) * 1e6 for p in pooled[k]] for k in loops}  # per round, µs
+    _goals(res, errors, loops)
+    if a.plot:
+        res["plot"] = str(_plot(errors, loops, res, Path(a.plot)))
     res["steal_ms_per_s"] = {k: 1e3 * st / wall for k, (st, wall) in steal_sum.items()}
     latency.release()
     print("bench_loop: receive path ...", file=sys.stderr)
@@ -327,11 +335,83 @@ def _inside(a: argparse.Namespace) -> dict:
     return res
 
 
+def _goals(res: dict, errors: dict[str, list[np.ndarray]], loops: list[str]) -> None:
+    """The goal against each floor of ``res["floors"]``, and how well the rounds resolve it."""
+    res["share_over_goal_us"] = {k: share_over(errors[k]) for k in loops}
+    for f in res["floors"]:
+        sl, sp = FLOORS[f]
+        per = lambda k: [x[k]["period_error_p99_us"] for x in res["per_round"]]  # noqa: E731
+        res[f"goal_{f}"] = {
+            "best_baseline_p99_us": min(res[sl]["period_error_p99_us"], res[sp]["period_error_p99_us"]),
+            "p99_ratio_pooled": pooled_ratio(errors["controller"], [errors[sl], errors[sp]]),
+            "p99_ratio_spread": bootstrap_ratio(errors["controller"], [errors[sl], errors[sp]]).as_dict(),
+            "p99_ratio_median_of_rounds": float(np.median([x[f"p99_ratio_{f}"] for x in res["per_round"]])),
+            "rounds_meeting_goal": sum(x[f"p99_ratio_{f}"] <= GOAL_RATIO for x in res["per_round"]),
+            "noisy_rounds": noisy_rounds(per("controller"), [per(sl), per(sp)]).as_dict()}
+
+
+def _kept_errors(work: Path, res: dict) -> tuple[dict[str, list[np.ndarray]], list[str]]:
+    """Per-round period errors (µs) of a ``--keep`` directory's raw files."""
+    T = 1.0 / res["rate_hz"]
+    loops = ["controller"] + [k for f in res["floors"] for k in FLOORS[f]]
+    errors: dict[str, list[np.ndarray]] = {k: [] for k in loops}
+    for r in range(res["rounds"]):
+        rows = list(csv.DictReader(open(work / f"timing-{r}.csv")))
+        errors["controller"].append(np.abs(np.array([float(x["period_s"]) for x in rows if x["period_s"]]) - T) * 1e6)
+        for k in loops[1:]:
+            errors[k].append(np.abs(np.loadtxt(work / f"{k}-{r}.txt", ndmin=1) - T) * 1e6)
+    return errors, loops
+
+
+def _report(work: Path, plot: str | None) -> dict:
+    """A kept benchmark re-reported from its raw files (the goal statistics and plot recomputed)."""
+    try:
+        res = json.loads((work / "bench.json").read_text())
+        errors, loops = _kept_errors(work, res)
+    except (OSError, ValueError, KeyError) as e:
+        raise SystemExit(f"bench_loop: --report {work}: expected the directory of a finished --keep run "
+                         f"(bench.json, timing-R.csv, LOOP-R.txt): {e}")
+    _goals(res, errors, loops)
+    if plot:
+        res["plot"] = str(_plot(errors, loops, res, Path(plot)))
+    return res
+
+
+def _plot(errors: dict[str, list[np.ndarray]], loops: list[str], res: dict, out: Path) -> Path:
+    """PNG: the share of periods off by more than x (pooled, log-log) and each round's p99, per loop."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a, b) = plt.subplots(1, 2, figsize=(13, 5))
+    for k in loops:
+        e = np.sort(np.concatenate(errors[k]))
+        share = 1.0 - np.arange(e.size) / e.size
+        keep = e > 0.01
+        a.loglog(e[keep], share[keep], lw=1.6 if k == "controller" else 1.0, label=LABELS[k])
+        per = [max(x[k]["period_error_p99_us"], 1e-2) for x in res["per_round"]]
+        b.semilogy(np.arange(1, len(per) + 1), per, "o-", ms=3, lw=1.6 if k == "controller" else 1.0,
+                   label=LABELS[k])
+    a.axvline(GOAL_RATIO * RATIO_FLOOR_US, color="k", ls=":", lw=1)
+    a.axhline(0.01, color="k", ls="--", lw=0.8)
+    a.set(xlabel="period error |period - T| (µs)", ylabel="share of periods with a larger error",
+          title=f"pooled over {res['rounds']} rounds (dashed: 1 %, the p99; dotted: {GOAL_RATIO:g} µs)")
+    a.legend(fontsize=8)
+    b.axhline(GOAL_RATIO * RATIO_FLOOR_US, color="k", ls=":", lw=1)
+    b.set(xlabel="round", ylabel="period-error p99 (µs)", title="per round (interleaved, same minutes)")
+    b.legend(fontsize=8)
+    fig.suptitle(f"{res.get('rate_hz', 1000):g} Hz; controller: {res.get('timing', '?')}"
+                 f"{', SCHED_FIFO' if res.get('realtime') else ''}; {res.get('cpu_latency_hold', '')}", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
 def _table(r: dict) -> str:
     name = f"controller ({r['timing']}{', SCHED_FIFO' if r['realtime'] else ''})"
-    labels = {"c_sleep": "C clock_nanosleep", "c_spin": "C spin",
-              "c_sleep_loaded": "C clock_nanosleep, neighbour load", "c_spin_loaded": "C spin, neighbour load",
-              "controller": name}
+    labels = dict(LABELS, controller=name)
     keys = [k for f in r["floors"] for k in FLOORS[f]] + ["controller"]
     pl = r["placement"]
     sh = r["simulator_cpu_share"]
@@ -355,6 +435,13 @@ def _table(r: dict) -> str:
                    f"{g['p99_ratio_pooled']:.2f} pooled, {g['p99_ratio_median_of_rounds']:.2f} median of rounds "
                    f"({', '.join(format(x[f'p99_ratio_{f}'], '.2f') for x in r['per_round'])}) (goal <= {GOAL_RATIO:g}: "
                    f"met in {g['rounds_meeting_goal']} of {r['rounds']} rounds)")
+        sp, nr = g["p99_ratio_spread"], g["noisy_rounds"]
+        out.append(f"  resampling the rounds ({sp['resamples']}×): pooled ratio {sp['p2_5']:.2f}-{sp['p97_5']:.2f} "
+                   f"(95 %), median {sp['p50']:.2f}; rounds with p99 > {GOAL_RATIO * RATIO_FLOOR_US:g} µs: controller "
+                   f"only {nr['controller_only']}, better C loop only {nr['floor_only']}, both {nr['both']} "
+                   f"(sign test p = {nr['sign_test_p']:.2f})")
+    out.append(f"periods off by more than {GOAL_RATIO * RATIO_FLOOR_US:g} µs: "
+               + ", ".join(f"{labels[k]} {100 * r['share_over_goal_us'][k]:.2f} %" for k in keys))
     st = r["steal_ms_per_s"]
     out.append("host steal on the loop's CPU (ms per s of the loop's run; /proc/stat): "
                + ", ".join(f"{labels[k]} {st[k]:.2f}" for k in keys))
@@ -406,9 +493,19 @@ def main() -> None:
     ap.add_argument("--neighbour", choices=("idle", "loaded", "both"), default="both",
                     help="the C baselines with the simulator's CPUs idle, loaded with the simulator's measured "
                          "CPU share (scripts/c/neighbour_load.c), or both (default)")
+    ap.add_argument("--keep", metavar="DIR", help="keep the raw data (per-cycle timing logs, the C loops' "
+                    "periods, bench.json) in DIR; by default a temporary directory, removed at the end")
+    ap.add_argument("--plot", metavar="PNG", help="write a plot: share of periods over each error (pooled) "
+                    "and each round's p99, per loop")
+    ap.add_argument("--report", metavar="DIR", help="run nothing: report (and --plot) a finished --keep DIR "
+                    "again from its raw files")
     ap.add_argument("--json", action="store_true", help="one JSON object on stdout")
     ap.add_argument("--inside", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()
+    if a.report:
+        r = _report(Path(a.report), a.plot)
+        print(json.dumps(r) if a.json else _table(r))
+        return
     if not a.inside:
         if a.rounds < 1 or not a.seconds / a.rounds >= 2.0:
             raise SystemExit(f"bench_loop: --seconds {a.seconds:g} / --rounds {a.rounds}: expected >= 1 round "
@@ -417,13 +514,15 @@ def main() -> None:
                "--rounds", str(a.rounds)]
         cmd += ["--strategy", a.strategy] if a.strategy else []
         cmd += ["--neighbour", a.neighbour]
+        cmd += ["--keep", str(Path(a.keep).resolve())] if a.keep else []
+        cmd += ["--plot", str(Path(a.plot).resolve())] if a.plot else []
         for item in a.control:
             cmd += ["--control", item]
         _overrides(a)  # refuse a malformed override before anything runs
-        p = subprocess.run(cmd, capture_output=True, text=True)
+        p = subprocess.run(cmd, stdout=subprocess.PIPE, text=True)  # progress (stderr) as it happens
         if p.returncode != 0:
-            raise SystemExit(f"bench_loop: {p.stderr.strip()} (the benchmark needs `unshare -n`: run as root)")
-        sys.stderr.write(p.stderr)
+            raise SystemExit(f"bench_loop: the benchmark failed (exit {p.returncode}; its messages above; it needs "
+                             "`unshare -n`: run as root)")
         r = json.loads(p.stdout)
         print(json.dumps(r) if a.json else _table(r))
         return
