@@ -312,7 +312,7 @@ def _bench(a: argparse.Namespace, work: Path) -> dict:
         for f in floors:
             sl, sp = FLOORS[f]
             rnd[f"p99_ratio_{f}"] = ratio(rnd["controller"]["period_error_p99_us"], rnd[sl]["period_error_p99_us"],
-                                           rnd[sp]["period_error_p99_us"])
+                                          rnd[sp]["period_error_p99_us"])
         res["per_round"].append(rnd)
         for k in loops:
             pooled[k].append(periods[k])
@@ -356,7 +356,8 @@ def _kept_errors(work: Path, res: dict) -> tuple[dict[str, list[np.ndarray]], li
     loops = ["controller"] + [k for f in res["floors"] for k in FLOORS[f]]
     errors: dict[str, list[np.ndarray]] = {k: [] for k in loops}
     for r in range(res["rounds"]):
-        rows = list(csv.DictReader(open(work / f"timing-{r}.csv")))
+        with open(work / f"timing-{r}.csv", newline="") as fh:
+            rows = list(csv.DictReader(fh))
         errors["controller"].append(np.abs(np.array([float(x["period_s"]) for x in rows if x["period_s"]]) - T) * 1e6)
         for k in loops[1:]:
             errors[k].append(np.abs(np.loadtxt(work / f"{k}-{r}.txt", ndmin=1) - T) * 1e6)
@@ -368,10 +369,10 @@ def _report(work: Path, plot: str | None) -> dict:
     try:
         res = json.loads((work / "bench.json").read_text())
         errors, loops = _kept_errors(work, res)
+        _goals(res, errors, loops)
     except (OSError, ValueError, KeyError) as e:
         raise SystemExit(f"bench_loop: --report {work}: expected the directory of a finished --keep run "
-                         f"(bench.json, timing-R.csv, LOOP-R.txt): {e}")
-    _goals(res, errors, loops)
+                         f"(bench.json, timing-R.csv, LOOP-R.txt): {type(e).__name__}: {e}")
     if plot:
         res["plot"] = str(_plot(errors, loops, res, Path(plot)))
     return res

@@ -153,6 +153,9 @@ def test_report_of_a_directory_that_is_not_a_kept_run_names_the_option(tmp_path)
 
     with pytest.raises(SystemExit, match=r"--report .*expected the directory of a finished --keep run"):
         _report(tmp_path, None)
+    (tmp_path / "bench.json").write_text('{"rate_hz": 1000.0}')  # not a finished run's summary
+    with pytest.raises(SystemExit, match=r"--report .*KeyError"):
+        _report(tmp_path, None)
     _kept(tmp_path, 1.0, 1.0, 1.0)
     (tmp_path / "c_spin-1.txt").unlink()
     with pytest.raises(SystemExit, match="c_spin-1.txt"):
