@@ -504,6 +504,12 @@ def main() -> None:
     ap.add_argument("--inside", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.report:
+        given = [("CONFIG" if d == "config" else f"--{d}") for d in ("config", "seconds", "rounds", "strategy",
+                                                                        "control", "neighbour", "keep")
+                 if getattr(a, d) != ap.get_default(d)]
+        if given:
+            raise SystemExit(f"bench_loop: --report DIR runs nothing: it takes only --plot and --json, got "
+                             f"{', '.join(given)}")
         r = _report(Path(a.report), a.plot)
         print(json.dumps(r) if a.json else _table(r))
         return

@@ -160,3 +160,13 @@ def test_report_of_a_directory_that_is_not_a_kept_run_names_the_option(tmp_path)
     (tmp_path / "c_spin-1.txt").unlink()
     with pytest.raises(SystemExit, match="c_spin-1.txt"):
         _report(tmp_path, None)
+
+
+@pytest.mark.parametrize("extra", [["--keep", "x"], ["--rounds", "5"], ["--seconds=9"], ["--control", "cpu=1"],
+                                   ["configs/spatial.toml"]])
+def test_report_refuses_the_options_of_a_run(tmp_path, extra):
+    import subprocess
+
+    p = subprocess.run([sys.executable, str(ROOT / "scripts/bench_loop.py"), "--report", str(tmp_path), *extra],
+                       capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert p.returncode == 1 and "--report DIR runs nothing" in p.stderr
