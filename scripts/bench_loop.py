@@ -50,7 +50,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from bench_stats import GOAL_RATIO, RATIO_FLOOR_US, bootstrap_ratio, noisy_rounds, pooled_ratio, ratio, share_over
+from bench_stats import GOAL_RATIO, RATIO_FLOOR_US, bootstrap_ratio, noisy_rounds, ratio, share_over
 
 ROOT = Path(__file__).resolve().parent.parent
 BIN = Path(sys.executable).with_name("cableloop")
@@ -213,10 +213,18 @@ def _controller(cfg_path: Path, c, seconds: float, work: Path, tag: str, sim_cpu
     s = json.loads(run.stdout)
     # the simulator's CPU share over the controller's loop (it idles while `run` starts up)
     sim_summary["cpu_share"] = min(0.95, sim_cpu / max(s["cycles"] / c.control.rate, 1e-3))
-    rows = list(csv.DictReader(open(log)))
-    col = lambda k: np.array([float(r[k]) for r in rows if r[k]])  # noqa: E731
-    return {"summary": s, "sim": sim_summary, "periods": col("period_s"), "starts": col("t_s"), "computes": col("compute_s"), "sends": col("sync_send_s"),
+    col = _timing_log(log)
+    return {"summary": s, "sim": sim_summary, "periods": col["period_s"], "starts": col["t_s"],
+            "computes": col["compute_s"], "sends": col["sync_send_s"],
             "planned_cycles": int(round(s["preflight"]["duration"] * c.control.rate))}
+
+
+def _timing_log(path: Path) -> dict[str, np.ndarray]:
+    """The columns of a ``cableloop run --timing-log`` CSV (empty cells, e.g. the first period, left out)."""
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    keys = rows[0].keys() if rows else ()
+    return {k: np.array([float(r[k]) for r in rows if r[k]]) for k in keys}
 
 
 def _us(x: np.ndarray) -> dict:
@@ -343,7 +351,8 @@ def _goals(res: dict, errors: dict[str, list[np.ndarray]], loops: list[str]) -> 
         per = lambda k: [x[k]["period_error_p99_us"] for x in res["per_round"]]  # noqa: E731
         res[f"goal_{f}"] = {
             "best_baseline_p99_us": min(res[sl]["period_error_p99_us"], res[sp]["period_error_p99_us"]),
-            "p99_ratio_pooled": pooled_ratio(errors["controller"], [errors[sl], errors[sp]]),
+            "p99_ratio_pooled": ratio(res["controller"]["period_error_p99_us"], res[sl]["period_error_p99_us"],
+                                      res[sp]["period_error_p99_us"]),
             "p99_ratio_spread": bootstrap_ratio(errors["controller"], [errors[sl], errors[sp]]).as_dict(),
             "p99_ratio_median_of_rounds": float(np.median([x[f"p99_ratio_{f}"] for x in res["per_round"]])),
             "rounds_meeting_goal": sum(x[f"p99_ratio_{f}"] <= GOAL_RATIO for x in res["per_round"]),
@@ -356,9 +365,7 @@ def _kept_errors(work: Path, res: dict) -> tuple[dict[str, list[np.ndarray]], li
     loops = ["controller"] + [k for f in res["floors"] for k in FLOORS[f]]
     errors: dict[str, list[np.ndarray]] = {k: [] for k in loops}
     for r in range(res["rounds"]):
-        with open(work / f"timing-{r}.csv", newline="") as fh:
-            rows = list(csv.DictReader(fh))
-        errors["controller"].append(np.abs(np.array([float(x["period_s"]) for x in rows if x["period_s"]]) - T) * 1e6)
+        errors["controller"].append(np.abs(_timing_log(work / f"timing-{r}.csv")["period_s"] - T) * 1e6)
         for k in loops[1:]:
             errors[k].append(np.abs(np.loadtxt(work / f"{k}-{r}.txt", ndmin=1) - T) * 1e6)
     return errors, loops
