@@ -1,4 +1,4 @@
-"""``cableloop`` console command: each package registers its own subcommands.
+"""``cableloop`` console command: the one table of subcommands.
 
 Errors raised on purpose (:class:`~cableloop.errors.CableloopError`) are
 printed as one line on stderr (and as ``{"error": …}`` with ``--json``) and
@@ -11,60 +11,74 @@ import argparse
 import importlib
 import json
 import logging
-import math
+import os
 import sys
-from typing import Sequence
+from collections.abc import Sequence
+from dataclasses import dataclass
 
+from cableloop import __version__
 from cableloop.errors import CableloopError
 
-__all__ = ["main", "emit", "jsonable"]
-
-# (module, attribute) per package; imported lazily so one package's missing
-# optional dependency never breaks another's command.
-_PACKAGES = ("mechanism.cli", "firmware_iface.cli", "hil_sim.cli", "controller.cli", "telemetry.cli")
+__all__ = ["COMMANDS", "Command", "build_parser", "main"]
 
 
-def jsonable(x: object) -> object:
-    """Strict JSON: NaN/inf become null, numpy values plain numbers, keys strings."""
-    if hasattr(x, "tolist"):
-        x = x.tolist()  # type: ignore[union-attr]
-    if isinstance(x, float):
-        return x if math.isfinite(x) else None
-    if isinstance(x, dict):
-        return {str(k): jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [jsonable(v) for v in x]
-    return x
+@dataclass(frozen=True)
+class Command:
+    """One subcommand: its name, one-line help and ``module:function`` that adds its options."""
+
+    name: str
+    help: str
+    configure: str
 
 
-def emit(obj: object, as_json: bool, text: str) -> None:
-    """Print ``obj`` as one JSON object (NaN → null), or ``text`` for people."""
-    if as_json:
-        print(json.dumps(jsonable(obj), allow_nan=False, default=float))
-    else:
-        print(text)
+COMMANDS: tuple[Command, ...] = (
+    Command("analyze", "the paper's analyses: frequency limits, modes, report",
+            "cableloop.app.analyze:configure"),
+    Command("can", "the CAN protocol: bus load, monitor, logs, C codec", "cableloop.app.can:configure"),
+    Command("sim", "run the HIL plant simulator behind virtual actuator nodes", "cableloop.app.sim:configure"),
+    Command("run", "drive the nodes in real time over CAN (hardware or a `cableloop sim`)",
+            "cableloop.app.control:configure_run"),
+    Command("hil", "controller + simulator together (in-process virtual CAN, lockstep)",
+            "cableloop.app.control:configure_hil"),
+    Command("echo", "print decoded telemetry for a key expression", "cableloop.app.telemetry:configure_echo"),
+    Command("record", "store telemetry (JSON lines) for replay and the dashboard",
+            "cableloop.app.telemetry:configure_record"),
+    Command("replay", "publish a recording again, with its timing (e.g. into the dashboard)",
+            "cableloop.app.telemetry:configure_replay"),
+    Command("router", "a zenoh router (interchangeable with zenohd)", "cableloop.app.telemetry:configure_router"),
+    Command("dash", "live web dashboard (served on 127.0.0.1) of every robot on zenoh",
+            "cableloop.app.telemetry:configure_dash"),
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="cableloop", description=__doc__.splitlines()[0])
-    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging on stderr")
+    parser = argparse.ArgumentParser(prog="cableloop", description=(__doc__ or "").splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"cableloop {__version__}")
+    parser.add_argument("-v", "--verbose", action="count", default=0,
+                        help="log on stderr: -v info, -vv debug (the cableloop logger only)")
+    parser.add_argument("--can-debug", action="store_true",
+                        help="also python-can's own debug log (one line per frame on the control path)")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for modname in _PACKAGES:
-        try:
-            mod = importlib.import_module(modname)
-        except ModuleNotFoundError as e:
-            if e.name == modname:
-                continue
-            raise
-        mod.register(sub)
+    for cmd in COMMANDS:
+        modname, _, func = cmd.configure.partition(":")
+        p = sub.add_parser(cmd.name, help=cmd.help, description=cmd.help)
+        getattr(importlib.import_module(modname), func)(p)
     return parser
+
+
+def _logging(verbose: int, can_debug: bool) -> None:
+    """Warnings for everyone; ``-v``/``-vv`` raise only the ``cableloop`` logger."""
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    if verbose:
+        logging.getLogger("cableloop").setLevel(logging.DEBUG if verbose > 1 else logging.INFO)
+    if can_debug:
+        logging.getLogger("can").setLevel(logging.DEBUG)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
-                        format="%(levelname)s %(name)s: %(message)s")
+    _logging(args.verbose, args.can_debug)
     try:
         return int(args.func(args) or 0)
     except CableloopError as e:
@@ -74,6 +88,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return e.exit_code
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:
+        # stdout closed by a reader such as `| head`: nothing left to tell it.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":

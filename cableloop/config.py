@@ -96,7 +96,7 @@ class CanSection:
     node_ids: tuple[int, ...] | None = _spec("ints", default=None, doc="node id of actuator i (1..3)")
     heartbeat_timeout: float = _spec("float", default=0.25, check=positive, doc="s")
     command_timeout: float = _spec("float", default=0.050, check=positive,
-                                   doc="s, node watchdog (this VM stalls up to ~20-55 ms: README, real time)")
+                                   doc="s, node watchdog: no CMD for this long and a node goes to its safe state")
     status_period: float = _spec("float", default=0.050, check=positive, doc="s, node STATUS frame")
 
 
@@ -120,8 +120,7 @@ class ControlSection:
                                  doc="frames failing E2E checks within e2e_error_window before e-stop")
     e2e_error_window: int = _spec("int", default=1000, check=positive, doc="cycles")
     deadline_miss_limit: int = _spec("int", default=20, check=positive,
-                                     doc="misses within deadline_miss_window before e-stop "
-                                         "(this VM: at most 10 in any 1000 cycles, README)")
+                                     doc="misses within deadline_miss_window before e-stop")
     deadline_miss_window: int = _spec("int", default=1000, check=positive, doc="cycles")
     deadline_factor: float = _spec("float", default=3.0, check=positive, doc="late if period > factor·T")
     sigma_lm: float = _spec("float", default=2e-6, check=positive, doc="m, encoder noise for the KF")
@@ -133,11 +132,11 @@ class ControlSection:
     cpu: int | None = _spec("int", default=None, check=non_negative, doc="pin the loop to this CPU")
     wait_policy: str = _spec("str", default="fifo", choices=("fifo", "other"),
                              doc="with realtime: wait for the deadline at SCHED_FIFO, or drop to SCHED_OTHER "
-                                 "for the wait (spins then escape the kernel's RT throttling; README)")
+                                 "for the wait (spins then escape the kernel's RT throttling; docs/realtime.md)")
     cpu_dma_latency: int | None = _spec(
         "int", default=None, check=non_negative,
         doc="µs, hold the kernel's CPU wake-up latency request (/dev/cpu_dma_latency) during the run; "
-            "0: idle CPUs poll instead of halting (README, real time)")
+            "0: idle CPUs poll instead of halting (docs/realtime.md)")
     cable_stiffness: float = _spec("float", default=0.0, check=non_negative,
                                    doc="N/m, EA/L of one cable segment for the estimator (0: rigid)")
     guard_cycles: int = _spec("int", default=3, check=positive, doc="cycles below the margin before the guard acts")
@@ -326,18 +325,7 @@ def parse_config(data: dict[str, Any], source: str = "<memory>") -> Config:
 
 
 def _cross_checks(cfg: Config) -> None:
-    """Checks that involve more than one key (geometry, node ids, rates)."""
-    # Imported here: mechanism depends on nothing in cableloop but ConfigError.
-    from mechanism.geometry import Mechanism
-
-    Mechanism.from_config(cfg)  # raises ConfigError on bad pulleys
-    n = 2 if cfg.mechanism.kind == "planar" else 3
-    ids = cfg.can.node_ids
-    if ids is not None:
-        if len(ids) != n:
-            raise ConfigError(f"can.node_ids: expected {n} ids for a {cfg.mechanism.kind} mechanism, got {list(ids)}")
-        if len(set(ids)) != n or not all(1 <= i <= 3 for i in ids):
-            raise ConfigError(f"can.node_ids: expected distinct ids in 1..3, got {list(ids)}")
+    """Checks across keys that need no model (the composition root checks the rest)."""
     if cfg.can.interface not in ("virtual", "socketcan", "udp_multicast"):
         # Other python-can interfaces are accepted but named so a typo is visible.
         import can
@@ -354,11 +342,6 @@ def _cross_checks(cfg: Config) -> None:
             f"sim.physics_rate: physics step {dt_phys:g} s is larger than the control period "
             f"{dt_ctrl:g} s (expected physics_rate >= control.rate = {cfg.control.rate:g} Hz)"
         )
-    if cfg.sim.gravity is not None and len(cfg.sim.gravity) != (2 if cfg.mechanism.kind == "planar" else 3):
-        raise ConfigError(f"sim.gravity: expected a {n}-vector for a {cfg.mechanism.kind} mechanism")
-    from hil_sim.faults import parse_faults
-
-    parse_faults(cfg.sim.faults)
 
 
 def load_config(path: str | Path) -> Config:

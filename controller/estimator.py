@@ -38,8 +38,8 @@ from __future__ import annotations
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
-from mechanism.fast import PointModel
-from mechanism.geometry import Mechanism
+from cableloop.mechanism.fast import PointModel
+from cableloop.mechanism.geometry import Mechanism
 
 __all__ = ["CableEKF"]
 

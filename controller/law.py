@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from mechanism.fast import PointModel, _ekf_step, _forward_accel, _mv, _terms
+from cableloop.mechanism.fast import PointModel, _ekf_step, _forward_accel, _mv, _terms
 
 __all__ = ["control_law", "ekf_and_law"]
 

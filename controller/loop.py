@@ -13,9 +13,8 @@ One :class:`Controller` per run. Each cycle ``k`` (period ``T``):
    state predicted for ``t_{k+1}``; the predicted cable forces (Eq. 10) feed
    the guard; forces are limited to ``force_limit`` (counted).
 
-Drivers: :func:`controller.run.run_realtime` (wall clock, a Pacer) and
-:func:`controller.hil.run_lockstep` (the simulator pumped between sync and
-collect). Everything on the cycle's path uses :class:`PointModel` (µs).
+Drivers (:mod:`cableloop.controller.session`): a wall clock and a Pacer on
+hardware, or a simulator pumped between sync and collect in HIL. Everything on the cycle's path uses :class:`PointModel` (µs).
 """
 
 from __future__ import annotations
@@ -28,20 +27,20 @@ from typing import Callable
 
 import numpy as np
 
-from cableloop.config import Config
-from controller.estimator import CableEKF
-from controller.law import control_law, ekf_and_law
-from controller.safety import EstopReason, SafetyStop, TensionGuard, WindowCount
-from controller.timing import CycleStats
-from controller.trajectory import Trajectory, sample1, sample2
-from firmware_iface.e2e import E2E_REASONS
-from firmware_iface.master import BusMaster
-from firmware_iface.states import Fault, Mode, State
-from mechanism.fast import PointModel
-from mechanism.geometry import Mechanism
-from mechanism.kinematics import forward
+from cableloop.config import ControlSection
+from cableloop.controller.estimator import CableEKF
+from cableloop.controller.law import control_law, ekf_and_law
+from cableloop.controller.safety import EstopReason, SafetyStop, TensionGuard, WindowCount
+from cableloop.controller.timing import CycleStats
+from cableloop.controller.trajectory import Trajectory, sample1, sample2
+from cableloop.firmware_iface.e2e import E2E_REASONS
+from cableloop.firmware_iface.master import BusMaster
+from cableloop.firmware_iface.states import Fault, Mode, State
+from cableloop.mechanism.fast import PointModel
+from cableloop.mechanism.geometry import Mechanism
+from cableloop.mechanism.kinematics import forward
 
-__all__ = ["Controller", "CycleRecord", "E2E_REASONS"]
+__all__ = ["Controller", "CycleRecord", "CycleSnapshot", "NodeView", "E2E_REASONS"]
 
 log = logging.getLogger(__name__)
 
@@ -62,17 +61,65 @@ class CycleRecord:
     force: list[bool] = field(default_factory=list)  # FORCE mode (the plan is running)
 
 
+@dataclass(frozen=True, slots=True)
+class NodeView:
+    """One node as the controller last heard of it."""
+
+    node: int
+    state: State
+    fault: Fault
+    last_status: float | None
+    """s, the master's clock at the node's last STATUS (None: never)."""
+
+
+@dataclass(frozen=True, slots=True)
+class CycleSnapshot:
+    """One control cycle as it ended, for observers (telemetry, traces): values and copies,
+    never the controller's own arrays. Positions in m, forces in N, times in s."""
+
+    cycle: int
+    t: float
+    """controller clock at this cycle's SYNC"""
+    bus_time: float
+    """the bus master's clock when the cycle ended (node heartbeats are judged on it)"""
+    tau: float
+    """plan time of the SYNC"""
+    mode: Mode
+    p_plan: np.ndarray
+    p_est: np.ndarray
+    v_est: np.ndarray
+    guard_s: float
+    """the tension guard's time scale (1: on plan, 0: stopped)"""
+    fm: np.ndarray
+    """actuator forces applied during this period"""
+    lm: np.ndarray
+    """encoder positions received (m)"""
+    delta: np.ndarray
+    """spring deflections received (m)"""
+    tension: np.ndarray
+    """predicted cable forces [fa, fb] of Eq. 10 (NaN before FORCE)"""
+    nodes: tuple[NodeView, ...]
+    timing: CycleStats | None = None
+    """the last 1000 cycles' timing (a copy), for observers that asked for it"""
+
+
+Observer = Callable[[CycleSnapshot], None]
+
+
 class Controller:
     """Cycle logic for ``traj`` on ``master``'s nodes; the driver owns the clock."""
 
-    def __init__(self, cfg: Config, master: BusMaster, traj: Trajectory,
+    def __init__(self, master: BusMaster, traj: Trajectory, *, mech: Mechanism, control: ControlSection,
+                 period: float, command_timeout: float,
                  clock: Callable[[], float] = time.perf_counter,
                  on_event: Callable[[str, dict], None] | None = None) -> None:
-        self.cfg, self.master, self.traj, self.clock = cfg, master, traj, clock
-        self.mech = Mechanism.from_config(cfg)
-        c = cfg.control
-        self.T = 1.0 / c.rate
-        self._dt_max = max(10 * self.T, cfg.can.command_timeout)  # longest period believed (s)
+        """``period``: T (s); ``command_timeout``: the nodes' watchdog (s), the longest SYNC
+        interval believed."""
+        self.master, self.traj, self.clock = master, traj, clock
+        self.mech, self.control = mech, control
+        c = control
+        self.T = period
+        self._dt_max = max(10 * self.T, command_timeout)  # longest period believed (s)
         self.model = PointModel(self.mech)
         z = np.zeros(self.mech.d)
         control_law(self.model, z, z, np.zeros(self.mech.n), self.T, (z, z, z), (z, z, z), 1.0, 0.0, 0.0, 0.0)  # JIT
@@ -94,7 +141,7 @@ class Controller:
         self._rejects_seen = self._e2e_seen = 0  # the master's totals, as of the last cycle
         self.rec = CycleRecord()
         self.on_event = on_event or (lambda kind, info: None)
-        self.tap: Callable[[Controller], None] | None = None
+        self._observers: list[tuple[int, bool, Observer]] = []
         self.node_ids = sorted(master.nodes)
         n = self.mech.n
         self.fm_next = np.zeros(n)  # to be sent at the next SYNC
@@ -174,7 +221,7 @@ class Controller:
         return dt
 
     def _health(self) -> None:
-        m, c = self.master, self.cfg.control
+        m, c = self.master, self.control
         now, hb = m.clock(), m.heartbeat_timeout
         for v in m.nodes.values():  # the common case in one pass; the checks below name the node
             if v.state is State.FAULT or v.last_status is None or now - v.last_status > hb:
@@ -231,7 +278,7 @@ class Controller:
     def compute(self) -> None:
         """Everything after the feedback of this cycle arrived (or its deadline passed)."""
         t0 = time.perf_counter()  # compute time is always wall time (the clock may be simulated)
-        c = self.cfg.control
+        c = self.control
         self.cycles += 1
         if self._last_wake is not None:
             inside = self.clock() - self._last_wake
@@ -309,7 +356,7 @@ class Controller:
 
     def _force_cycle(self, t0: float, valid: np.ndarray) -> None:
         """FORCE mode, compiled backend: EKF update and the control law in one kernel call."""
-        c = self.cfg.control
+        c = self.control
         plan = self._plan()
         args = self.ekf.kernel_update(self.lm, self.delta, valid)
         fm, fa, fb, p_hat, v_hat = ekf_and_law(self.model, args, self.fm_applied, self.T, plan[1], plan[2],
@@ -320,7 +367,7 @@ class Controller:
     def _apply_law(self, t0: float, plan: tuple, p_hat: np.ndarray, v_hat: np.ndarray, fm: np.ndarray,
                    fa: np.ndarray, fb: np.ndarray) -> None:
         """Guard, limits and bookkeeping of the forces the law gave for the next SYNC."""
-        c = self.cfg.control
+        c = self.control
         g = self.guard
         tau_k = self.tau
         tau1 = self.tau + g.s * self.T
@@ -366,8 +413,32 @@ class Controller:
 
     def _finish_compute(self, t0: float) -> None:
         self.stats.computes.append(time.perf_counter() - t0)
-        if self.tap is not None:
-            self.tap(self)  # telemetry: O(1), never I/O (telemetry/publisher.py)
+        if self._observers:
+            self._notify()
+
+    # ------------------------------------------------------------ observers
+    def observe(self, fn: Observer, every: int = 1, timing: bool = False) -> None:
+        """Call ``fn(snapshot)`` at the end of every ``every``-th cycle (in the cycle: ``fn``
+        must be O(1) and never do I/O); ``timing``: with the last 1000 cycles' timing."""
+        self._observers.append((max(1, int(every)), timing, fn))
+
+    def snapshot(self, timing: bool = False) -> CycleSnapshot:
+        """This cycle as it ended (copies)."""
+        r = self.rec
+        nodes = tuple(NodeView(i, v.state, v.fault, v.last_status) for i, v in self.master.nodes.items())
+        return CycleSnapshot(self.cycles, r.t[-1] if r.t else 0.0, self.master.clock(), r.tau[-1] if r.tau else 0.0,
+                             self.mode, r.p_plan[-1], r.p_est[-1], r.v_est[-1], self.guard.s, r.fm[-1],
+                             self.lm.copy(), self.delta.copy(), r.tension_pred[-1], nodes,
+                             self.stats.tail(1000) if timing else None)
+
+    def _notify(self) -> None:
+        k = self.cycles
+        snap = None
+        for every, timing, fn in self._observers:
+            if k % every == 0 and self.rec.t:
+                if snap is None or (timing and snap.timing is None):
+                    snap = self.snapshot(timing)
+                fn(snap)
 
     # ---------------------------------------------------------------- phases
     def start_force(self) -> None:

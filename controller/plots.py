@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from controller.loop import Controller
+from cableloop.controller.loop import Controller
 
 __all__ = ["plot_run"]
 
@@ -50,7 +50,7 @@ def plot_run(ctrl: Controller, truth_p: np.ndarray | None, out: Path) -> Path:
         a.plot(t, tp[:, i], lw=0.8, label=f"fa{i + 1}")
         a.plot(t, tp[:, n + i], lw=0.8, ls="--", label=f"fb{i + 1}")
     a.axhline(0, color="k", lw=0.8)
-    a.axhline(ctrl.cfg.control.tension_margin, color="r", lw=0.8, ls=":", label="margin")
+    a.axhline(ctrl.control.tension_margin, color="r", lw=0.8, ls=":", label="margin")
     a.set_xlabel("t (s)")
     a.set_ylabel("N")
     a.set_title("predicted cable forces (Eq. 10)")

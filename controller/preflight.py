@@ -41,13 +41,13 @@ import numpy as np
 
 from cableloop.config import ControlSection
 from cableloop.errors import InfeasibleError, WorkspaceError
-from controller.trajectory import Sinusoid, Trajectory, dominant_frequency
-from mechanism.dynamics import actuator_force, dynamic_cable_forces
-from mechanism.frequency import feasible_frequency
-from mechanism.geometry import Mechanism
-from mechanism.kinematics import inverse
-from mechanism.modes import g_matrix
-from mechanism.statics import in_workspace
+from cableloop.controller.trajectory import Sinusoid, Trajectory, dominant_frequency
+from cableloop.mechanism.dynamics import actuator_force, dynamic_cable_forces
+from cableloop.mechanism.frequency import feasible_frequency
+from cableloop.mechanism.geometry import Mechanism
+from cableloop.mechanism.kinematics import inverse
+from cableloop.mechanism.modes import g_matrix
+from cableloop.mechanism.statics import in_workspace
 
 __all__ = ["PreflightReport", "preflight", "require_feasible", "KD_T_MAX", "NYQUIST_POLE_MIN", "estimator_gain",
            "estimator_poles"]

@@ -1,9 +1,10 @@
 """A whole run: wait for the nodes, enable, approach, run the plan, stop, disable.
 
-The phases are the same on hardware and in HIL; a *driver* supplies time:
-:class:`RealtimeDriver` paces the wall clock (``Pacer``) and waits for the
-feedback up to a deadline; :class:`LockstepDriver` pumps an in-process
-simulator between SYNC and collect (deterministic, faster than real time).
+The phases are the same on hardware and in HIL; a *driver* (:class:`Driver`)
+supplies time: :class:`RealtimeDriver` paces the wall clock (``Pacer``) and
+waits for the feedback up to a deadline; the HIL's lockstep driver
+(:mod:`cableloop.app.lockstep`) pumps an in-process simulator between SYNC and
+collect (deterministic, faster than real time).
 
 Phases and their safe ends:
 1. all nodes READY with fresh heartbeats (``enable_timeout``) — else refuse
@@ -22,20 +23,20 @@ from __future__ import annotations
 
 import logging
 import time
-from typing import Callable, Iterable, Protocol
+from typing import Callable, Protocol
 
 import numpy as np
 
 from cableloop.errors import EXIT_NODES, CableloopError
-from controller.loop import Controller
-from controller.preflight import preflight, require_feasible
-from controller.safety import EstopReason, SafetyStop
-from controller.timing import Pacer
-from controller.trajectory import Quintic, Sequence
-from firmware_iface.master import BusFault
-from firmware_iface.states import Mode, State
+from cableloop.controller.loop import Controller
+from cableloop.controller.preflight import preflight, require_feasible
+from cableloop.controller.safety import EstopReason, SafetyStop
+from cableloop.controller.timing import Pacer
+from cableloop.controller.trajectory import Quintic, Sequence
+from cableloop.firmware_iface.master import BusFault
+from cableloop.firmware_iface.states import Mode, State
 
-__all__ = ["Driver", "RealtimeDriver", "LockstepDriver", "run_session", "fan_out_events", "NodesNotReady"]
+__all__ = ["Driver", "RealtimeDriver", "run_session", "NodesNotReady"]
 
 log = logging.getLogger(__name__)
 
@@ -80,84 +81,6 @@ class RealtimeDriver:
             return False
 
 
-class LockstepDriver:
-    """In-process simulator pumped after each SYNC; records the ground truth per cycle."""
-
-    def __init__(self, sim, frame_wait: float = 0.0,
-                 stalls: Iterable[tuple[float, float]] = (),
-                 late_syncs: Iterable[tuple[float, float]] = ()) -> None:  # sim: hil_sim.sim.Simulator
-        """``frame_wait`` (s, wall): how long to wait for frames after pumping the simulator;
-        0 for the in-process bus (delivery is synchronous), a few ms on a kernel bus.
-        ``stalls``: ``(at, duration)`` pairs (s, simulated): the controller stalls once the
-        clock passes ``at``: ``duration`` passes with no SYNC (the nodes hold their last
-        command, their watchdogs run), as a descheduled controller process would.
-        ``late_syncs``: ``(at, delay)`` pairs (s, simulated): the first cycle to wake once the
-        clock passes ``at`` wakes on time, then loses the CPU for ``delay`` before its SYNC
-        goes out (a preemption between the pacer's wake-up and the send)."""
-        self.sim = sim
-        self.frame_wait = frame_wait
-        self.stalls = sorted(stalls)
-        self.late_syncs = sorted(late_syncs)
-        self.truth_p: list[np.ndarray] = []
-        self.min_tension = float("inf")
-        self.on_truth: Callable[[object], None] | None = None
-
-    def wait_next(self) -> None:
-        time.sleep(0)  # between cycles: other threads (telemetry's worker) run here, not mid-cycle
-        while self.stalls and self.sim.plant.t >= self.stalls[0][0]:
-            self.sim.idle_step(self.stalls.pop(0)[1])
-        if self.late_syncs and self.sim.plant.t >= self.late_syncs[0][0]:
-            wake = self.sim.plant.t
-            self.sim.idle_step(self.late_syncs.pop(0)[1])
-            return wake
-        return None  # the controller reads its (simulated) clock
-
-    def exchange(self, ctrl: Controller) -> None:
-        sim = self.sim
-        before = sim.stats.frames_in
-        end = time.monotonic() + max(self.frame_wait, 0.05)
-        while sim.stats.frames_in == before and time.monotonic() < end:  # the CMD (any bus latency)
-            sim.step(timeout=0.002)
-        while sim.step(0.0):  # and anything queued behind it
-            pass
-        m = ctrl.master
-        if self.frame_wait <= 0 or all(v.feedback_cycle == m.cycle for v in m.nodes.values()):
-            m.drain()  # in-process bus: whatever the nodes sent is queued already
-        else:
-            # A bus with latency: wait for the FB frames, in wall time (the clock is simulated).
-            end = time.monotonic() + self.frame_wait
-            while not all(v.feedback_cycle == m.cycle for v in m.nodes.values()) and time.monotonic() < end:
-                msg = m.bus.recv(timeout=0.001)
-                if msg is not None:
-                    m.handle(msg)
-            m.drain()
-        tr = sim.truth()
-        self.truth_p.append(tr.p)
-        self.min_tension = min(self.min_tension, tr.min_tension)
-        if self.on_truth is not None:
-            self.on_truth(tr)
-
-    def idle(self, ctrl: Controller, until: Callable[[], bool], timeout: float) -> bool:
-        """Simulated time passes in 1 ms steps (``timeout`` in simulated s) until ``until()``."""
-        for _ in range(int(round(timeout / 1e-3))):
-            self.sim.idle_step(1e-3)
-            ctrl.master.drain()
-            if until():
-                return True
-        return until()
-
-
-def fan_out_events(on_event: Callable[[str, dict], None] | None, tel, clock: Callable[[], float]
-                   ) -> Callable[[str, dict], None]:
-    """One controller event callback feeding the caller's and the telemetry's (either may be None)."""
-    def events(kind: str, info: dict) -> None:
-        if on_event is not None:
-            on_event(kind, info)
-        if tel is not None:
-            tel.event(kind, info, clock())
-    return events
-
-
 def _cycle(ctrl: Controller, driver: Driver) -> None:
     ctrl.sync(driver.wait_next())
     driver.exchange(ctrl)
@@ -170,7 +93,7 @@ def run_session(ctrl: Controller, driver: Driver, stop_requested: Callable[[], i
 
     ``stop_requested()``: how many stop requests (signals) arrived: 1 runs the plan
     down smoothly, 2 or more e-stop at once."""
-    m, c = ctrl.master, ctrl.cfg.control
+    m, c = ctrl.master, ctrl.control
     fresh = lambda: not m.stale_nodes()  # noqa: E731
     if not driver.idle(ctrl, lambda: (m.all_in(State.READY) and fresh()) or bool(m.faults()), c.enable_timeout):
         states = {i: v.state.name for i, v in m.nodes.items()}

@@ -6,8 +6,8 @@ from typing import Any
 
 import numpy as np
 
-from controller.loop import Controller
-from mechanism.kinematics import forward_batch
+from cableloop.controller.loop import Controller
+from cableloop.mechanism.kinematics import forward_batch
 
 __all__ = ["summarise", "SUMMARY_KEYS"]
 

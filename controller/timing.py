@@ -26,6 +26,7 @@ period away from every tick.
 
 from __future__ import annotations
 
+import copy
 import csv
 import ctypes
 import ctypes.util
@@ -92,6 +93,13 @@ class CycleStats:
             cols = (self.starts, periods, self.computes, self.sends)
             for k in range(max(map(len, cols))):
                 w.writerow([k] + [repr(x[k]) if k < len(x) and x[k] is not None else "" for x in cols])
+
+    def tail(self, window: int) -> "CycleStats":
+        """A copy holding the last ``window`` cycles (what an observer may keep and read later)."""
+        out = copy.copy(self)
+        out.starts, out.periods = self.starts[-window:], self.periods[-window:]
+        out.computes, out.sends = self.computes[-window:], self.sends[-window:]
+        return out
 
     def summary(self, window: int | None = None) -> dict[str, float]:
         """Percentiles over all cycles, or the last ``window`` (telemetry: bounded cost)."""

@@ -121,7 +121,7 @@ def open_bus(sec: CanSection, interface: str | None = None, channel: str | None 
     kw = bus_kwargs(sec, interface, channel, own_echoes)
     try:
         if kw["interface"] == "virtual":  # same channels as python-can's, without its per-frame deepcopy
-            from firmware_iface.leanbus import LeanVirtualBus
+            from cableloop.firmware_iface.leanbus import LeanVirtualBus
 
             return LeanVirtualBus(channel=kw["channel"], receive_own_messages=kw["receive_own_messages"])
         if kw["interface"] == "udp_multicast" or (own_echoes and kw["interface"] == "socketcan"):

@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from firmware_iface.codec import CMD_ID, codec, fb_id, status_id
+from cableloop.firmware_iface.codec import CMD_ID, codec, fb_id, status_id
 
 __all__ = ["frame_bits", "fd_frame_time", "BusLoad", "cyclic_load"]
 

@@ -14,7 +14,7 @@ from typing import Any
 
 import can
 
-from firmware_iface.busload import frame_bits
+from cableloop.firmware_iface.busload import frame_bits
 
 __all__ = ["TapBus", "read_log"]
 

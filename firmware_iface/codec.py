@@ -24,7 +24,7 @@ from typing import Any, Callable, Mapping
 
 import cantools
 
-from firmware_iface.e2e import _TABLE as _CRC_TABLE
+from cableloop.firmware_iface.e2e import _TABLE as _CRC_TABLE
 
 __all__ = ["DBC_PATH", "FrameError", "REJECT_REASONS", "RejectCounter", "Codec", "codec", "load_database",
            "ESTOP_ID", "CMD_ID", "NODE_CTRL_ID", "FB_BASE", "STATUS_BASE", "fb_id", "status_id"]

@@ -13,12 +13,12 @@ from typing import Callable, Sequence
 
 import can
 
-from firmware_iface.codec import (CMD_ID, ESTOP_ID, FB_BASE, NODE_CTRL_ID, STATUS_BASE, FrameError, codec,
+from cableloop.firmware_iface.codec import (CMD_ID, ESTOP_ID, FB_BASE, NODE_CTRL_ID, STATUS_BASE, FrameError, codec,
                                   fb_id, status_id)
-from firmware_iface.e2e import REJECTS_MODULO
-from firmware_iface.states import Fault, Mode, State
+from cableloop.firmware_iface.e2e import REJECTS_MODULO
+from cableloop.firmware_iface.states import Fault, Mode, State
 
-__all__ = ["Command", "Feedback", "Status", "NodeCtrl", "Estop", "Frame", "make_cmd", "make_feedback",
+__all__ = ["signal_range", "Command", "Feedback", "Status", "NodeCtrl", "Estop", "Frame", "make_cmd", "make_feedback",
            "make_status", "make_node_ctrl", "make_estop", "parse", "saturate", "CTRL_ENABLE", "CTRL_DISABLE",
            "CTRL_CLEAR_FAULT", "MAX_NODES", "packer"]
 
@@ -72,6 +72,12 @@ class Estop:
 
 
 Frame = Command | Feedback | Status | NodeCtrl | Estop
+
+
+def signal_range(message: str, signal: str) -> tuple[float, float]:
+    """The DBC's ``[minimum, maximum]`` of ``message.signal`` (physical units)."""
+    s = next(s for s in codec().by_name[message].signals if s.name == signal)
+    return s.minimum, s.maximum
 
 
 def saturate(message: str, signal: str, value: float) -> tuple[float, bool]:

@@ -17,11 +17,11 @@ from typing import Callable, Sequence
 
 import can
 
-from firmware_iface.codec import CMD_ID, ESTOP_ID, FB_BASE, NODE_CTRL_ID, STATUS_BASE, FrameError, RejectCounter
-from firmware_iface.e2e import REJECTS_MODULO, CounterCheck
-from firmware_iface.frames import (CTRL_CLEAR_FAULT, CTRL_DISABLE, CTRL_ENABLE, Feedback, Status, make_cmd,
+from cableloop.firmware_iface.codec import CMD_ID, ESTOP_ID, FB_BASE, NODE_CTRL_ID, STATUS_BASE, FrameError, RejectCounter
+from cableloop.firmware_iface.e2e import REJECTS_MODULO, CounterCheck
+from cableloop.firmware_iface.frames import (CTRL_CLEAR_FAULT, CTRL_DISABLE, CTRL_ENABLE, Feedback, Status, make_cmd,
                                    make_estop, make_node_ctrl, parse)
-from firmware_iface.states import Fault, Mode, State
+from cableloop.firmware_iface.states import Fault, Mode, State
 
 __all__ = ["BusFault", "NodeView", "BusMaster"]
 

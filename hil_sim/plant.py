@@ -33,7 +33,7 @@ import numpy as np
 from numba import njit
 
 from cableloop.errors import ConfigError
-from mechanism.geometry import Mechanism
+from cableloop.mechanism.geometry import Mechanism
 
 __all__ = ["PlantParams", "Plant", "Truth"]
 

@@ -23,20 +23,26 @@ from typing import Callable
 import can
 import numpy as np
 
-from cableloop.config import Config
-from firmware_iface.codec import CMD_ID, FrameError
-from firmware_iface.frames import parse
-from firmware_iface.node import NodeLogic
-from firmware_iface.states import Fault, State
-from hil_sim.faults import FaultSpec, parse_faults
-from hil_sim.plant import Plant, PlantParams, Truth
-from mechanism.geometry import Mechanism
+from cableloop.config import SimSection
+from cableloop.firmware_iface.codec import CMD_ID, FrameError
+from cableloop.firmware_iface.frames import parse, signal_range
+from cableloop.firmware_iface.node import NodeLogic
+from cableloop.firmware_iface.states import Fault, State
+from cableloop.hil_sim.faults import FaultSpec
+from cableloop.hil_sim.plant import Plant, PlantParams, Truth
+from cableloop.mechanism.geometry import Mechanism
 
 __all__ = ["Simulator", "SimStats"]
 
 log = logging.getLogger(__name__)
 
 RX_HORIZON = 1.0  # s: a kernel RX timestamp older than this is not believed (the frame is "now")
+
+# What the sensors and STATUS can report: the wire's ranges (a sensor at its end stop reads its end value).
+LM_RANGE = signal_range("FB1", "Position")  # m
+DELTA_RANGE = signal_range("FB1", "Deflection")  # m
+FORCE_RANGE = signal_range("STATUS1", "Force")  # N
+VELOCITY_RANGE = signal_range("STATUS1", "Velocity")  # m/s
 
 
 @dataclass
@@ -54,27 +60,32 @@ class Simulator:
     """Plant + virtual nodes on ``bus`` (not owned). Call :meth:`step` in your own
     loop (tests) or :meth:`run` (the ``cableloop sim`` process)."""
 
-    def __init__(self, cfg: Config, bus: can.BusABC, mode: str = "lockstep",
-                 extra_faults: tuple[str, ...] = (), clock: Callable[[], float] = time.monotonic,
+    def __init__(self, bus: can.BusABC, *, mech: Mechanism, sim: SimSection, period: float,
+                 node_ids: tuple[int, ...], faults: tuple[FaultSpec, ...] = (), command_timeout: float,
+                 status_period: float, mode: str = "lockstep", clock: Callable[[], float] = time.monotonic,
                  on_truth: Callable[[Truth], None] | None = None, wall_fallback: bool = True,
                  truth_period: float = 0.0) -> None:
-        self.cfg, self.bus, self.mode, self.clock = cfg, bus, mode, clock
+        """``period``: the control period T (s), one lockstep CMD's worth of physics;
+        ``node_ids``: node id of actuator i; ``command_timeout``/``status_period``: the
+        nodes' watchdog and STATUS period (s, ``[can]``)."""
+        self.bus, self.mode, self.clock = bus, mode, clock
+        self.sim_params, self.command_timeout = sim, command_timeout
         # Lockstep without CMDs for command_timeout of wall clock: follow the wall clock (a dead
         # controller in another process). Off when the caller pumps the simulator itself.
         self.wall_fallback = wall_fallback
-        self.mech = Mechanism.from_config(cfg)
-        s = cfg.sim
+        self.mech = mech
+        s = sim
         self.plant = Plant(self.mech, PlantParams(s.cable_ea, s.cable_damping, s.pulley_mass,
                                                   s.carriage_friction, s.carriage_viscous, s.force_max,
                                                   s.stroke, 1.0 / s.physics_rate),
                            gravity=None if s.gravity is None else np.array(s.gravity))
-        self.faults: tuple[FaultSpec, ...] = parse_faults(tuple(s.faults) + tuple(extra_faults))
-        self.node_ids = list(cfg.can.node_ids or range(1, self.mech.n + 1))
-        self.nodes = [NodeLogic(i, command_timeout=cfg.can.command_timeout, status_period=cfg.can.status_period)
+        self.faults: tuple[FaultSpec, ...] = tuple(faults)
+        self.node_ids = list(node_ids)
+        self.nodes = [NodeLogic(i, command_timeout=command_timeout, status_period=status_period)
                       for i in self.node_ids]
         for n in self.nodes:
             n.boot()
-        self.period = 1.0 / cfg.control.rate
+        self.period = period
         self.rng = np.random.default_rng(s.seed)
         self.stats = SimStats()
         self.on_truth = on_truth
@@ -175,7 +186,7 @@ class Simulator:
         mode passes the kernel-timestamped latency plus the physics grid's offset, so neither
         process scheduling nor the step size jitters the sampling instant. Scalar Python on
         purpose: numpy's per-call overhead dominates at n = 2-3."""
-        s = self.cfg.sim
+        s = self.sim_params
         n = self.mech.n
         o = 2 * self.mech.d
         ox, oh = o, o + 2 * n
@@ -201,9 +212,8 @@ class Simulator:
                 i, which = int(f["node"]) - 1, str(f["sensor"])
                 arr = lm if which == "lm" else de
                 arr[i] = self._frozen.setdefault((i, which), float(arr[i]))
-        # The FB signal ranges (DBC): a sensor at its end stop reads its end value.
-        return [-0.5 if v < -0.5 else 0.5 if v > 0.5 else v for v in lm], \
-            [-0.1 if v < -0.1 else 0.13 if v > 0.13 else v for v in de]
+        (l0, l1), (d0, d1) = LM_RANGE, DELTA_RANGE
+        return [l0 if v < l0 else l1 if v > l1 else v for v in lm], [d0 if v < d0 else d1 if v > d1 else v for v in de]
 
     # ------------------------------------------------------------------ core
     def _apply_plant_inputs(self) -> None:
@@ -220,7 +230,7 @@ class Simulator:
 
     def _local_faults(self, yl: list[float]) -> None:
         """Stroke and over-force faults of the nodes (``yl``: the plant state as a list)."""
-        o, stroke = 2 * self.mech.d, self.cfg.sim.stroke
+        o, stroke = 2 * self.mech.d, self.sim_params.stroke
         x = yl[o: o + self.mech.n]
         fm = [n.force_setpoint for n in self.nodes]
         if max(x) <= stroke and min(x) >= -stroke and all(
@@ -313,8 +323,8 @@ class Simulator:
         for i, n in enumerate(self.nodes):
             if n.status_due(now):
                 force = float(self.plant.fm[i]) if n.applies_force else 0.0
-                self._send(n.status(now, min(max(force, -320.0), 320.0),
-                                    min(max(float(self.plant.xd[i]), -3.2), 3.2)), n.node)
+                self._send(n.status(now, min(max(force, FORCE_RANGE[0]), FORCE_RANGE[1]),
+                                    min(max(float(self.plant.xd[i]), VELOCITY_RANGE[0]), VELOCITY_RANGE[1])), n.node)
         if self._held:
             self._release_held()
         while self._delayed and self._delayed[0][0] <= now:
@@ -348,9 +358,9 @@ class Simulator:
             # whole stall on the last forces (40 ms: 8 mm RMS off the plan, cables slack).
             self._advance_to(before - self._wall0)
             self._housekeeping(self.plant.t)
-        elif self.wall_fallback and wall - self._last_cmd_wall > self.cfg.can.command_timeout:
+        elif self.wall_fallback and wall - self._last_cmd_wall > self.command_timeout:
             # Lockstep without SYNCs: simulated time follows the wall clock 1:1.
-            last = max(self._last_cmd_wall + self.cfg.can.command_timeout, self._idle_wall)
+            last = max(self._last_cmd_wall + self.command_timeout, self._idle_wall)
             self._advance_to(self.plant.t + (wall - last))
             self._idle_wall = wall
             self._housekeeping(self.plant.t)
@@ -365,4 +375,21 @@ class Simulator:
             self.step(timeout=0.0005 if self.mode == "realtime" else 0.002)
 
     def truth(self) -> Truth:
+        """The plant's state now (ground truth: what no controller can see)."""
         return self.plant.truth()
+
+    # ------------------------------------------------------------- lockstep API
+    @property
+    def now(self) -> float:
+        """Simulated time (s)."""
+        return float(self.plant.t)
+
+    def pump(self, wait: float = 0.05) -> None:
+        """Lockstep: handle the next frame (waiting up to ``wait`` s of wall clock for it,
+        e.g. the CMD just sent over a bus with latency), then everything queued behind it."""
+        before = self.stats.frames_in
+        end = time.monotonic() + wait
+        while self.stats.frames_in == before and time.monotonic() < end:
+            self.step(timeout=0.002)
+        while self.step(0.0):
+            pass

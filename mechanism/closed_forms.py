@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 
-from mechanism.geometry import Mechanism
+from cableloop.mechanism.geometry import Mechanism
 
 __all__ = ["omega_max_paper", "fm_max_paper", "natural_frequency_reference_paper", "VERDICTS"]
 

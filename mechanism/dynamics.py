@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from mechanism.geometry import Mechanism
-from mechanism.kinematics import inverse, jacobian, kl_pdot, unit_vectors
-from mechanism.statics import spring_force
+from cableloop.mechanism.geometry import Mechanism
+from cableloop.mechanism.kinematics import inverse, jacobian, kl_pdot, unit_vectors
+from cableloop.mechanism.statics import spring_force
 
 __all__ = ["dynamic_cable_forces", "actuator_force", "forward_dynamics", "mass_matrix"]
 

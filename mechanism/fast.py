@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from mechanism.geometry import Mechanism
+from cableloop.mechanism.geometry import Mechanism
 
 __all__ = ["PointModel", "PoseTerms"]
 

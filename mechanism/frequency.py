@@ -18,10 +18,10 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 
 from cableloop.errors import WorkspaceError
-from mechanism.dynamics import actuator_force
-from mechanism.geometry import Mechanism
-from mechanism.kinematics import unit_vectors
-from mechanism.statics import static_cable_forces
+from cableloop.mechanism.dynamics import actuator_force
+from cableloop.mechanism.geometry import Mechanism
+from cableloop.mechanism.kinematics import unit_vectors
+from cableloop.mechanism.statics import static_cable_forces
 
 __all__ = ["FrequencyLimit", "direction_vector", "default_amplitude", "feasible_frequency",
            "max_actuator_force"]

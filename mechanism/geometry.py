@@ -17,7 +17,7 @@ import numpy as np
 from cableloop.errors import ConfigError
 
 if TYPE_CHECKING:
-    from cableloop.config import Config
+    from cableloop.config import MechanismSection, SpringSection
 
 __all__ = ["Mechanism"]
 
@@ -81,9 +81,8 @@ class Mechanism:
         return cls("spatial", pa, -pa, mp, mm, fo, k, a)
 
     @classmethod
-    def from_config(cls, cfg: "Config") -> "Mechanism":
+    def from_sections(cls, m: "MechanismSection", s: "SpringSection") -> "Mechanism":
         """Build from ``[mechanism]``/``[spring]``; raises ConfigError on bad pulleys."""
-        m, s = cfg.mechanism, cfg.spring
         n, d = (2, 2) if m.kind == "planar" else (3, 3)
         if (m.pulleys_a is None) != (m.pulleys_b is None):
             raise ConfigError("mechanism.pulleys_a/pulleys_b: give both or neither")
@@ -116,9 +115,9 @@ class Mechanism:
         if tri.find_simplex(self.p_ref) < 0 or np.min(self.la0) < 1e-9 or np.min(self.lb0) < 1e-9:
             raise ConfigError("mechanism.pulleys_a/pulleys_b: pulleys do not enclose the reference "
                               f"position {self.p_ref.tolist()} (expected it strictly inside their convex hull)")
-        from mechanism.kinematics import unit_vectors
-
-        sa, sb, _, _ = unit_vectors(self, self.p_ref)
+        # Sa, Sb at the reference (columns: unit vectors towards A_i, B_i; kinematics.unit_vectors)
+        sa = ((self.a - self.p_ref) / self.la0[:, None]).T
+        sb = ((self.b - self.p_ref) / self.lb0[:, None]).T
         if abs(np.linalg.det(sb - sa)) < 1e-6:
             raise ConfigError("mechanism.pulleys_a/pulleys_b: Sb - Sa is singular at the reference "
                               "position (expected loops whose cable directions span the workspace)")

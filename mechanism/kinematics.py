@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from cableloop.errors import WorkspaceError
-from mechanism.geometry import Mechanism
+from cableloop.mechanism.geometry import Mechanism
 
 __all__ = ["unit_vectors", "inverse", "jacobian", "kl_pdot", "kl_matrix", "forward", "forward_batch"]
 

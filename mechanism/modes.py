@@ -23,10 +23,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from cableloop.errors import WorkspaceError
-from mechanism.dynamics import forward_dynamics
-from mechanism.geometry import Mechanism
-from mechanism.kinematics import unit_vectors
-from mechanism.statics import in_workspace, static_actuator_force, static_cable_forces
+from cableloop.mechanism.dynamics import forward_dynamics
+from cableloop.mechanism.geometry import Mechanism
+from cableloop.mechanism.kinematics import unit_vectors
+from cableloop.mechanism.statics import in_workspace, static_actuator_force, static_cable_forces
 
 __all__ = ["Modes", "g_matrix", "natural_modes", "rigid_modes", "frequency_map"]
 

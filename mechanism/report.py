@@ -11,11 +11,11 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from mechanism.closed_forms import VERDICTS, fm_max_paper, natural_frequency_reference_paper, omega_max_paper
-from mechanism.frequency import direction_vector, feasible_frequency
-from mechanism.geometry import Mechanism
-from mechanism.modes import frequency_map, natural_modes
-from mechanism.statics import workspace_grid
+from cableloop.mechanism.closed_forms import VERDICTS, fm_max_paper, natural_frequency_reference_paper, omega_max_paper
+from cableloop.mechanism.frequency import direction_vector, feasible_frequency
+from cableloop.mechanism.geometry import Mechanism
+from cableloop.mechanism.modes import frequency_map, natural_modes
+from cableloop.mechanism.statics import workspace_grid
 
 __all__ = ["write_report"]
 

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from mechanism.geometry import Mechanism
-from mechanism.kinematics import inverse, unit_vectors
+from cableloop.mechanism.geometry import Mechanism
+from cableloop.mechanism.kinematics import inverse, unit_vectors
 
 __all__ = ["spring_force", "static_cable_forces", "static_actuator_force", "in_workspace", "workspace_grid"]
 

@@ -138,8 +138,8 @@ def _recv_cost(n: int = 20000) -> dict:
     """CPU µs per received frame (send + recv in this process, CPU time of the receive only)."""
     import can
 
-    from firmware_iface.frames import make_feedback
-    from firmware_iface.leanbus import LeanVirtualBus
+    from cableloop.firmware_iface.frames import make_feedback
+    from cableloop.firmware_iface.leanbus import LeanVirtualBus
 
     out = {}
     msg = make_feedback(1, 1, 0.01, 0.002)
@@ -182,10 +182,10 @@ def _write_config(config: Path, overrides: dict[str, str], work: Path) -> Path:
 
 def _controller(cfg_path: Path, c, seconds: float, work: Path, tag: str, sim_cpus: set[int] | None) -> dict:
     """One controller run against a simulator process; its summary and per-cycle timing log."""
-    from mechanism.frequency import default_amplitude, direction_vector, feasible_frequency
-    from mechanism.geometry import Mechanism
+    from cableloop.mechanism.frequency import default_amplitude, direction_vector, feasible_frequency
+    from cableloop.mechanism.geometry import Mechanism
 
-    mech = Mechanism.from_config(c)
+    mech = Mechanism.from_sections(c.mechanism, c.spring)
     amp = 0.5 * default_amplitude(mech, "centre")
     w = 0.5 * feasible_frequency(mech, direction_vector(mech, "centre"), amp, c.control.tension_margin).omega_max
     periods = max(1, math.ceil(seconds * w / (2 * math.pi)) - 2)
@@ -263,7 +263,7 @@ def _bench(a: argparse.Namespace, work: Path) -> dict:
     chunk = a.seconds / a.rounds
     # [control] cpu_dma_latency holds for the whole benchmark, C loops included: the same
     # machine state for all three (the controller takes its own hold as well)
-    from controller.timing import hold_cpu_latency
+    from cableloop.controller.timing import hold_cpu_latency
 
     latency = hold_cpu_latency(c.control.cpu_dma_latency)
     res: dict = {"rate_hz": c.control.rate, "seconds": a.seconds, "rounds": a.rounds, "deadline_factor": factor,

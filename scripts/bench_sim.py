@@ -29,10 +29,10 @@ import can
 import numpy as np
 
 from cableloop.config import Config, load_config
-from firmware_iface.leanbus import LeanVirtualBus
-from firmware_iface.master import BusMaster
-from firmware_iface.states import Mode, State
-from hil_sim.sim import Simulator
+from cableloop.firmware_iface.leanbus import LeanVirtualBus
+from cableloop.firmware_iface.master import BusMaster
+from cableloop.firmware_iface.states import Mode, State
+from cableloop.app import compose
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -42,7 +42,7 @@ class _Rig:
 
     def __init__(self, cfg: Config, make_bus: Callable[[], can.BusABC]) -> None:
         self.b1, self.b2 = make_bus(), make_bus()
-        self.sim = Simulator(cfg, self.b1)
+        self.sim = compose.simulator(compose.build(cfg), self.b1)
         self.m = BusMaster(self.b2, [1, 2, 3])
         while not self.m.all_in(State.READY):
             self.sim.step(0.001)
@@ -96,7 +96,7 @@ def main() -> None:
     cfg = load_config(ROOT / "configs/spatial.toml")
     lean = _Rig(cfg, lambda: LeanVirtualBus(channel="bench-lean"))
     stock = _Rig(cfg, lambda: can.Bus(interface="virtual", channel="bench-stock"))
-    plant_sim = Simulator(cfg, LeanVirtualBus(channel="bench-plant"))
+    plant_sim = compose.simulator(compose.build(cfg), LeanVirtualBus(channel="bench-plant"))
     rounds = max(1, int(round(a.seconds / a.chunk)))
     rtf: dict[str, list[float]] = {k: [] for k in ("plant", "sim", "loop", "sim_stock", "loop_stock", "ratio")}
     for r in range(rounds):

@@ -20,10 +20,10 @@ from pathlib import Path
 import numpy as np
 
 from cableloop.config import TelemetrySection, load_config
-from controller.hil import run_hil
-from controller.trajectory import Sinusoid
-from mechanism.frequency import direction_vector
-from mechanism.geometry import Mechanism
+from cableloop.app.hil import run_hil
+from cableloop.controller.trajectory import Sinusoid
+from cableloop.mechanism.frequency import direction_vector
+from cableloop.mechanism.geometry import Mechanism
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -34,7 +34,7 @@ def main() -> None:
     ap.add_argument("--json", action="store_true", help="one JSON object on stdout")
     a = ap.parse_args()
     cfg = load_config(ROOT / "configs/planar.toml")
-    mech = Mechanism.from_config(cfg)
+    mech = Mechanism.from_sections(cfg.mechanism, cfg.spring)
     traj = Sinusoid(direction_vector(mech, "centre"), 0.15, 10.0, periods=a.periods, ramp_periods=1)
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -44,14 +44,14 @@ def main() -> None:
     received = [0]
 
     def timed(ctrl):
-        tap = ctrl.tap
+        notify = ctrl._notify  # the controller's call of its observers, timed where it runs
 
-        def wrapper(c):
+        def wrapper():
             t0 = time.perf_counter()
-            tap(c)
+            notify()
             taps.append(time.perf_counter() - t0)
 
-        ctrl.tap = wrapper
+        ctrl._notify = wrapper
 
     # The viewer is another process (as in use): its callbacks must not share this GIL.
     viewer = subprocess.Popen([str(Path(sys.executable).with_name("cableloop")), "echo", "cableloop/**",
@@ -62,7 +62,7 @@ def main() -> None:
     first = {}
 
     def on_cycle(ctrl, truth):
-        if "wrapped" not in first and ctrl.tap is not None:
+        if "wrapped" not in first:
             first["wrapped"] = True
             timed(ctrl)
 

@@ -21,8 +21,8 @@ from typing import Any
 
 from cableloop.config import TelemetrySection
 from cableloop.errors import ConfigError
-from telemetry.schema import PREFIX, decode
-from telemetry.session import open_session
+from cableloop.telemetry.schema import PREFIX, decode
+from cableloop.telemetry.session import open_session
 
 __all__ = ["serve", "Hub"]
 

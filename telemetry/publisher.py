@@ -1,54 +1,58 @@
 """Publishing that never blocks the control loop.
 
-The loop side (:meth:`Telemetry.controller_tap`, :meth:`truth_tap`,
-:meth:`event`) only appends a tuple of references to a bounded deque (O(1),
+The loop side (:meth:`Telemetry.on_cycle`, :meth:`on_timing`, :meth:`truth_tap`,
+:meth:`event`) only appends a snapshot or a tuple of references to a bounded deque (O(1),
 no encoding, no I/O); when the deque is full the oldest sample is dropped and
 counted. A worker thread encodes (JSON) and puts with zenoh's
 ``CongestionControl.DROP``, so a slow or stalled subscriber, a dead link or no
 network at all can only cost dropped telemetry, never a late cycle.
-Decimation to ``state_rate`` / ``timing_rate`` happens on the loop side (a
-counter), so at 1 kHz only one cycle in ten pays even the append.
+Decimation to ``state_rate`` / ``timing_rate`` happens on the loop side (the
+controller calls its observers every :attr:`Telemetry.every_state` cycles), so
+at 1 kHz only one cycle in ten pays even the append.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import threading
 import time
 from collections import deque
-from typing import Any
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING, Any
 
-from cableloop.config import Config, TelemetrySection
-from telemetry.schema import encode, key, message
-from telemetry.session import open_session
+from cableloop.config import TelemetrySection
+from cableloop.telemetry.schema import encode, key, message
+from cableloop.telemetry.session import open_session
+
+if TYPE_CHECKING:
+    from cableloop.controller.loop import CycleSnapshot
 
 __all__ = ["Telemetry"]
 
 log = logging.getLogger(__name__)
 
 
-def _config_dict(cfg: Config) -> dict[str, Any]:
-    out = {}
-    for f in dataclasses.fields(cfg):
-        v = getattr(cfg, f.name)
-        out[f.name] = dataclasses.asdict(v) if dataclasses.is_dataclass(v) else v
-    return out
-
-
 class Telemetry:
     """Telemetry of one robot: ``role`` = ``controller``, ``sim`` or ``hil`` (both, one session)."""
 
-    def __init__(self, cfg: Config, sec: TelemetrySection, role: str = "controller", rate: float | None = None) -> None:
-        self.cfg, self.sec, self.role = cfg, sec, role
+    def __init__(self, sec: TelemetrySection, *, role: str = "controller", rate: float,
+                 node_ids: Sequence[int], tension_margin: float, heartbeat_timeout: float,
+                 config: Mapping[str, Any] | None = None) -> None:
+        """``rate``: samples offered per second (Hz; decimated to ``sec``'s rates);
+        ``node_ids``: the nodes published; ``tension_margin`` (N) goes with every cables
+        sample; a node is alive while its STATUS is younger than ``heartbeat_timeout`` (s);
+        ``config``: the ``config`` queryable's payload."""
+        self.sec, self.role = sec, role
+        self.node_ids, self.margin, self.heartbeat_timeout = tuple(node_ids), tension_margin, heartbeat_timeout
+        self.config = dict(config or {})
         self.robot = sec.robot
-        rate = rate or cfg.control.rate
-        self._every_state = max(1, int(round(rate / sec.state_rate)))
-        self._every_timing = max(1, int(round(rate / sec.timing_rate)))
+        self.every_state = max(1, int(round(rate / sec.state_rate)))
+        """cycles between two state samples"""
+        self.every_timing = max(1, int(round(rate / sec.timing_rate)))
+        """cycles between two timing samples"""
         self._q: deque[tuple[str, float, Any]] = deque(maxlen=sec.queue)
         self.dropped = 0
         self.published = 0
-        self._n_ctrl = 0
         self._n_truth = 0
         self._status: dict[str, Any] = {"role": role, "cycles": 0}
         self._stop = threading.Event()
@@ -81,14 +85,14 @@ class Telemetry:
         if ctl:
             self._pubs.update({"state": pub(key(r, "state")), "cables": pub(key(r, "cables")),
                                "timing": pub(key(r, "timing")), "events": pub(key(r, "events"))})
-            for i in self.cfg.can.node_ids or range(1, 4):
+            for i in self.node_ids:
                 self._pubs[f"actuators/{i}"] = pub(key(r, "actuators", i))
             self._decl.append(s.liveliness().declare_token(key(r, "alive", "controller")))
         if sim:
             self._pubs["sim/truth"] = pub(key(r, "sim", "truth"))
             self._decl.append(s.liveliness().declare_token(key(r, "alive", "sim")))
         if ctl:
-            cfg_payload = encode(message(r, 0.0, config=_config_dict(self.cfg)))
+            cfg_payload = encode(message(r, 0.0, config=self.config))
             self._decl.append(s.declare_queryable(
                 key(r, "config"), lambda q: q.reply(q.key_expr, cfg_payload, encoding=enc)))
             self._decl.append(s.declare_queryable(key(r, "status"), lambda q: q.reply(
@@ -117,25 +121,20 @@ class Telemetry:
             self.dropped += 1
         self._q.append((kind, t, payload))
 
-    def controller_tap(self, ctrl: Any) -> None:
-        """Called by the controller at the end of every cycle (decimated here)."""
-        self._n_ctrl += 1
-        n = self._n_ctrl
-        if n % self._every_state == 0 and ctrl.rec.t:
-            r = ctrl.rec
-            nodes = tuple((i, int(v.state), int(v.fault), v.last_status) for i, v in ctrl.master.nodes.items())
-            self._offer("ctrl", r.t[-1], (r.tau[-1], int(ctrl.mode), r.p_plan[-1], r.p_est[-1], r.v_est[-1],
-                                          ctrl.guard.s, r.fm[-1], ctrl.lm.copy(), ctrl.delta.copy(),
-                                          r.tension_pred[-1], nodes, ctrl.cycles, ctrl.master.clock()))
-        if n % self._every_timing == 0:
-            self._offer("timing", ctrl.rec.t[-1] if ctrl.rec.t else 0.0, ctrl.stats)
+    def on_cycle(self, snap: CycleSnapshot) -> None:
+        """A controller cycle's snapshot (give it every :attr:`every_state` cycles): O(1)."""
+        self._offer("ctrl", snap.t, snap)
+
+    def on_timing(self, snap: CycleSnapshot) -> None:
+        """A snapshot with its timing (give it every :attr:`every_timing` cycles): O(1)."""
+        self._offer("timing", snap.t, snap)
 
     def event(self, kind: str, info: dict[str, Any], t: float = 0.0) -> None:
         self._offer("event", t, (kind, dict(info)))
 
     def truth_tap(self, tr: Any) -> None:
         self._n_truth += 1
-        if self._n_truth % self._every_state == 0:
+        if self._n_truth % self.every_state == 0:
             self._offer("truth", tr.t, tr)
 
     # ----------------------------------------------------------- worker side
@@ -168,24 +167,29 @@ class Telemetry:
     def _publish(self, kind: str, t: float, payload: Any) -> None:
         r = self.robot
         if kind == "ctrl":
-            tau, mode, plan, est, vest, s, fm, lm, delta, tens, nodes, cycles, now = payload
-            self._put("state", message(r, t, tau=tau, mode=mode, p_plan=plan, p_est=est, v_est=vest, guard_s=s))
+            sn: CycleSnapshot = payload
+            fm, lm, delta, tens, now = sn.fm, sn.lm, sn.delta, sn.tension, sn.bus_time
+            mode = int(sn.mode)
+            self._put("state", message(r, t, tau=sn.tau, mode=mode, p_plan=sn.p_plan, p_est=sn.p_est,
+                                       v_est=sn.v_est, guard_s=sn.guard_s))
             n = len(fm)
-            self._put("cables", message(r, t, fa=tens[:n], fb=tens[n:], margin=self.cfg.control.tension_margin,
+            self._put("cables", message(r, t, fa=tens[:n], fb=tens[n:], margin=self.margin,
                                         min=None if tens[0] != tens[0] else float(min(tens))))
+            nodes = [(v.node, int(v.state), int(v.fault), v.last_status) for v in sn.nodes]
+            cycles = sn.cycle
             for k, (i, st, fault, last) in enumerate(nodes):
                 self._put(f"actuators/{i}", message(r, t, node=i, fm=float(fm[k]), lm=float(lm[k]),
                                                     delta=float(delta[k]), state=st, fault=fault))
-                fresh = last is not None and now - last <= self.cfg.can.heartbeat_timeout
+                fresh = last is not None and now - last <= self.heartbeat_timeout
                 if fresh and i not in self._node_tokens and self._session is not None:
                     self._node_tokens[i] = self._session.liveliness().declare_token(key(r, "nodes", i, "alive"))
                 elif not fresh and i in self._node_tokens:
                     self._node_tokens.pop(i).undeclare()
             self._status.update(t=t, cycles=cycles, mode=mode, nodes={i: st for i, st, _, _ in nodes})
         elif kind == "timing":
-            st = payload
-            summ = st.summary(window=1000) if st.periods else {}
-            self._put("timing", message(r, t, misses=st.misses, cycles=len(st.computes), window=1000, **summ,
+            st = payload.timing
+            summ = st.summary() if st.periods else {}
+            self._put("timing", message(r, t, misses=st.misses, cycles=payload.cycle, window=1000, **summ,
                                         telemetry_dropped=self.dropped))
         elif kind == "event":
             k, info = payload

@@ -30,7 +30,7 @@ import json
 import time
 from typing import Any
 
-from cableloop.cli import jsonable  # strict JSON (NaN/inf → null), shared with --json output
+from cableloop.jsonio import jsonable  # strict JSON (NaN/inf → null), shared with --json output
 
 __all__ = ["SCHEMA_VERSION", "PREFIX", "key", "message", "encode", "decode", "KINDS"]
 

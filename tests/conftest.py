@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from mechanism.geometry import Mechanism
+from cableloop.mechanism.geometry import Mechanism
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIGS = ROOT / "configs"

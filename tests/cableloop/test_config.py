@@ -7,6 +7,7 @@ import tomllib
 
 import pytest
 
+from cableloop.app.compose import build, load
 from cableloop.config import load_config, parse_config
 from cableloop.errors import ConfigError
 
@@ -16,6 +17,11 @@ GOOD = {
     "mechanism": {"kind": "planar", "size": 0.3, "end_effector_mass": 0.2, "actuator_mass": 0.5},
     "spring": {"preload": 20.0, "stiffness": 0.0},
 }
+
+
+def validate(data):
+    """What every command does with a config: parse it, then build the rig (cross-section checks)."""
+    return build(parse_config(data))
 
 
 def cfg_with(section, key, value):
@@ -29,7 +35,7 @@ def cfg_with(section, key, value):
 
 @pytest.mark.parametrize("path", sorted(CONFIGS.rglob("*.toml")), ids=lambda p: p.name)
 def test_shipped_configs_are_valid(path):
-    load_config(path)
+    load(path)
 
 
 @pytest.mark.parametrize("section,key,value,match", [
@@ -56,7 +62,7 @@ def test_shipped_configs_are_valid(path):
 ])
 def test_bad_values_name_the_key(section, key, value, match):
     with pytest.raises(ConfigError, match=match):
-        parse_config(cfg_with(section, key, value))
+        validate(cfg_with(section, key, value))
 
 
 def test_unknown_section():
@@ -73,20 +79,20 @@ def test_pulleys_not_enclosing_reference():
     data = cfg_with("mechanism", "pulleys_a", [[1.0, 1.0], [2.0, 1.0]])
     data["mechanism"]["pulleys_b"] = [[1.0, 2.0], [2.0, 2.0]]
     with pytest.raises(ConfigError, match="do not enclose the reference"):
-        parse_config(data)
+        validate(data)
 
 
 def test_pulleys_wrong_dimension():
     data = cfg_with("mechanism", "pulleys_a", [[0.3, 0.3, 0.0], [-0.3, 0.3, 0.0]])
     data["mechanism"]["pulleys_b"] = [[-0.3, -0.3], [0.3, -0.3]]
     with pytest.raises(ConfigError, match="pulleys_a: expected 2 points of 2 coordinates"):
-        parse_config(data)
+        validate(data)
 
 
 def test_explicit_pulleys_equal_builtin_square():
     data = cfg_with("mechanism", "pulleys_a", [[0.3, 0.3], [-0.3, 0.3]])
     data["mechanism"]["pulleys_b"] = [[-0.3, -0.3], [0.3, -0.3]]
-    parse_config(data)
+    validate(data)
 
 
 def test_invalid_toml(tmp_path):

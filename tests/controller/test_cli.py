@@ -5,9 +5,9 @@ import json
 import pytest
 
 from cableloop.cli import main
-from controller.summary import SUMMARY_KEYS
-from firmware_iface.canlog import read_log
-from firmware_iface.codec import CMD_ID, FB_BASE
+from cableloop.controller.summary import SUMMARY_KEYS
+from cableloop.firmware_iface.canlog import read_log
+from cableloop.firmware_iface.codec import CMD_ID, FB_BASE
 from tests.conftest import CONFIGS
 
 

@@ -5,7 +5,7 @@ import struct
 
 import pytest
 
-from controller.timing import CPU_DMA_LATENCY, hold_cpu_latency
+from cableloop.controller.timing import CPU_DMA_LATENCY, hold_cpu_latency
 
 
 def _open(fd):

@@ -7,23 +7,23 @@ import numpy as np
 import pytest
 
 from cableloop.config import load_config
-from controller.loop import Controller
-from controller.safety import EstopReason, SafetyStop
-from controller.trajectory import Sinusoid
-from firmware_iface.leanbus import LeanVirtualBus
-from firmware_iface.master import BusMaster
-from firmware_iface.states import Mode
-from mechanism.frequency import direction_vector
-from mechanism.geometry import Mechanism
+from cableloop.app import compose
+from cableloop.controller.safety import EstopReason, SafetyStop
+from cableloop.controller.trajectory import Sinusoid
+from cableloop.firmware_iface.leanbus import LeanVirtualBus
+from cableloop.firmware_iface.master import BusMaster
+from cableloop.firmware_iface.states import Mode
+from cableloop.mechanism.frequency import direction_vector
+from cableloop.mechanism.geometry import Mechanism
 from tests.conftest import CONFIGS
 
 
 @pytest.fixture
 def ctrl():
     cfg = load_config(CONFIGS / "planar.toml")
-    mech = Mechanism.from_config(cfg)
+    mech = Mechanism.from_sections(cfg.mechanism, cfg.spring)
     with LeanVirtualBus(channel="cycle-checks") as bus:
-        c = Controller(cfg, BusMaster(bus, [1, 2]), Sinusoid(direction_vector(mech, "centre"), 0.01, 5.0))
+        c = compose.controller(compose.build(cfg), BusMaster(bus, [1, 2]), Sinusoid(direction_vector(mech, "centre"), 0.01, 5.0))
         c.mode = Mode.FORCE
         yield c
 
@@ -49,7 +49,7 @@ def test_non_finite_law_output_estops_before_anything_is_sent(ctrl, fm, fa, fb):
 
 
 def test_forces_beyond_the_limit_are_clipped_and_counted(ctrl):
-    lim = ctrl.cfg.control.force_limit
+    lim = ctrl.control.force_limit
     _apply(ctrl, [2 * lim, -3 * lim], [5.0, 5.0], [5.0, 5.0])
     np.testing.assert_array_equal(ctrl.fm_next, [lim, -lim])
     assert ctrl.saturated == 1
@@ -75,8 +75,8 @@ def test_a_stale_heartbeat_is_judged_on_the_status_frames_still_queued(ctrl):
     still sit unread in the socket while the last STATUS read is older than the heartbeat
     timeout: the e-stop must name the node's fault, not a lost heartbeat (a CI run of the
     0.2 s SIGSTOP test e-stopped `heartbeat`: the reason was in the queue)."""
-    from firmware_iface.frames import make_status
-    from firmware_iface.states import Fault, State
+    from cableloop.firmware_iface.frames import make_status
+    from cableloop.firmware_iface.states import Fault, State
 
     m = ctrl.master
     with LeanVirtualBus(channel="cycle-checks") as node_bus:

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from controller.estimator import CableEKF
-from mechanism.dynamics import actuator_force, forward_dynamics
-from mechanism.kinematics import forward, inverse
+from cableloop.controller.estimator import CableEKF
+from cableloop.mechanism.dynamics import actuator_force, forward_dynamics
+from cableloop.mechanism.kinematics import forward, inverse
 from tests.conftest import MECHS
 
 

@@ -11,22 +11,22 @@ import numpy as np
 import pytest
 
 from cableloop.config import load_config
-from controller.hil import run_hil
-from controller.loop import Controller
-from controller.session import LockstepDriver, run_session
-from controller.trajectory import Sinusoid
-from firmware_iface.frames import make_cmd, make_feedback
-from firmware_iface.leanbus import LeanVirtualBus
-from firmware_iface.master import BusMaster
-from firmware_iface.states import Fault, State
-from hil_sim.sim import Simulator
-from mechanism.frequency import direction_vector
-from mechanism.geometry import Mechanism
+from cableloop.app.hil import run_hil
+from cableloop.app import compose
+from cableloop.app.lockstep import LockstepDriver
+from cableloop.controller.session import run_session
+from cableloop.controller.trajectory import Sinusoid
+from cableloop.firmware_iface.frames import make_cmd, make_feedback
+from cableloop.firmware_iface.leanbus import LeanVirtualBus
+from cableloop.firmware_iface.master import BusMaster
+from cableloop.firmware_iface.states import Fault, State
+from cableloop.mechanism.frequency import direction_vector
+from cableloop.mechanism.geometry import Mechanism
 from tests.conftest import CONFIGS
 
 
 def _traj(cfg, omega=10.0, periods=3):
-    mech = Mechanism.from_config(cfg)
+    mech = Mechanism.from_sections(cfg.mechanism, cfg.spring)
     return Sinusoid(direction_vector(mech, "centre"), 0.1, omega, periods=periods, ramp_periods=2)
 
 
@@ -149,9 +149,10 @@ def test_controller_killed_node_watchdogs_reach_safe_state_in_time():
     (``[can] command_timeout``) faults it to COMMAND_TIMEOUT and the carriage holds."""
     cfg = load_config(CONFIGS / "spatial.toml")
     with LeanVirtualBus(channel="kill-a") as sb, LeanVirtualBus(channel="kill-a") as cb:
-        sim = Simulator(cfg, sb)
+        rig = compose.build(cfg)
+        sim = compose.simulator(rig, sb)
         master = BusMaster(cb, [1, 2, 3], cfg.can.heartbeat_timeout, clock=lambda: sim.plant.t)
-        ctrl = Controller(cfg, master, _traj(cfg), clock=lambda: sim.plant.t)
+        ctrl = compose.controller(rig, master, _traj(cfg), clock=lambda: sim.now)
         driver = LockstepDriver(sim)
         exchange = driver.exchange
 

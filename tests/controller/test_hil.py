@@ -7,15 +7,15 @@ import pytest
 
 from cableloop.config import load_config
 from cableloop.errors import InfeasibleError
-from controller.hil import run_hil
-from controller.trajectory import Quintic, Sinusoid
-from mechanism.frequency import default_amplitude, direction_vector, feasible_frequency
-from mechanism.geometry import Mechanism
+from cableloop.app.hil import run_hil
+from cableloop.controller.trajectory import Quintic, Sinusoid
+from cableloop.mechanism.frequency import default_amplitude, direction_vector, feasible_frequency
+from cableloop.mechanism.geometry import Mechanism
 from tests.conftest import CONFIGS
 
 
 def _sinusoid(cfg, direction: str, factor: float, periods: int = 3, margin: float | None = None):
-    mech = Mechanism.from_config(cfg)
+    mech = Mechanism.from_sections(cfg.mechanism, cfg.spring)
     e = direction_vector(mech, direction)
     amp = 0.5 * default_amplitude(mech, "centre")
     lim = feasible_frequency(mech, e, amp, margin=cfg.control.tension_margin if margin is None else margin)

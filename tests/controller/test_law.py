@@ -2,9 +2,9 @@
 
 import numpy as np
 
-from controller.law import control_law
-from mechanism.dynamics import actuator_force, dynamic_cable_forces, forward_dynamics
-from mechanism.fast import PointModel, _inv
+from cableloop.controller.law import control_law
+from cableloop.mechanism.dynamics import actuator_force, dynamic_cable_forces, forward_dynamics
+from cableloop.mechanism.fast import PointModel, _inv
 from tests.mechanism.helpers import workspace_points
 
 
@@ -56,11 +56,11 @@ def test_no_kernel_compiles_during_the_cycles():
 
     code = """
 import numpy as np, numba
-import controller.law, controller.trajectory, mechanism.fast
+import cableloop.controller.law, cableloop.controller.trajectory, cableloop.mechanism.fast
 from cableloop.config import load_config
-from controller.hil import run_hil
-from controller.trajectory import Sinusoid
-mods = (controller.law, controller.trajectory, mechanism.fast)
+from cableloop.app.hil import run_hil
+from cableloop.controller.trajectory import Sinusoid
+mods = (cableloop.controller.law, cableloop.controller.trajectory, cableloop.mechanism.fast)
 disp = [f for m in mods for f in vars(m).values() if isinstance(f, numba.core.registry.CPUDispatcher)]
 count = lambda: sum(len(f.signatures) for f in disp)
 seen = []
@@ -79,9 +79,9 @@ print(len(disp), seen[0], seen[-1])
 
 def test_fused_ekf_and_law_is_update_then_law(mech):
     """The compiled backend's one-call cycle against the two calls it replaces."""
-    from controller.estimator import CableEKF
-    from controller.law import ekf_and_law
-    from mechanism.kinematics import inverse
+    from cableloop.controller.estimator import CableEKF
+    from cableloop.controller.law import ekf_and_law
+    from cableloop.mechanism.kinematics import inverse
 
     pm = PointModel(mech)
     rng = np.random.default_rng(4)

@@ -7,11 +7,12 @@ import numpy as np
 import pytest
 
 from cableloop.config import load_config
-from controller.preflight import preflight
-from controller.trajectory import Quintic, Sinusoid
-from mechanism.dynamics import dynamic_cable_forces
-from mechanism.frequency import direction_vector, feasible_frequency
-from mechanism.geometry import Mechanism
+from cableloop.app.compose import build, load
+from cableloop.controller.preflight import preflight
+from cableloop.controller.trajectory import Quintic, Sinusoid
+from cableloop.mechanism.dynamics import dynamic_cable_forces
+from cableloop.mechanism.frequency import direction_vector, feasible_frequency
+from cableloop.mechanism.geometry import Mechanism
 from tests.conftest import CONFIGS
 
 
@@ -19,7 +20,7 @@ from tests.conftest import CONFIGS
 @pytest.mark.parametrize("direction", ["centre", "diagonal"])
 def test_tension_limit_brackets_section5_omega_max(name, direction):
     cfg = load_config(CONFIGS / f"{name}.toml")
-    mech = Mechanism.from_config(cfg)
+    mech = Mechanism.from_sections(cfg.mechanism, cfg.spring)
     e = direction_vector(mech, direction)
     amp = 0.1 * mech.size
     lim = feasible_frequency(mech, e, amp, margin=cfg.control.tension_margin)
@@ -33,7 +34,7 @@ def test_tension_limit_brackets_section5_omega_max(name, direction):
 
 def test_min_cable_force_is_eq10_along_the_plan():
     cfg = load_config(CONFIGS / "planar.toml")
-    mech = Mechanism.from_config(cfg)
+    mech = Mechanism.from_sections(cfg.mechanism, cfg.spring)
     tr = Sinusoid(np.array([1.0, 0.3]), 0.1, 12.0, periods=1)
     rep = preflight(mech, cfg.control, tr)
     t = np.linspace(0, tr.duration, 20001)
@@ -44,7 +45,7 @@ def test_min_cable_force_is_eq10_along_the_plan():
 
 def test_force_and_stroke_limits_and_workspace():
     cfg = load_config(CONFIGS / "planar.toml")
-    mech = Mechanism.from_config(cfg)
+    mech = Mechanism.from_sections(cfg.mechanism, cfg.spring)
     tight = dataclasses.replace(cfg.control, force_limit=1.0, stroke_limit=0.01)
     rep = preflight(mech, tight, Quintic(np.zeros(2), np.array([0.1, 0.0]), 0.5))
     text = " ".join(rep.problems)
@@ -55,7 +56,7 @@ def test_force_and_stroke_limits_and_workspace():
 
 def test_resonance_is_flagged_not_refused():
     cfg = load_config(CONFIGS / "planar.toml")
-    mech = Mechanism.from_config(cfg)
+    mech = Mechanism.from_sections(cfg.mechanism, cfg.spring)
     rep0 = preflight(mech, cfg.control, Sinusoid(np.array([1.0, 0.0]), 0.001, 5.0, periods=2))
     w_nat = rep0.min_natural_omega
     rep = preflight(mech, cfg.control, Sinusoid(np.array([1.0, 0.0]), 0.001, 1.2 * w_nat, periods=4))
@@ -70,7 +71,7 @@ def _low_rate(kd: float, rate: float = 50.0):
 
 
 def test_derivative_gain_is_checked_against_the_rate():
-    mech = Mechanism.from_config(_low_rate(40.0))
+    mech = build(_low_rate(40.0)).mech
     traj = Sinusoid(direction_vector(mech, "centre"), 0.05, 6.0, periods=1, ramp_periods=1)
     rep = preflight(mech, _low_rate(40.0).control, traj)
     assert any("kd·T = 0.8 > 0.5" in p and "kd <= 25 1/s" in p for p in rep.problems), rep.problems
@@ -83,10 +84,10 @@ def test_kd_limit_is_where_the_hil_loop_starts_to_oscillate(kd, grows):
     """The evidence for KD_T_MAX: the lockstep HIL at 50 Hz (the independent plant). Above the
     limit the commanded force alternates cycle to cycle with a growing amplitude (a mode at
     the Nyquist frequency); at the limit it stays bounded."""
-    from controller.hil import run_hil
+    from cableloop.app.hil import run_hil
 
     cfg = _low_rate(kd)
-    mech = Mechanism.from_config(cfg)
+    mech = Mechanism.from_sections(cfg.mechanism, cfg.spring)
     traj = Sinusoid(direction_vector(mech, "centre"), 0.05, 6.0, periods=1, ramp_periods=1)
     res = run_hil(cfg, traj, force=True)
     r = res.controller.rec
@@ -102,7 +103,7 @@ def test_estimator_gain_is_kalatas_alpha_beta(T, q, sigma):
     """The Riccati solution against the closed form of the steady-state α-β filter for
     white-noise acceleration (Kalata 1984): tracking index Λ = q T²/σ,
     α = -(Λ² + 8Λ - (Λ+4)√(Λ²+8Λ))/8, β = (Λ² + 4Λ - Λ√(Λ²+8Λ))/4."""
-    from controller.preflight import estimator_gain, estimator_poles
+    from cableloop.controller.preflight import estimator_gain, estimator_poles
 
     lam = q * T * T / sigma
     r = math.sqrt(lam * lam + 8 * lam)
@@ -117,7 +118,7 @@ def test_estimator_gain_is_kalatas_alpha_beta(T, q, sigma):
 
 def test_ringing_estimator_is_flagged_at_low_rate_only():
     cfg = _low_rate(20.0)
-    mech = Mechanism.from_config(cfg)
+    mech = Mechanism.from_sections(cfg.mechanism, cfg.spring)
     traj = Sinusoid(direction_vector(mech, "centre"), 0.05, 6.0, periods=1, ramp_periods=1)
     rep = preflight(mech, cfg.control, traj)
     assert rep.ok and any("pole at -0.99" in w for w in rep.warnings), rep.warnings

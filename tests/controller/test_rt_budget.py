@@ -2,11 +2,11 @@
 
 import pytest
 
-import controller.run
-import controller.timing
+import cableloop.app.run
+import cableloop.controller.timing
 from cableloop.cli import main
 from cableloop.errors import ConfigError
-from controller.timing import check_rt_budget, rt_share, spin_limit
+from cableloop.controller.timing import check_rt_budget, rt_share, spin_limit
 from tests.conftest import CONFIGS
 
 
@@ -53,10 +53,10 @@ def test_run_refuses_before_the_bus_opens(capsys, monkeypatch, tmp_path):
     cfg = (CONFIGS / "planar.toml").read_text().replace("[control]", "[control]\nrealtime = true", 1)
     path = tmp_path / "rt.toml"
     path.write_text(cfg)
-    monkeypatch.setattr(controller.timing, "rt_share", lambda: 0.95)
+    monkeypatch.setattr(cableloop.controller.timing, "rt_share", lambda: 0.95)
     opened = []
-    monkeypatch.setattr(controller.run, "open_bus", lambda *a, **k: opened.append(a))
-    monkeypatch.setattr(controller.run, "apply_realtime", lambda *a, **k: opened.append("fifo") or [])
+    monkeypatch.setattr(cableloop.app.run, "open_bus", lambda *a, **k: opened.append(a))
+    monkeypatch.setattr(cableloop.app.run, "apply_realtime", lambda *a, **k: opened.append("fifo") or [])
     rc = main(["run", str(path), "--can", "virtual:nobody-here", "--periods", "1"])
     assert rc == 2 and "control.spin_window = 0.0015" in capsys.readouterr().err
     assert opened == []  # neither SCHED_FIFO nor the bus
@@ -66,7 +66,7 @@ def test_dry_run_refuses_it_too(capsys, monkeypatch, tmp_path):
     cfg = (CONFIGS / "planar.toml").read_text().replace("[control]", "[control]\nrealtime = true", 1)
     path = tmp_path / "rt.toml"
     path.write_text(cfg)
-    monkeypatch.setattr(controller.timing, "rt_share", lambda: 0.95)
+    monkeypatch.setattr(cableloop.controller.timing, "rt_share", lambda: 0.95)
     assert main(["run", str(path), "--dry-run"]) == 2
     assert "control.spin_window = 0.0015" in capsys.readouterr().err
     path.write_text(cfg.replace("realtime = true", "realtime = true\nspin_window = 0.0003", 1))
@@ -80,7 +80,7 @@ def test_cpu_is_pinned_without_sched_fifo_too():
     import sys
 
     cpu = max(os.sched_getaffinity(0))
-    code = ("import os; from controller.timing import apply_realtime; "
+    code = ("import os; from cableloop.controller.timing import apply_realtime; "
             f"m = apply_realtime(False, {cpu}); print(sorted(os.sched_getaffinity(0)), os.sched_getscheduler(0), m)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.startswith(f"[{cpu}] {os.SCHED_OTHER} ") and "pinned to CPU" in out and "realtime = false" in out
@@ -91,7 +91,7 @@ def test_waiting_at_sched_other_escapes_the_check():
 
 
 def test_pacer_drops_priority_only_around_the_wait():
-    from controller.timing import Pacer
+    from cableloop.controller.timing import Pacer
 
     events: list = []
     t = [0.0]
@@ -118,7 +118,7 @@ def test_the_real_policy_switch_in_a_child_process():
 
     code = """
 import os
-from controller.timing import Pacer, normal_priority_wait
+from cableloop.controller.timing import Pacer, normal_priority_wait
 try:
     os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
 except PermissionError:
@@ -149,7 +149,7 @@ print("ok")
 def test_nothing_to_drop_without_sched_fifo():
     import os
 
-    from controller.timing import normal_priority_wait
+    from cableloop.controller.timing import normal_priority_wait
 
     assert os.sched_getscheduler(0) != os.SCHED_FIFO  # pytest runs at SCHED_OTHER
     assert normal_priority_wait() is None

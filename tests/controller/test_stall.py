@@ -11,17 +11,17 @@ import pytest
 
 from cableloop.config import load_config
 from cableloop.errors import ConfigError
-from controller.cli import parse_stalls
-from controller.hil import run_hil
-from controller.trajectory import Sinusoid
-from mechanism.frequency import default_amplitude, direction_vector, feasible_frequency
-from mechanism.geometry import Mechanism
+from cableloop.app.control import parse_stalls
+from cableloop.app.hil import run_hil
+from cableloop.controller.trajectory import Sinusoid
+from cableloop.mechanism.frequency import default_amplitude, direction_vector, feasible_frequency
+from cableloop.mechanism.geometry import Mechanism
 from tests.conftest import CONFIGS
 
 
 def _run(stall: float, late_sync: float = 0.0):
     cfg = load_config(CONFIGS / "planar.toml")
-    mech = Mechanism.from_config(cfg)
+    mech = Mechanism.from_sections(cfg.mechanism, cfg.spring)
     e = direction_vector(mech, "centre")
     amp = 0.5 * default_amplitude(mech, "centre")
     w = 0.5 * feasible_frequency(mech, e, amp, cfg.control.tension_margin).omega_max

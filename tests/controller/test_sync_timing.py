@@ -6,13 +6,13 @@ from __future__ import annotations
 import pytest
 
 from cableloop.config import load_config
-from controller.loop import Controller
-from controller.trajectory import Sinusoid
-from firmware_iface.leanbus import LeanVirtualBus
-from firmware_iface.master import BusMaster
-from firmware_iface.states import Mode
-from mechanism.frequency import direction_vector
-from mechanism.geometry import Mechanism
+from cableloop.app import compose
+from cableloop.controller.trajectory import Sinusoid
+from cableloop.firmware_iface.leanbus import LeanVirtualBus
+from cableloop.firmware_iface.master import BusMaster
+from cableloop.firmware_iface.states import Mode
+from cableloop.mechanism.frequency import direction_vector
+from cableloop.mechanism.geometry import Mechanism
 from tests.conftest import CONFIGS
 
 
@@ -27,11 +27,11 @@ class FakeClock:
 @pytest.fixture
 def setup():
     cfg = load_config(CONFIGS / "planar.toml")
-    mech = Mechanism.from_config(cfg)
+    mech = Mechanism.from_sections(cfg.mechanism, cfg.spring)
     clock = FakeClock()
     with LeanVirtualBus(channel="sync-timing") as bus:
         m = BusMaster(bus, [1, 2], clock=clock)
-        c = Controller(cfg, m, Sinusoid(direction_vector(mech, "centre"), 0.01, 5.0), clock=clock)
+        c = compose.controller(compose.build(cfg), m, Sinusoid(direction_vector(mech, "centre"), 0.01, 5.0), clock=clock)
         c.mode = Mode.HOLD
         yield c, m, clock
 

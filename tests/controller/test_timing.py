@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from controller.safety import TensionGuard
-from controller.timing import CycleStats, Pacer, percentiles_us
+from cableloop.controller.safety import TensionGuard
+from cableloop.controller.timing import CycleStats, Pacer, percentiles_us
 
 
 class FakeClock:

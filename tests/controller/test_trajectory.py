@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from cableloop.errors import ConfigError
-from controller.trajectory import (Quintic, Sequence, Sinusoid, Waypoints, dominant_frequency, load_waypoints)
+from cableloop.controller.trajectory import (Quintic, Sequence, Sinusoid, Waypoints, dominant_frequency, load_waypoints)
 
 TRAJS = {
     "sinusoid": lambda: Sinusoid(np.array([1.0, 1.0]), 0.1, 12.0, periods=3, ramp_periods=2),
@@ -84,7 +84,7 @@ def test_bad_parameters():
 @pytest.mark.parametrize("name", sorted(TRAJS))
 def test_per_cycle_sample1_is_sample(name):
     """The per-cycle scalar path (compiled for the sinusoid) against the vectorised one."""
-    from controller.trajectory import sample1
+    from cableloop.controller.trajectory import sample1
 
     traj = TRAJS[name]()
     rng = np.random.default_rng(5)
@@ -101,7 +101,7 @@ def test_per_cycle_sample1_is_sample(name):
 def test_per_cycle_sample2_is_sample_at_both_times(name):
     """The cycle's two-point sampler (one compiled call for the sinusoid) against the
     vectorised path, including pairs that straddle the parts of a sequence and the ends."""
-    from controller.trajectory import sample2
+    from cableloop.controller.trajectory import sample2
 
     traj = TRAJS[name]()
     rng = np.random.default_rng(6)

@@ -8,11 +8,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cableloop.config import load_config
-from controller.hil import run_hil
-from controller.safety import WindowCount
-from controller.trajectory import Sinusoid
-from mechanism.frequency import direction_vector
-from mechanism.geometry import Mechanism
+from cableloop.app.hil import run_hil
+from cableloop.controller.safety import WindowCount
+from cableloop.controller.trajectory import Sinusoid
+from cableloop.mechanism.frequency import direction_vector
+from cableloop.mechanism.geometry import Mechanism
 from tests.conftest import CONFIGS
 
 
@@ -34,7 +34,7 @@ def _cfg(**control):
 
 
 def _traj(cfg, periods):
-    mech = Mechanism.from_config(cfg)
+    mech = Mechanism.from_sections(cfg.mechanism, cfg.spring)
     return Sinusoid(direction_vector(mech, "centre"), 0.05, 10.0, periods=periods, ramp_periods=1)
 
 

@@ -10,11 +10,11 @@ import time
 import can
 import pytest
 
-from firmware_iface.canlog import TapBus, read_log
-from firmware_iface.frames import make_cmd, make_feedback
-from firmware_iface.master import BusFault, BusMaster
-from firmware_iface.node import NodeLogic
-from firmware_iface.states import Fault, Mode, State
+from cableloop.firmware_iface.canlog import TapBus, read_log
+from cableloop.firmware_iface.frames import make_cmd, make_feedback
+from cableloop.firmware_iface.master import BusFault, BusMaster
+from cableloop.firmware_iface.node import NodeLogic
+from cableloop.firmware_iface.states import Fault, Mode, State
 
 from tests.conftest import ROOT
 

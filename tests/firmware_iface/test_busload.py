@@ -4,8 +4,8 @@ import random
 
 import pytest
 
-from firmware_iface.busload import cyclic_load, frame_bits
-from firmware_iface.frames import make_cmd, make_feedback
+from cableloop.firmware_iface.busload import cyclic_load, frame_bits
+from cableloop.firmware_iface.frames import make_cmd, make_feedback
 
 
 def crc15(bits):

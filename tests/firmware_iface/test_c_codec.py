@@ -6,10 +6,10 @@ import subprocess
 
 import pytest
 
-from firmware_iface.cli import C_DIR, generate_c
-from firmware_iface.e2e import CounterCheck
-from firmware_iface.frames import make_cmd, make_estop, make_feedback, make_node_ctrl, make_status, saturate
-from firmware_iface.states import Fault, State
+from cableloop.app.can import C_DIR, generate_c
+from cableloop.firmware_iface.e2e import CounterCheck
+from cableloop.firmware_iface.frames import make_cmd, make_estop, make_feedback, make_node_ctrl, make_status, saturate
+from cableloop.firmware_iface.states import Fault, State
 
 from pathlib import Path
 

@@ -2,8 +2,8 @@ import cantools
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from firmware_iface.codec import DBC_PATH, FrameError, codec
-from firmware_iface.e2e import crc8, frame_crc
+from cableloop.firmware_iface.codec import DBC_PATH, FrameError, codec
+from cableloop.firmware_iface.e2e import crc8, frame_crc
 
 db = cantools.database.load_file(str(DBC_PATH), strict=True)
 

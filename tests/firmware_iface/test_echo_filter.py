@@ -5,7 +5,7 @@ import itertools
 
 import can
 
-from firmware_iface.bus import OwnEchoFilter
+from cableloop.firmware_iface.bus import OwnEchoFilter
 
 _channels = itertools.count()
 

@@ -11,8 +11,8 @@ import can
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from firmware_iface.frames import Command, make_feedback, parse
-from firmware_iface.master import BusMaster
+from cableloop.firmware_iface.frames import Command, make_feedback, parse
+from cableloop.firmware_iface.master import BusMaster
 
 SCALE = 1e-3  # m of Position per SYNC index (the DBC's resolution is 1e-6 m)
 _channels = itertools.count()

@@ -3,7 +3,7 @@
 import can
 import pytest
 
-from firmware_iface.leanbus import LeanVirtualBus
+from cableloop.firmware_iface.leanbus import LeanVirtualBus
 
 
 def _msg(data=b"\x01\x02"):

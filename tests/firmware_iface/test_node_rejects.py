@@ -10,11 +10,11 @@ import can
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from firmware_iface.frames import CTRL_ENABLE, Status, make_cmd, make_estop, make_feedback, make_node_ctrl, \
+from cableloop.firmware_iface.frames import CTRL_ENABLE, Status, make_cmd, make_estop, make_feedback, make_node_ctrl, \
     make_status, parse
-from firmware_iface.master import BusMaster
-from firmware_iface.node import NodeLogic
-from firmware_iface.states import Fault, Mode, State
+from cableloop.firmware_iface.master import BusMaster
+from cableloop.firmware_iface.node import NodeLogic
+from cableloop.firmware_iface.states import Fault, Mode, State
 
 _channels = itertools.count()
 

@@ -8,10 +8,10 @@ import itertools
 
 import can
 
-from firmware_iface.bus import OwnEchoFilter
-from firmware_iface.canlog import TapBus, read_log
-from firmware_iface.codec import CMD_ID, ESTOP_ID, NODE_CTRL_ID
-from firmware_iface.master import BusMaster
+from cableloop.firmware_iface.bus import OwnEchoFilter
+from cableloop.firmware_iface.canlog import TapBus, read_log
+from cableloop.firmware_iface.codec import CMD_ID, ESTOP_ID, NODE_CTRL_ID
+from cableloop.firmware_iface.master import BusMaster
 
 _channels = itertools.count()
 

@@ -9,10 +9,11 @@ import numpy as np
 import pytest
 
 from cableloop.config import load_config
-from firmware_iface.frames import make_cmd
-from firmware_iface.master import BusMaster
-from firmware_iface.states import Fault, Mode, State
-from hil_sim.sim import Simulator
+from cableloop.firmware_iface.frames import make_cmd
+from cableloop.firmware_iface.master import BusMaster
+from cableloop.firmware_iface.states import Fault, Mode, State
+from cableloop.app import compose
+from cableloop.hil_sim.sim import Simulator
 
 from tests.conftest import CONFIGS, ROOT
 
@@ -21,7 +22,7 @@ def setup(bus_factory, faults=(), **sim_overrides):
     cfg = load_config(CONFIGS / "planar.toml")
     if sim_overrides:
         cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, **sim_overrides))
-    sim = Simulator(cfg, bus_factory(), extra_faults=faults)
+    sim = compose.simulator(compose.build(cfg), bus_factory(), extra_faults=faults)
     m = BusMaster(bus_factory(), [1, 2], heartbeat_timeout=0.5)
     return cfg, sim, m
 
@@ -192,7 +193,7 @@ def _coasting_realtime_sim(bus, wall: list[float], xd: np.ndarray) -> Simulator:
     cfg = load_config(CONFIGS / "planar.toml")
     cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, noise_lm=0.0, noise_delta=0.0,
                                                             encoder_resolution=1e-9))
-    sim = Simulator(cfg, bus, mode="realtime", clock=lambda: wall[0])
+    sim = compose.simulator(compose.build(cfg), bus, mode="realtime", clock=lambda: wall[0])
     sim._wall0 = wall[0]
     n = sim.mech.n
     sim.plant.set_state(sim.plant.p.copy(), np.zeros(2), sim.plant.x.copy(), xd, sim.plant.h.copy(), np.zeros(n))
@@ -203,7 +204,7 @@ def _coasting_realtime_sim(bus, wall: list[float], xd: np.ndarray) -> Simulator:
 
 def _fb_positions(bus) -> dict[int, list[float]]:
     """``lm`` of every FB frame queued on ``bus``, per node, in order."""
-    from firmware_iface.frames import parse
+    from cableloop.firmware_iface.frames import parse
 
     got: dict[int, list[float]] = {1: [], 2: []}
     while (m := bus.recv(0.0)) is not None:

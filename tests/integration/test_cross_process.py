@@ -74,15 +74,15 @@ def test_sim_and_run_as_two_processes(tmp_path):
         sim["slack_events"], run["timing"], run["deadline_misses"], run["min_predicted_tension"])
     # The CAN log holds every frame once: each CMD as sent (T), never again as received (R):
     # udp_multicast loops a sender's datagrams back to it, and the bus drops that echo.
-    from firmware_iface.canlog import read_log
-    from firmware_iface.codec import CMD_ID
+    from cableloop.firmware_iface.canlog import read_log
+    from cableloop.firmware_iface.codec import CMD_ID
 
     cmds = [m for m in read_log(out / "run.log") if m.arbitration_id == CMD_ID]
     assert len(cmds) == run["cycles"] and not any(m.is_rx for m in cmds)
     # Bus load as the traffic of the run predicts it (independent of the tap's counting):
     # per cycle one CMD (8 B) and an FB (6 B) per node, each node's STATUS (8 B) every
     # status_period; worst-case stuffing. Counting the echoes too made it 0.50 against 0.37.
-    from firmware_iface.busload import frame_bits
+    from cableloop.firmware_iface.busload import frame_bits
 
     cfg = load_config(CONFIGS / "planar.toml")
     bits = frame_bits(8) + 2 * frame_bits(6) + 2 * frame_bits(8) / (cfg.can.status_period * cfg.control.rate)

@@ -15,10 +15,10 @@ from pathlib import Path
 import pytest
 
 from cableloop.config import load_config
-from controller.hil import run_hil
-from controller.trajectory import Sinusoid
-from mechanism.frequency import direction_vector
-from mechanism.geometry import Mechanism
+from cableloop.app.hil import run_hil
+from cableloop.controller.trajectory import Sinusoid
+from cableloop.mechanism.frequency import direction_vector
+from cableloop.mechanism.geometry import Mechanism
 from tests.conftest import CONFIGS, SOCKETCAN
 
 REQUIRED = os.environ.get("CABLELOOP_REQUIRE_SOCKETCAN") == "1"
@@ -36,7 +36,7 @@ def vcan(request):
 
 def test_lockstep_hil_over_kernel_bus(vcan):
     cfg = load_config(CONFIGS / "planar.toml")
-    mech = Mechanism.from_config(cfg)
+    mech = Mechanism.from_sections(cfg.mechanism, cfg.spring)
     traj = Sinusoid(direction_vector(mech, "centre"), 0.1, 10.0, periods=1, ramp_periods=1)
     s = run_hil(cfg, traj, interface="socketcan", channel=vcan).summary
     assert s["completed"] and s["estop"] is None, s["estop"]

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from mechanism.geometry import Mechanism
-from mechanism.statics import in_workspace
+from cableloop.mechanism.geometry import Mechanism
+from cableloop.mechanism.statics import in_workspace
 
 
 def workspace_points(mech: Mechanism, rng: np.random.Generator, n: int, margin: float = 0.05) -> np.ndarray:

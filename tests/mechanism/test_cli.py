@@ -5,9 +5,10 @@ import sys
 import pytest
 
 from cableloop.cli import main
-from mechanism.frequency import direction_vector, feasible_frequency
-from mechanism.geometry import Mechanism
+from cableloop.mechanism.frequency import direction_vector, feasible_frequency
+from cableloop.mechanism.geometry import Mechanism
 from cableloop.config import load_config
+from cableloop.app.compose import build, load
 
 from tests.conftest import CONFIGS, ROOT
 
@@ -24,7 +25,7 @@ def test_limits_json_planar(capsys, direction):
     rc, out = run_json(capsys, "analyze", "limits", str(cfg), "--direction", direction, "--json")
     assert rc == 0
     assert set(out) >= {"omega_max", "omega_max_paper", "fm_max", "fm_max_paper", "amplitude", "direction"}
-    mech = Mechanism.from_config(load_config(cfg))
+    mech = load(cfg).mech
     assert out["amplitude"] == pytest.approx(mech.size)
     ref = feasible_frequency(mech, direction_vector(mech, direction), mech.size)
     assert out["omega_max"] == pytest.approx(ref.omega_max)

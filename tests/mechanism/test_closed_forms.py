@@ -8,11 +8,11 @@ import math
 import numpy as np
 import pytest
 
-from mechanism.closed_forms import fm_max_paper, natural_frequency_reference_paper, omega_max_paper
-from mechanism.dynamics import actuator_force
-from mechanism.frequency import direction_vector, feasible_frequency
-from mechanism.geometry import Mechanism
-from mechanism.modes import natural_modes
+from cableloop.mechanism.closed_forms import fm_max_paper, natural_frequency_reference_paper, omega_max_paper
+from cableloop.mechanism.dynamics import actuator_force
+from cableloop.mechanism.frequency import direction_vector, feasible_frequency
+from cableloop.mechanism.geometry import Mechanism
+from cableloop.mechanism.modes import natural_modes
 
 PLANAR = [(1, 1, 1, 1, 0), (1, 1, 0.5, 1, 0.5), (0.3, 0.3, 0.5, 20, -10), (0.3, 0.25, 0.5, 20, 20),
           (1, 1, 1, 1, -0.5)]

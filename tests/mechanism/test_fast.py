@@ -2,9 +2,9 @@
 
 import numpy as np
 
-from mechanism.dynamics import actuator_force, dynamic_cable_forces, forward_dynamics
-from mechanism.fast import PointModel
-from mechanism.kinematics import inverse
+from cableloop.mechanism.dynamics import actuator_force, dynamic_cable_forces, forward_dynamics
+from cableloop.mechanism.fast import PointModel
+from cableloop.mechanism.kinematics import inverse
 from tests.mechanism.helpers import workspace_points
 
 

@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 
 from cableloop.errors import WorkspaceError
-from mechanism.dynamics import actuator_force, dynamic_cable_forces
-from mechanism.frequency import default_amplitude, direction_vector, feasible_frequency
+from cableloop.mechanism.dynamics import actuator_force, dynamic_cable_forces
+from cableloop.mechanism.frequency import default_amplitude, direction_vector, feasible_frequency
 
 CASES = ["centre", "diagonal"]
 

@@ -1,8 +1,8 @@
 import numpy as np
 from hypothesis import given, settings, strategies as st
 
-from mechanism.geometry import Mechanism
-from mechanism.kinematics import forward, inverse, jacobian, kl_matrix, kl_pdot, unit_vectors
+from cableloop.mechanism.geometry import Mechanism
+from cableloop.mechanism.kinematics import forward, inverse, jacobian, kl_matrix, kl_pdot, unit_vectors
 
 from tests.conftest import MECHS
 from tests.mechanism.helpers import workspace_points
@@ -71,7 +71,7 @@ def test_forward_inverts_inverse(name, u):
 
 
 def test_forward_batch_matches_forward(mech):
-    from mechanism.kinematics import forward, forward_batch
+    from cableloop.mechanism.kinematics import forward, forward_batch
     from tests.mechanism.helpers import workspace_points
 
     rng = np.random.default_rng(11)

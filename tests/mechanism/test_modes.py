@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from cableloop.errors import WorkspaceError
-from mechanism.kinematics import unit_vectors
-from mechanism.modes import frequency_map, g_matrix, natural_modes, rigid_modes
-from mechanism.statics import static_cable_forces
+from cableloop.mechanism.kinematics import unit_vectors
+from cableloop.mechanism.modes import frequency_map, g_matrix, natural_modes, rigid_modes
+from cableloop.mechanism.statics import static_cable_forces
 
 from tests.mechanism.helpers import workspace_points
 

@@ -14,19 +14,19 @@ import pytest
 zenoh = pytest.importorskip("zenoh")
 
 from cableloop.config import load_config  # noqa: E402
-from controller.hil import run_hil  # noqa: E402
-from controller.trajectory import Sinusoid  # noqa: E402
-from mechanism.frequency import direction_vector  # noqa: E402
-from mechanism.geometry import Mechanism  # noqa: E402
-from telemetry.publisher import Telemetry  # noqa: E402
-from telemetry.schema import SCHEMA_VERSION, decode, encode, key, message  # noqa: E402
-from telemetry.session import open_session  # noqa: E402
+from cableloop.app.hil import run_hil  # noqa: E402
+from cableloop.controller.trajectory import Sinusoid  # noqa: E402
+from cableloop.mechanism.frequency import direction_vector  # noqa: E402
+from cableloop.mechanism.geometry import Mechanism  # noqa: E402
+from cableloop.telemetry.publisher import Telemetry  # noqa: E402
+from cableloop.telemetry.schema import SCHEMA_VERSION, decode, encode, key, message  # noqa: E402
+from cableloop.telemetry.session import open_session  # noqa: E402
 from tests.conftest import CONFIGS  # noqa: E402
 from tests.telemetry.helpers import connector, free_port, listener, wait_for  # noqa: E402
 
 
 def _traj(cfg, periods=2):
-    mech = Mechanism.from_config(cfg)
+    mech = Mechanism.from_sections(cfg.mechanism, cfg.spring)
     return Sinusoid(direction_vector(mech, "centre"), 0.1, 10.0, periods=periods, ramp_periods=1)
 
 

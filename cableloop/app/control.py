@@ -9,12 +9,13 @@ from pathlib import Path
 from typing import Any
 
 
-from cableloop.cli import emit
-from cableloop.config import Config, load_config
+from cableloop.jsonio import emit
+from cableloop.app import compose
+from cableloop.config import Config
 from cableloop.errors import EXIT_ESTOP, EXIT_GUARD, ConfigError
-from hil_sim.faults import FAULT_HELP
+from cableloop.hil_sim.faults import FAULT_HELP
 
-__all__ = ["register", "build_trajectory", "parse_can"]
+__all__ = ["configure_run", "configure_hil", "build_trajectory", "parse_can"]
 
 
 def _traj_args(p: argparse.ArgumentParser) -> None:
@@ -43,18 +44,21 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--plot", default=None, metavar="PNG", help="plot plan, estimate (and truth), tensions")
     p.add_argument("--dry-run", action="store_true", help="pre-flight only: print the report and exit")
     p.add_argument("--json", action="store_true", help="one JSON summary object on stdout at the end")
-    from telemetry.session import add_zenoh_args
+    from cableloop.app.zenoh_args import add_zenoh_args
 
     add_zenoh_args(p)
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    r = sub.add_parser("run", help="drive the nodes in real time over CAN (hardware or a `cableloop sim`)")
+def configure_run(r: argparse.ArgumentParser) -> None:
+    """``cableloop run``."""
     _common(r)
     r.add_argument("--timing-log", default=None, metavar="CSV",
                    help="per cycle: start (CLOCK_MONOTONIC), period, compute and SYNC send times (s)")
     r.set_defaults(func=_run)
-    h = sub.add_parser("hil", help="controller + simulator together (in-process virtual CAN, lockstep)")
+
+
+def configure_hil(h: argparse.ArgumentParser) -> None:
+    """``cableloop hil``."""
     _common(h)
     h.add_argument("--fault", action="append", default=[], metavar="NAME[:KEY=VALUE,...]", help=FAULT_HELP)
     h.add_argument("--stall", action="append", default=[], metavar="AT:DURATION",
@@ -89,22 +93,18 @@ def parse_can(text: str | None) -> tuple[str | None, str | None]:
     return iface, (ch or None)
 
 
-def build_trajectory(cfg: Config, args: argparse.Namespace):
+def build_trajectory(rig: compose.Rig, args: argparse.Namespace):
     """The trajectory the options describe (validated; errors name the option)."""
-    from controller.trajectory import Quintic, Sinusoid, load_waypoints
-    from mechanism.cli import parse_position
-    from mechanism.frequency import default_amplitude, direction_vector, feasible_frequency
-    from mechanism.geometry import Mechanism
+    from cableloop.app.analyze import parse_position
+    from cableloop.controller.trajectory import Quintic, Sinusoid, load_waypoints
+    from cableloop.mechanism.frequency import default_amplitude, direction_vector, feasible_frequency
 
-    mech = Mechanism.from_config(cfg)
+    cfg, mech = rig.cfg, rig.mech
     chosen = [x for x in ("to", "csv") if getattr(args, x)] + (["direction"] if args.direction else [])
     if len(chosen) > 1:
         raise ConfigError(f"trajectory: give one of --direction/--to/--csv, got {', '.join('--' + c for c in chosen)}")
     if args.to:
-        try:
-            end = parse_position(args.to, mech.d)
-        except Exception as e:
-            raise ConfigError(str(e).replace("--at", "--to")) from None
+        end = parse_position(args.to, mech.d, option="--to")
         return Quintic(mech.p_ref, end, args.move_time)
     if args.csv:
         return load_waypoints(Path(args.csv), mech.d)
@@ -151,11 +151,10 @@ def _exit_code(s: dict[str, Any]) -> int:
     return 0
 
 
-def _preflight_only(cfg: Config, traj, args: argparse.Namespace) -> int:
-    from controller.preflight import preflight, require_feasible
-    from mechanism.geometry import Mechanism
+def _preflight_only(rig: compose.Rig, traj, args: argparse.Namespace) -> int:
+    from cableloop.controller.preflight import preflight, require_feasible
 
-    rep = preflight(Mechanism.from_config(cfg), cfg.control, traj)
+    rep = preflight(rig.mech, rig.cfg.control, traj)
     text = "\n".join([f"pre-flight: {'ok' if rep.ok else 'REFUSED'}; min cable force {rep.min_cable_force:.3f} N "
                       f"({rep.min_cable}), max |fm| {rep.max_actuator_force:.2f} N, max |lm| {rep.max_stroke:.4f} m, "
                       f"dominant ω {rep.dominant_omega:.3g} rad/s vs smallest natural ω {rep.min_natural_omega:.3g}"
@@ -166,32 +165,33 @@ def _preflight_only(cfg: Config, traj, args: argparse.Namespace) -> int:
     return 0
 
 
-def _max_cycles(cfg: Config, args: argparse.Namespace) -> int | None:
+def _max_cycles(rig: compose.Rig, args: argparse.Namespace) -> int | None:
     if args.duration is None:
         return None
     if not args.duration > 0:
         raise ConfigError(f"--duration: expected a positive number of seconds, got {args.duration}")
-    return int(round(args.duration * cfg.control.rate))
+    return int(round(args.duration / rig.period))
 
 
 def _run(args: argparse.Namespace) -> int:
-    from controller.run import run_realtime
+    from cableloop.app.run import run_realtime
 
-    cfg = load_config(args.config)
-    traj = build_trajectory(cfg, args)
+    rig = compose.load(args.config)
+    cfg = rig.cfg
+    traj = build_trajectory(rig, args)
     if args.dry_run:
-        from controller.timing import check_rt_config
+        from cableloop.controller.timing import check_rt_config
 
         check_rt_config(cfg.control)  # what the run would refuse, the dry run refuses too
-        return _preflight_only(cfg, traj, args)
+        return _preflight_only(rig, traj, args)
     iface, ch = parse_can(args.can)
-    from telemetry.session import apply_overrides
+    from cableloop.app.zenoh_args import apply_overrides
 
     tel = apply_overrides(cfg.telemetry, args)
-    s, ctrl = run_realtime(cfg, traj, force=args.force, interface=iface, channel=ch, can_log=args.can_log,
-                           max_cycles=_max_cycles(cfg, args), telemetry=tel)
+    s, ctrl = run_realtime(rig, traj, force=args.force, interface=iface, channel=ch, can_log=args.can_log,
+                           max_cycles=_max_cycles(rig, args), telemetry=tel)
     if args.plot:
-        from controller.plots import plot_run
+        from cableloop.controller.plots import plot_run
 
         plot_run(ctrl, None, Path(args.plot))
     if args.timing_log:
@@ -203,26 +203,27 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _hil(args: argparse.Namespace) -> int:
-    from controller.hil import run_hil
-    from hil_sim.faults import parse_faults
+    from cableloop.app.hil import run_hil
+    from cableloop.hil_sim.faults import parse_faults
 
-    cfg = load_config(args.config)
+    rig = compose.load(args.config)
+    cfg = rig.cfg
     parse_faults(args.fault)
     stalls = parse_stalls(args.stall)
     late_syncs = parse_stalls(args.late_sync, "--late-sync")
-    traj = build_trajectory(cfg, args)
+    traj = build_trajectory(rig, args)
     if args.dry_run:
-        return _preflight_only(cfg, traj, args)
+        return _preflight_only(rig, traj, args)
     iface, ch = parse_can(args.can)
-    from telemetry.session import apply_overrides
+    from cableloop.app.zenoh_args import apply_overrides
 
     tel = apply_overrides(cfg.telemetry, args)
-    res = run_hil(cfg, traj, force=args.force, faults=tuple(args.fault), interface=iface, channel=ch,
-                  can_log=args.can_log, max_cycles=_max_cycles(cfg, args), telemetry=tel, stalls=stalls,
+    res = run_hil(rig, traj, force=args.force, faults=tuple(args.fault), interface=iface, channel=ch,
+                  can_log=args.can_log, max_cycles=_max_cycles(rig, args), telemetry=tel, stalls=stalls,
                   late_syncs=late_syncs)
     s = res.summary
     if args.plot:
-        from controller.plots import plot_run
+        from cableloop.controller.plots import plot_run
 
         plot_run(res.controller, res.truth_p, Path(args.plot))
     emit(s, args.json, _text(s))

@@ -7,19 +7,18 @@ from pathlib import Path
 
 import numpy as np
 
-from cableloop.cli import emit
-from cableloop.config import load_config
+from cableloop.jsonio import emit
+from cableloop.app.compose import load
 from cableloop.errors import WorkspaceError
-from mechanism.closed_forms import fm_max_paper, omega_max_paper
-from mechanism.frequency import default_amplitude, direction_vector, feasible_frequency
-from mechanism.geometry import Mechanism
-from mechanism.modes import natural_modes
+from cableloop.mechanism.closed_forms import fm_max_paper, omega_max_paper
+from cableloop.mechanism.frequency import default_amplitude, direction_vector, feasible_frequency
+from cableloop.mechanism.modes import natural_modes
 
-__all__ = ["register", "parse_position"]
+__all__ = ["configure", "parse_position"]
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("analyze", help="the paper's analyses: frequency limits, modes, report")
+def configure(p: argparse.ArgumentParser) -> None:
+    """``cableloop analyze limits | modes | report``."""
     asub = p.add_subparsers(dest="analysis", required=True, metavar="ANALYSIS")
 
     lim = asub.add_parser("limits", help="section 5: maximum feasible frequency and actuator force")
@@ -45,18 +44,21 @@ def register(sub: argparse._SubParsersAction) -> None:
     rep.set_defaults(func=_report)
 
 
-def parse_position(text: str, d: int) -> np.ndarray:
+def parse_position(text: str, d: int, option: str = "--at") -> np.ndarray:
+    """``X,Y[,Z]`` (m) of ``option``; WorkspaceError (exit 2) naming the option."""
     try:
         vals = [float(x) for x in text.split(",")]
     except ValueError:
-        raise WorkspaceError(f"--at: expected {d} comma-separated numbers (m), got {text!r}") from None
+        raise WorkspaceError(f"{option}: expected {d} comma-separated numbers (m), got {text!r}") from None
     if len(vals) != d:
-        raise WorkspaceError(f"--at: expected {d} coordinates for this mechanism, got {len(vals)}")
+        raise WorkspaceError(f"{option}: expected {d} coordinates for this mechanism, got {len(vals)}")
+    if not all(np.isfinite(vals)):
+        raise WorkspaceError(f"{option}: expected finite coordinates (m), got {text!r}")
     return np.array(vals)
 
 
 def _limits(args: argparse.Namespace) -> int:
-    mech = Mechanism.from_config(load_config(args.config))
+    mech = load(args.config).mech
     e = direction_vector(mech, args.direction)
     amp = args.amplitude if args.amplitude is not None else default_amplitude(mech, args.direction)
     if mech.kind == "spatial" and args.direction == "diagonal" and not amp < mech.size / np.sqrt(3):
@@ -82,7 +84,7 @@ def _limits(args: argparse.Namespace) -> int:
 
 
 def _modes(args: argparse.Namespace) -> int:
-    mech = Mechanism.from_config(load_config(args.config))
+    mech = load(args.config).mech
     p = parse_position(args.at, mech.d)
     m = natural_modes(mech, p)
     out = {"position": list(m.position), "omega": list(m.omega), "shapes": [list(s) for s in m.shapes]}
@@ -94,10 +96,10 @@ def _modes(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace) -> int:
-    from mechanism.report import write_report
+    from cableloop.mechanism.report import write_report
 
-    cfg = load_config(args.config)
-    summary = write_report(Mechanism.from_config(cfg), Path(args.out), grid=args.grid, source=cfg.source)
+    rig = load(args.config)
+    summary = write_report(rig.mech, Path(args.out), grid=args.grid, source=rig.cfg.source)
     emit(summary, args.json, f"report written to {args.out}/report.md "
          f"({len(summary['figures'])} figures)")
     return 0

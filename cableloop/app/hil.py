@@ -18,17 +18,18 @@ from typing import Any, Callable
 
 import numpy as np
 
+from cableloop.app import compose
+from cableloop.app.lockstep import LockstepDriver, fan_out_events
 from cableloop.config import Config, TelemetrySection
-from controller.loop import Controller
-from controller.preflight import PreflightReport, preflight, require_feasible
-from controller.session import LockstepDriver, fan_out_events, run_session
-from controller.summary import summarise
-from controller.trajectory import Sinusoid, Trajectory
-from firmware_iface.bus import open_bus
-from firmware_iface.canlog import TapBus
-from firmware_iface.master import BusMaster
-from hil_sim.sim import Simulator
-from mechanism.geometry import Mechanism
+from cableloop.controller.loop import Controller
+from cableloop.controller.preflight import PreflightReport, preflight, require_feasible
+from cableloop.controller.session import run_session
+from cableloop.controller.summary import summarise
+from cableloop.controller.trajectory import Sinusoid, Trajectory
+from cableloop.firmware_iface.bus import open_bus
+from cableloop.firmware_iface.canlog import TapBus
+from cableloop.firmware_iface.master import BusMaster
+from cableloop.hil_sim.sim import Simulator
 
 __all__ = ["HilResult", "run_hil"]
 
@@ -44,7 +45,7 @@ class HilResult:
     truth_p: np.ndarray
 
 
-def run_hil(cfg: Config, traj: Trajectory, *, force: bool = False, faults: tuple[str, ...] = (),
+def run_hil(cfg: Config | compose.Rig, traj: Trajectory, *, force: bool = False, faults: tuple[str, ...] = (),
             interface: str | None = None, channel: str | None = None, can_log: str | Path | None = None,
             max_cycles: int | None = None, on_event: Callable[[str, dict], None] | None = None,
             on_cycle: Callable[[Controller, Any], None] | None = None,
@@ -54,8 +55,9 @@ def run_hil(cfg: Config, traj: Trajectory, *, force: bool = False, faults: tuple
     """Pre-flight ``traj`` (refused with InfeasibleError unless ``force``), then run it in HIL.
     ``stalls``: ``(at, duration)`` (s, simulated) controller stalls; ``late_syncs``:
     ``(at, delay)`` preemptions between a cycle's wake-up and its SYNC (``LockstepDriver``)."""
-    mech = Mechanism.from_config(cfg)
-    rep = preflight(mech, cfg.control, traj)
+    rig = cfg if isinstance(cfg, compose.Rig) else compose.build(cfg)
+    cfg = rig.cfg
+    rep = preflight(rig.mech, cfg.control, traj)
     require_feasible(rep, force)
     if interface is None and channel is None:
         channel = f"cableloop-hil-{os.getpid()}-{next(_channels)}"  # private in-process channel
@@ -65,22 +67,20 @@ def run_hil(cfg: Config, traj: Trajectory, *, force: bool = False, faults: tuple
     stack = contextlib.ExitStack()
     try:
         # Pumped by the driver, in this thread: a slow cycle (GC, a VM stall) is not a dead controller.
-        sim = Simulator(cfg, sim_bus, mode="lockstep", extra_faults=faults, wall_fallback=False)
-        master = BusMaster(ctl_bus, list(cfg.can.node_ids or range(1, mech.n + 1)), cfg.can.heartbeat_timeout,
-                           clock=lambda: sim.plant.t)
+        sim = compose.simulator(rig, sim_bus, mode="lockstep", extra_faults=faults, wall_fallback=False)
+        clock = lambda: sim.now  # noqa: E731 - the simulated clock every part of the rig shares
+        master = BusMaster(ctl_bus, list(rig.node_ids), cfg.can.heartbeat_timeout, clock=clock)
         tel = None
         if telemetry is not None and telemetry.enabled:
-            from telemetry.publisher import Telemetry
-
-            tel = Telemetry(cfg, telemetry, role="hil")
+            tel = compose.telemetry(rig, telemetry, role="hil")
             tel.start()
             stack.callback(tel.close)
-        events = fan_out_events(on_event, tel, lambda: sim.plant.t)
-        ctrl = Controller(cfg, master, traj, clock=lambda: sim.plant.t, on_event=events)
+        events = fan_out_events(on_event, tel, clock)
+        ctrl = compose.controller(rig, master, traj, clock=clock, on_event=events)
         driver = LockstepDriver(sim, frame_wait=0.0 if interface in (None, "virtual") else 0.02, stalls=stalls,
                                 late_syncs=late_syncs)
         if tel is not None:
-            ctrl.tap = tel.controller_tap
+            compose.observe(ctrl, tel)
         if on_cycle is not None or tel is not None:
             def _on_truth(tr: Any) -> None:
                 if tel is not None:
@@ -89,10 +89,10 @@ def run_hil(cfg: Config, traj: Trajectory, *, force: bool = False, faults: tuple
                     on_cycle(ctrl, tr)
 
             driver.on_truth = _on_truth
-        t0 = sim.plant.t
+        t0 = sim.now
         wall0 = time.perf_counter()
         run_session(ctrl, driver, max_cycles=max_cycles)
-        elapsed = sim.plant.t - t0
+        elapsed = sim.now - t0
         wall = time.perf_counter() - wall0
         truth = np.asarray(driver.truth_p)
         s = summarise(ctrl, truth, driver.min_tension, sim.truth().slack_events, ctl_bus.bits, elapsed,

@@ -10,24 +10,25 @@ import time
 from pathlib import Path
 from typing import Any
 
+from cableloop.app import compose
+from cableloop.app.lockstep import fan_out_events
 from cableloop.config import Config, TelemetrySection
-from controller.loop import Controller
-from controller.preflight import preflight, require_feasible
-from controller.session import RealtimeDriver, fan_out_events, run_session
-from controller.summary import summarise
-from controller.timing import Pacer, apply_realtime, check_rt_config, hold_cpu_latency, normal_priority_wait
-from controller.trajectory import Sinusoid, Trajectory
-from firmware_iface.bus import open_bus
-from firmware_iface.canlog import TapBus
-from firmware_iface.master import BusMaster
-from mechanism.geometry import Mechanism
+from cableloop.controller.loop import Controller
+from cableloop.controller.preflight import preflight, require_feasible
+from cableloop.controller.session import RealtimeDriver, run_session
+from cableloop.controller.summary import summarise
+from cableloop.controller.timing import Pacer, apply_realtime, check_rt_config, hold_cpu_latency, normal_priority_wait
+from cableloop.controller.trajectory import Sinusoid, Trajectory
+from cableloop.firmware_iface.bus import open_bus
+from cableloop.firmware_iface.canlog import TapBus
+from cableloop.firmware_iface.master import BusMaster
 
 __all__ = ["run_realtime"]
 
 log = logging.getLogger(__name__)
 
 
-def run_realtime(cfg: Config, traj: Trajectory, *, force: bool = False, interface: str | None = None,
+def run_realtime(cfg: Config | compose.Rig, traj: Trajectory, *, force: bool = False, interface: str | None = None,
                  channel: str | None = None, can_log: str | Path | None = None,
                  max_cycles: int | None = None, on_event=None,
                  telemetry: TelemetrySection | None = None) -> tuple[dict[str, Any], Controller]:
@@ -35,11 +36,12 @@ def run_realtime(cfg: Config, traj: Trajectory, *, force: bool = False, interfac
 
     SIGINT/SIGTERM run the plan down to a smooth stop, then disable; the GC is
     frozen and disabled during the loop (collected between phases)."""
-    mech = Mechanism.from_config(cfg)
-    rep = preflight(mech, cfg.control, traj)
+    rig = cfg if isinstance(cfg, compose.Rig) else compose.build(cfg)
+    cfg = rig.cfg
+    rep = preflight(rig.mech, cfg.control, traj)
     require_feasible(rep, force)
     c = cfg.control
-    T = 1.0 / c.rate
+    T = rig.period
     share = check_rt_config(c)
     rt = apply_realtime(c.realtime, c.cpu)
     around = normal_priority_wait() if c.realtime and c.wait_policy == "other" else None
@@ -62,19 +64,16 @@ def run_realtime(cfg: Config, traj: Trajectory, *, force: bool = False, interfac
     for m in rt:
         log.info("real-time: %s", m)
     try:
-        master = BusMaster(bus, list(cfg.can.node_ids or range(1, mech.n + 1)), cfg.can.heartbeat_timeout,
-                           clock=time.perf_counter)
+        master = BusMaster(bus, list(rig.node_ids), cfg.can.heartbeat_timeout, clock=time.perf_counter)
         tel = None
         if telemetry is not None and telemetry.enabled:
-            from telemetry.publisher import Telemetry
-
-            tel = Telemetry(cfg, telemetry, role="controller")
+            tel = compose.telemetry(rig, telemetry, role="controller")
             tel.start()
             stack.callback(tel.close)
-        ctrl = Controller(cfg, master, traj, clock=time.perf_counter,
-                          on_event=fan_out_events(on_event, tel, time.perf_counter))
+        ctrl = compose.controller(rig, master, traj, clock=time.perf_counter,
+                                  on_event=fan_out_events(on_event, tel, time.perf_counter))
         if tel is not None:
-            ctrl.tap = tel.controller_tap
+            compose.observe(ctrl, tel)
         driver = RealtimeDriver(Pacer(T, c.timing, c.spin_window, phase=c.grid_phase, around_wait=around), feedback_wait=0.6 * T)
         gc.collect()
         gc.freeze()

@@ -10,17 +10,19 @@ import threading
 import time
 from pathlib import Path
 
-from cableloop.cli import emit
-from cableloop.config import TelemetrySection, load_config
+from cableloop.jsonio import emit
+from cableloop.app.compose import load
+from cableloop.config import TelemetrySection
 from cableloop.errors import ConfigError
+from cableloop.app.zenoh_args import add_zenoh_args
 
-__all__ = ["register"]
+__all__ = ["configure_echo", "configure_record", "configure_replay", "configure_router", "configure_dash"]
 
 
 def _section(args: argparse.Namespace) -> TelemetrySection:
-    from telemetry.session import apply_overrides
+    from cableloop.app.zenoh_args import apply_overrides
 
-    base = load_config(args.config).telemetry if getattr(args, "config", None) else TelemetrySection()
+    base = load(args.config).cfg.telemetry if getattr(args, "config", None) else TelemetrySection()
     return apply_overrides(base, args, enable=True)
 
 
@@ -35,10 +37,8 @@ def _until_signal(duration: float | None) -> threading.Event:
     return stop
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    from telemetry.session import add_zenoh_args
-
-    e = sub.add_parser("echo", help="print decoded telemetry for a key expression")
+def configure_echo(e: argparse.ArgumentParser) -> None:
+    """``cableloop echo``."""
     e.add_argument("keyexpr", nargs="?", default="cableloop/**", help="zenoh key expression (default cableloop/**)")
     e.add_argument("--config", default=None, help="take [telemetry] endpoints from this config")
     e.add_argument("--duration", type=float, default=None, help="s, then exit (default: until Ctrl-C)")
@@ -47,7 +47,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_zenoh_args(e, robot=False)
     e.set_defaults(func=_echo)
 
-    r = sub.add_parser("record", help="store telemetry (JSON lines) for replay and the dashboard")
+
+
+def configure_record(r: argparse.ArgumentParser) -> None:
+    """``cableloop record``."""
     r.add_argument("out", help="output file (.jsonl)")
     r.add_argument("--keyexpr", default="cableloop/**")
     r.add_argument("--config", default=None)
@@ -56,7 +59,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_zenoh_args(r, robot=False)
     r.set_defaults(func=_record)
 
-    p = sub.add_parser("replay", help="publish a recording again, with its timing (e.g. into the dashboard)")
+
+
+def configure_replay(p: argparse.ArgumentParser) -> None:
+    """``cableloop replay``."""
     p.add_argument("recording", help="a file written by `cableloop record`")
     p.add_argument("--speed", type=float, default=1.0, help="time scale (2 = twice as fast)")
     p.add_argument("--robot", default=None, help="publish under this robot name instead")
@@ -64,14 +70,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_zenoh_args(p, robot=False)
     p.set_defaults(func=_replay)
 
-    ro = sub.add_parser("router", help="a zenoh router (interchangeable with zenohd)")
+
+
+def configure_router(ro: argparse.ArgumentParser) -> None:
+    """``cableloop router``."""
     ro.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
                     help="endpoint(s) to listen on (default tcp/127.0.0.1:7447; use tcp/0.0.0.0:7447 for the lab)")
     ro.add_argument("--duration", type=float, default=None)
     ro.add_argument("--json", action="store_true", help="print a summary object at exit")
     ro.set_defaults(func=_router)
 
-    d = sub.add_parser("dash", help="live web dashboard (served on 127.0.0.1) of every robot on zenoh")
+
+
+def configure_dash(d: argparse.ArgumentParser) -> None:
+    """``cableloop dash``."""
     d.add_argument("--port", type=int, default=8050)
     d.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1: this machine only)")
     d.add_argument("--config", default=None)
@@ -82,8 +94,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _echo(args: argparse.Namespace) -> int:
-    from telemetry.schema import decode
-    from telemetry.session import open_session
+    from cableloop.telemetry.schema import decode
+    from cableloop.telemetry.session import open_session
 
     sec = _section(args)
     stop = _until_signal(args.duration)
@@ -110,7 +122,7 @@ def _echo(args: argparse.Namespace) -> int:
 
 
 def _record(args: argparse.Namespace) -> int:
-    from telemetry.session import open_session
+    from cableloop.telemetry.session import open_session
 
     sec = _section(args)
     stop = _until_signal(args.duration)
@@ -139,7 +151,7 @@ def _record(args: argparse.Namespace) -> int:
 def _replay(args: argparse.Namespace) -> int:
     import zenoh
 
-    from telemetry.session import open_session
+    from cableloop.telemetry.session import open_session
 
     if not args.speed > 0:
         raise ConfigError(f"--speed: expected a positive factor, got {args.speed}")
@@ -173,7 +185,7 @@ def _replay(args: argparse.Namespace) -> int:
 
 
 def _router(args: argparse.Namespace) -> int:
-    from telemetry.session import open_session
+    from cableloop.telemetry.session import open_session
 
     sec = TelemetrySection(enabled=True, listen=tuple(args.listen or ["tcp/127.0.0.1:7447"]))
     stop = _until_signal(args.duration)
@@ -185,7 +197,7 @@ def _router(args: argparse.Namespace) -> int:
 
 
 def _dash(args: argparse.Namespace) -> int:
-    from telemetry.dash import serve
+    from cableloop.telemetry.dash import serve
 
     sec = _section(args)
     stop = _until_signal(args.duration)

@@ -6,15 +6,15 @@ import argparse
 import contextlib
 import signal
 
-from cableloop.cli import emit
-from cableloop.config import load_config
-from hil_sim.faults import FAULT_HELP
+from cableloop.jsonio import emit
+from cableloop.app import compose
+from cableloop.hil_sim.faults import FAULT_HELP
 
-__all__ = ["register"]
+__all__ = ["configure"]
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("sim", help="run the HIL plant simulator behind virtual actuator nodes")
+def configure(p: argparse.ArgumentParser) -> None:
+    """``cableloop sim``."""
     p.add_argument("config")
     p.add_argument("--interface", default=None, help="python-can interface (default: [can] interface)")
     p.add_argument("--channel", default=None, help="channel, e.g. vcan0 (default: [can] channel)")
@@ -25,34 +25,32 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--duration", type=float, default=None, help="s of wall clock (default: until SIGTERM)")
     p.add_argument("--fault", action="append", default=[], metavar="NAME[:KEY=VALUE,...]", help=FAULT_HELP)
     p.add_argument("--json", action="store_true", help="print a summary object at exit")
-    from telemetry.session import add_zenoh_args
+    from cableloop.app.zenoh_args import add_zenoh_args
 
     add_zenoh_args(p)
     p.set_defaults(func=_sim)
 
 
 def _sim(args: argparse.Namespace) -> int:
-    from firmware_iface.bus import open_bus
-    from hil_sim.faults import parse_faults
-    from hil_sim.sim import Simulator
+    from cableloop.firmware_iface.bus import open_bus
+    from cableloop.hil_sim.faults import parse_faults
 
-    cfg = load_config(args.config)
+    rig = compose.load(args.config)
+    cfg = rig.cfg
     parse_faults(args.fault)  # validated before anything opens
     stopping = []
     signal.signal(signal.SIGTERM, lambda *_: stopping.append(1))
-    from telemetry.session import apply_overrides
+    from cableloop.app.zenoh_args import apply_overrides
 
     tsec = apply_overrides(cfg.telemetry, args)
     with contextlib.ExitStack() as stack:
         tel = None
         if tsec.enabled:
-            from telemetry.publisher import Telemetry
-
-            tel = stack.enter_context(Telemetry(cfg, tsec, role="sim", rate=tsec.state_rate))
+            tel = stack.enter_context(compose.telemetry(rig, tsec, role="sim", rate=tsec.state_rate))
         bus = stack.enter_context(open_bus(cfg.can, args.interface, args.channel))
-        sim = Simulator(cfg, bus, mode=args.mode, extra_faults=tuple(args.fault),
-                        on_truth=None if tel is None else tel.truth_tap,
-                        truth_period=1.0 / tsec.state_rate)
+        sim = compose.simulator(rig, bus, mode=args.mode, extra_faults=tuple(args.fault),
+                                on_truth=None if tel is None else tel.truth_tap,
+                                truth_period=1.0 / tsec.state_rate)
         try:
             sim.run(args.duration, stop=lambda: bool(stopping))
         except KeyboardInterrupt:

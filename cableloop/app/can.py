@@ -9,19 +9,19 @@ import sys
 import time
 from pathlib import Path
 
-from cableloop.cli import emit
-from cableloop.config import load_config
-from firmware_iface.busload import cyclic_load
-from firmware_iface.codec import DBC_PATH, FrameError
-from firmware_iface.frames import parse
+from cableloop.jsonio import emit
+from cableloop.app.compose import load
+from cableloop.firmware_iface.busload import cyclic_load
+from cableloop.firmware_iface.codec import DBC_PATH, FrameError
+from cableloop.firmware_iface.frames import parse
 
-__all__ = ["register", "C_DIR", "generate_c"]
+__all__ = ["configure", "C_DIR", "generate_c"]
 
-C_DIR = Path(__file__).with_name("c")
+C_DIR = DBC_PATH.with_name("c")
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("can", help="the CAN protocol: bus load, monitor, logs, C codec")
+def configure(p: argparse.ArgumentParser) -> None:
+    """``cableloop can busload | monitor | decode | replay | gen-c``."""
     csub = p.add_subparsers(dest="can_command", required=True, metavar="ACTION")
 
     b = csub.add_parser("busload", help="bus load of the cyclic traffic (worst-case stuffing)")
@@ -58,8 +58,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _busload(args: argparse.Namespace) -> int:
-    cfg = load_config(args.config)
-    n = 2 if cfg.mechanism.kind == "planar" else 3
+    rig = load(args.config)
+    cfg, n = rig.cfg, rig.mech.n
     rate = args.rate or cfg.control.rate
     bl = cyclic_load(n, rate, cfg.can.bitrate, cfg.can.status_period, cfg.can.fd, cfg.can.data_bitrate)
     out = {"bus_load": bl.load, "bits_per_second": bl.bits_per_second, "frames_per_second": bl.frames_per_second,
@@ -93,9 +93,9 @@ def _print(d: dict, as_json: bool) -> None:
 
 
 def _monitor(args: argparse.Namespace) -> int:
-    from firmware_iface.bus import open_bus
+    from cableloop.firmware_iface.bus import open_bus
 
-    cfg = load_config(args.config)
+    cfg = load(args.config).cfg
     end = None if args.duration is None else time.monotonic() + args.duration
     with open_bus(cfg.can, args.interface, args.channel) as bus:
         while end is None or time.monotonic() < end:
@@ -106,7 +106,7 @@ def _monitor(args: argparse.Namespace) -> int:
 
 
 def _decode(args: argparse.Namespace) -> int:
-    from firmware_iface.canlog import read_log
+    from cableloop.firmware_iface.canlog import read_log
 
     for msg in read_log(args.log):
         _print(_describe(msg), args.json)
@@ -116,9 +116,9 @@ def _decode(args: argparse.Namespace) -> int:
 def _replay(args: argparse.Namespace) -> int:
     import can
 
-    from firmware_iface.bus import open_bus
+    from cableloop.firmware_iface.bus import open_bus
 
-    cfg = load_config(args.config)
+    cfg = load(args.config).cfg
     n = 0
     with open_bus(cfg.can, args.interface, args.channel) as bus:
         for msg in can.MessageSync(can.LogReader(args.log)):
