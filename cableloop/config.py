@@ -88,8 +88,10 @@ class SpringSection:
 class CanSection:
     """Bus to the actuator nodes (python-can interface name and channel)."""
 
-    interface: str = _spec("str", default="virtual")
-    channel: str = _spec("str", default="cableloop")
+    interface: str | None = _spec("str", default=None,
+                                  doc="python-can interface, e.g. socketcan, pcan, kvaser, udp_multicast (default: "
+                                      "python-can's own configuration, CAN_INTERFACE or ~/.canrc, else virtual)")
+    channel: str | None = _spec("str", default=None, doc="e.g. can0, vcan0, PCAN_USBBUS1 (default: as interface)")
     bitrate: int = _spec("int", default=1_000_000, check=positive)
     fd: bool = _spec("bool", default=False)
     data_bitrate: int = _spec("int", default=2_000_000, check=positive)
@@ -143,6 +145,11 @@ class ControlSection:
     guard_decel: float = _spec("float", default=2.0, check=positive, doc="1/s, tension guard slow-down rate")
     enable_timeout: float = _spec("float", default=2.0, check=positive, doc="s, wait for nodes READY/ENABLED")
     hold_after: float = _spec("float", default=0.1, check=non_negative, doc="s, hold at the end before disable")
+
+    @property
+    def period(self) -> float:
+        """s, the control period T = 1 / rate."""
+        return 1.0 / self.rate
 
 
 @dataclass(frozen=True)
@@ -326,7 +333,7 @@ def parse_config(data: dict[str, Any], source: str = "<memory>") -> Config:
 
 def _cross_checks(cfg: Config) -> None:
     """Checks across keys that need no model (the composition root checks the rest)."""
-    if cfg.can.interface not in ("virtual", "socketcan", "udp_multicast"):
+    if cfg.can.interface not in (None, "virtual", "socketcan", "udp_multicast"):
         # Other python-can interfaces are accepted but named so a typo is visible.
         import can
 
@@ -336,7 +343,7 @@ def _cross_checks(cfg: Config) -> None:
                 f"(expected one of {sorted(can.VALID_INTERFACES)})"
             )
     dt_phys = 1.0 / cfg.sim.physics_rate
-    dt_ctrl = 1.0 / cfg.control.rate
+    dt_ctrl = cfg.control.period
     if dt_phys > dt_ctrl:
         raise ConfigError(
             f"sim.physics_rate: physics step {dt_phys:g} s is larger than the control period "

@@ -106,7 +106,7 @@ class PreflightReport:
 
 def preflight(mech: Mechanism, ctl: ControlSection, traj: Trajectory, dt: float | None = None) -> PreflightReport:
     """Check ``traj`` against the limits of ``[control]``; never raises for a limit."""
-    dt = 1.0 / ctl.rate if dt is None else dt
+    dt = ctl.period if dt is None else dt
     t = np.arange(0.0, traj.duration + 0.5 * dt, dt)
     s = traj.sample(t)
     problems: list[str] = []
@@ -159,7 +159,7 @@ def preflight(mech: Mechanism, ctl: ControlSection, traj: Trajectory, dt: float 
                         f"{ctl.kd / ctl.rate:.3g} > {KD_T_MAX:g}: the derivative feedback would drive the "
                         f"estimator's velocity mode at the Nyquist frequency (a growing force oscillation); "
                         f"use kd <= {KD_T_MAX * ctl.rate:g} 1/s or raise the rate")
-    T = 1.0 / ctl.rate
+    T = ctl.period
     poles = estimator_poles(T, ctl.process_accel, ctl.sigma_lm)
     worst = float(min(poles.real[np.abs(poles.imag) < 1e-12], default=0.0))
     if worst < NYQUIST_POLE_MIN:

@@ -1,4 +1,4 @@
-"""In-flight safety: e-stop reasons, the health monitor and the tension guard.
+"""In-flight safety: the health monitor and the tension guard (reasons: ``EstopReason``, the wire's).
 
 Health (checked every cycle, any hit → ESTOP frame and safe state):
 node in FAULT, a node's feedback missing ``feedback_timeout_cycles`` cycles in
@@ -20,26 +20,12 @@ position, with the reason reported. It never speeds back up on its own.
 
 from __future__ import annotations
 
-import enum
 from collections import deque
 from dataclasses import dataclass, field
 
+from cableloop.firmware_iface.states import EstopReason
+
 __all__ = ["EstopReason", "TensionGuard", "SafetyStop", "WindowCount"]
-
-
-class EstopReason(enum.IntEnum):
-    """``Reason`` signal of the ESTOP frame (4 bits)."""
-
-    OPERATOR = 0
-    NODE_FAULT = 1
-    FEEDBACK_TIMEOUT = 2
-    E2E_ERRORS = 3
-    DEADLINE_MISSES = 4
-    HEARTBEAT = 5
-    BUS_FAULT = 6
-    STROKE = 7
-    ESTIMATE = 8
-    INTERRUPTED = 9
 
 
 class SafetyStop(Exception):

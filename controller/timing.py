@@ -246,7 +246,7 @@ def check_rt_config(control) -> float | None:
     """:func:`check_rt_budget` for a ``[control]`` section on this machine's throttling
     (``rt_share()``), which it returns: the one check ``run`` and ``run --dry-run`` share."""
     share = rt_share()
-    check_rt_budget(control.realtime, control.timing, control.spin_window, 1.0 / control.rate, share,
+    check_rt_budget(control.realtime, control.timing, control.spin_window, control.period, share,
                     control.wait_policy)
     return share
 

@@ -6,14 +6,17 @@ from __future__ import annotations
 import logging
 import time
 from collections import deque
-from typing import Any, Callable
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, Callable, Protocol
 
 import can
 
 from cableloop.config import CanSection
 from cableloop.errors import CableloopError
 
-__all__ = ["BusOpenError", "open_bus", "bus_kwargs", "VCAN_HELP", "OwnEchoFilter"]
+__all__ = ["BusOpenError", "BusChoice", "Link", "EchoSource", "open_link", "open_bus", "bus_kwargs", "VCAN_HELP",
+           "OwnEchoFilter"]
 
 log = logging.getLogger(__name__)
 
@@ -26,31 +29,97 @@ class BusOpenError(CableloopError):
     exit_code = 2
 
 
+@dataclass(frozen=True)
+class BusChoice:
+    """Which bus to open: the command line over ``[can]`` over python-can's own configuration
+    (``CAN_INTERFACE``/``CAN_CHANNEL``/``CAN_BITRATE``, ``~/.canrc``), else the in-process
+    ``virtual`` bus. ``options``: adapter keyword arguments passed through to ``can.Bus``
+    (e.g. PCAN ``device_id``, Kvaser ``serial``, slcan ``tty_baudrate``, gs_usb ``index``)."""
+
+    interface: str | None = None
+    channel: str | None = None
+    bitrate: int | None = None
+    fd: bool | None = None
+    data_bitrate: int | None = None
+    options: Mapping[str, Any] = field(default_factory=dict)
+
+
+def _python_can_config() -> dict[str, Any]:
+    """python-can's configuration (environment, ``~/.canrc``, ``/etc/can.conf``): what it names."""
+    from can.util import load_config
+
+    try:
+        found = load_config()
+    except (can.CanInterfaceNotImplementedError, ValueError):
+        return {}
+    return {k: v for k, v in found.items() if v is not None}
+
+
 def bus_kwargs(sec: CanSection, interface: str | None = None, channel: str | None = None,
-               own_echoes: bool = False) -> dict[str, Any]:
-    iface = interface or sec.interface
-    ch = channel or sec.channel
+               own_echoes: bool = False, choice: BusChoice | None = None,
+               use_python_can_config: bool = True) -> dict[str, Any]:
+    """``can.Bus`` keyword arguments for ``[can]`` with the command line's ``choice`` over it."""
+    ch_ = choice or BusChoice()
+    iface = interface or ch_.interface or sec.interface
+    ch = channel or ch_.channel or (sec.channel if sec.interface is None or iface == sec.interface else None)
+    extra: dict[str, Any] = {}
+    if iface is None and use_python_can_config:
+        extra = _python_can_config()
+        iface = extra.pop("interface", None)
+        ch = ch or extra.pop("channel", None)
+        extra.pop("channel", None)
+    iface = iface or "virtual"
+    ch = ch or "cableloop"
+    bitrate = ch_.bitrate or extra.pop("bitrate", None) or sec.bitrate
+    fd = sec.fd if ch_.fd is None else ch_.fd
+    data_bitrate = ch_.data_bitrate or extra.pop("data_bitrate", None) or sec.data_bitrate
     kw: dict[str, Any] = {"interface": iface, "channel": ch}
     if iface == "socketcan":
-        kw["fd"] = sec.fd
+        kw["fd"] = fd
         if own_echoes:
             kw["receive_own_messages"] = True
     elif iface == "udp_multicast":
-        # Only ever inside a private network namespace (see README): the group must not leave the host.
+        # Only ever inside a private network namespace (docs/hil.md): the group must not leave the host.
         if ch == "cableloop":
             from can.interfaces.udp_multicast import UdpMulticastBus
 
             kw["channel"] = UdpMulticastBus.DEFAULT_GROUP_IPv4
-        kw["fd"] = sec.fd
+        kw["fd"] = fd
         kw["hop_limit"] = 0
     elif iface == "virtual":
         kw["receive_own_messages"] = False
     else:
-        kw["bitrate"] = sec.bitrate
-        if sec.fd:
+        kw["bitrate"] = bitrate
+        if fd:
             kw["fd"] = True
-            kw["data_bitrate"] = sec.data_bitrate
+            kw["data_bitrate"] = data_bitrate
+    kw.update(ch_.options)
     return kw
+
+
+class EchoSource(Protocol):
+    """A bus that reports the frames its owner sent as they come back, with their time stamps."""
+
+    def subscribe(self, fn: Callable[[can.Message], None]) -> None:
+        """Call ``fn(msg)`` for each of our own frames seen back (before it is dropped)."""
+        ...
+
+
+@dataclass(frozen=True)
+class Link:
+    """An opened bus and what its user may rely on."""
+
+    bus: can.BusABC
+    echoes: EchoSource | None = None
+    """reports our own frames back with the bus's time stamp (None: this bus gives none)"""
+    kernel_filters: bool = False
+    """``set_filters`` reaches the kernel (SocketCAN): error frames still arrive"""
+    fd: bool = False
+    """frames go out as CAN FD"""
+    interface: str = ""
+    """the python-can interface opened"""
+    channel: str = ""
+    """its channel"""
 
 
 class OwnEchoFilter(can.BusABC):
@@ -99,6 +168,10 @@ class OwnEchoFilter(can.BusABC):
                 continue  # the next one, within what is left of the timeout
             return msg, False
 
+    def subscribe(self, fn: Callable[[can.Message], None]) -> None:
+        """:class:`EchoSource`: ``fn`` gets each echo before it is dropped."""
+        self.on_echo = fn
+
     def set_filters(self, filters: Any = None) -> None:
         """Filters go to ``inner`` (on SocketCAN the kernel's); none are applied here."""
         self._filters = None
@@ -109,25 +182,34 @@ class OwnEchoFilter(can.BusABC):
         self.inner.shutdown()
 
 
-def open_bus(sec: CanSection, interface: str | None = None, channel: str | None = None,
-             own_echoes: bool = False) -> can.BusABC:
-    """A python-can bus for ``[can]`` (overridable); raises BusOpenError with a remedy.
+def open_link(sec: CanSection, interface: str | None = None, channel: str | None = None,
+              own_echoes: bool = False, choice: BusChoice | None = None,
+              use_python_can_config: bool = True) -> Link:
+    """The bus of ``[can]`` (the command line's ``choice`` over it) as a :class:`Link`;
+    raises BusOpenError with a remedy.
 
     ``own_echoes``: the frames this bus sent come back (SocketCAN ``receive_own_messages``;
-    udp_multicast's loopback always) and are reported to ``OwnEchoFilter.on_echo`` with the
+    udp_multicast's loopback always) and are reported through ``Link.echoes`` with the
     kernel's time stamp of when they went out, then dropped: the controller times its SYNCs
     by them. Interfaces without echoes (the in-process virtual bus) report none; the caller
     falls back to its clock."""
-    kw = bus_kwargs(sec, interface, channel, own_echoes)
+    kw = bus_kwargs(sec, interface, channel, own_echoes, choice, use_python_can_config)
+    fd = bool(sec.fd if choice is None or choice.fd is None else choice.fd)
     try:
         if kw["interface"] == "virtual":  # same channels as python-can's, without its per-frame deepcopy
             from cableloop.firmware_iface.leanbus import LeanVirtualBus
 
-            return LeanVirtualBus(channel=kw["channel"], receive_own_messages=kw["receive_own_messages"])
-        if kw["interface"] == "udp_multicast" or (own_echoes and kw["interface"] == "socketcan"):
-            return OwnEchoFilter(can.Bus(**kw), report_echoes=own_echoes)
-        return can.Bus(**kw)
-    except (OSError, can.CanError, ImportError, ValueError) as e:
+            opts = {k: v for k, v in kw.items() if k not in ("interface", "channel", "receive_own_messages")}
+            return Link(LeanVirtualBus(channel=kw["channel"], receive_own_messages=kw["receive_own_messages"],
+                                       **opts), fd=fd, interface="virtual", channel=str(kw["channel"]))
+        socketcan = kw["interface"] == "socketcan"
+        if kw["interface"] == "udp_multicast" or (own_echoes and socketcan):
+            f = OwnEchoFilter(can.Bus(**kw), report_echoes=own_echoes)
+            return Link(f, echoes=f if own_echoes else None, kernel_filters=socketcan, fd=fd,
+                        interface=kw["interface"], channel=str(kw["channel"]))
+        return Link(can.Bus(**kw), kernel_filters=socketcan, fd=fd, interface=kw["interface"],
+                    channel=str(kw["channel"]))
+    except (OSError, can.CanError, ImportError, ValueError, TypeError) as e:
         ch = kw["channel"]
         if kw["interface"] == "socketcan":
             raise BusOpenError(f"can: cannot open SocketCAN interface {ch!r} ({e}); "
@@ -137,3 +219,9 @@ def open_bus(sec: CanSection, interface: str | None = None, channel: str | None 
                                "multicast route: run inside a private namespace (unshare -n; ip link set lo up; "
                                "ip route add 224.0.0.0/4 dev lo)") from None
         raise BusOpenError(f"can: cannot open interface {kw['interface']!r} channel {ch!r}: {e}") from None
+
+
+def open_bus(sec: CanSection, interface: str | None = None, channel: str | None = None,
+             own_echoes: bool = False, choice: BusChoice | None = None) -> can.BusABC:
+    """The bus alone of :func:`open_link`."""
+    return open_link(sec, interface, channel, own_echoes, choice).bus

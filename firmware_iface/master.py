@@ -17,6 +17,7 @@ from typing import Callable, Sequence
 
 import can
 
+from cableloop.firmware_iface.bus import EchoSource
 from cableloop.firmware_iface.codec import CMD_ID, ESTOP_ID, FB_BASE, NODE_CTRL_ID, STATUS_BASE, FrameError, RejectCounter
 from cableloop.firmware_iface.e2e import REJECTS_MODULO, CounterCheck
 from cableloop.firmware_iface.frames import (CTRL_CLEAR_FAULT, CTRL_DISABLE, CTRL_ENABLE, Feedback, Status, make_cmd,
@@ -66,8 +67,13 @@ class BusMaster:
     """Protocol master for nodes ``node_ids`` on ``bus`` (not owned: the caller closes it)."""
 
     def __init__(self, bus: can.BusABC, node_ids: Sequence[int], heartbeat_timeout: float = 0.25,
-                 clock: Callable[[], float] = time.monotonic, bus_error_limit: int = 10) -> None:
+                 clock: Callable[[], float] = time.monotonic, bus_error_limit: int = 10, *,
+                 echoes: EchoSource | None = None, kernel_filters: bool = False, fd: bool = False) -> None:
+        """``echoes``: where our own frames come back with their time stamps (SYNC timing);
+        ``kernel_filters``: install id filters on ``bus`` (they reach the kernel, so error
+        frames still arrive: SocketCAN); ``fd``: send CAN FD frames (with bit-rate switch)."""
         self.bus = bus
+        self.fd = fd
         self.nodes = {i: NodeView(i) for i in node_ids}
         self.heartbeat_timeout = heartbeat_timeout
         self.clock = clock
@@ -80,7 +86,7 @@ class BusMaster:
         self.error_passive = False
         self.cycle = 0
         # (cycle, time stamp) of the last CMD of ours the bus reported back (a bus opened with
-        # own_echoes: OwnEchoFilter.on_echo): the kernel's instant it went out (udp_multicast:
+        # own_echoes: Link.echoes): the kernel's instant it went out (udp_multicast:
         # delivered to the nodes' sockets; SocketCAN on hardware: on the wire), on the frames'
         # clock (time.time())
         self.sync_echo: tuple[int, float] | None = None
@@ -90,21 +96,18 @@ class BusMaster:
         self._estop_counter = 0
         # + our own ids: their echoes, where the bus gives them, are consumed (OwnEchoFilter)
         ids = [FB_BASE + i for i in node_ids] + [STATUS_BASE + i for i in node_ids] + [CMD_ID, NODE_CTRL_ID, ESTOP_ID]
-        # Kernel-side filtering on SocketCAN only: there error frames bypass the id
-        # filters; python-can's software filters elsewhere would drop them. The SocketCAN bus
-        # may sit under wrappers (TapBus, OwnEchoFilter: ``inner``), which pass the filters down.
-        base = bus
-        while True:
-            if getattr(base, "report_echoes", False):
-                base.on_echo = self._own_echo
-            if not hasattr(base, "inner"):
-                break
-            base = base.inner
-        if type(base).__name__ == "SocketcanBus":
+        if echoes is not None:
+            echoes.subscribe(self._own_echo)
+        # Kernel-side filtering only: there error frames bypass the id filters; python-can's
+        # software filters elsewhere would drop them. Wrappers (TapBus, OwnEchoFilter) pass
+        # the filters down to the bus beneath.
+        if kernel_filters:
             bus.set_filters([{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in ids])
 
     # ------------------------------------------------------------------ send
     def _send(self, msg: can.Message) -> None:
+        if self.fd:
+            msg.is_fd = msg.bitrate_switch = True
         try:
             self.bus.send(msg, timeout=0.005)
         except can.CanError as e:
@@ -139,13 +142,16 @@ class BusMaster:
         for _ in range(repeats):
             self._estop_counter = (self._estop_counter + 1) & 0xF
             try:
-                self.bus.send(make_estop(self._estop_counter, reason), timeout=0.005)
+                msg = make_estop(self._estop_counter, reason)
+                if self.fd:
+                    msg.is_fd = msg.bitrate_switch = True
+                self.bus.send(msg, timeout=0.005)
             except can.CanError as e:  # keep trying the others; the nodes' watchdogs are the backstop
                 log.error("ESTOP send failed: %s", e)
 
     # --------------------------------------------------------------- receive
     def _own_echo(self, msg: can.Message) -> None:
-        """One of our frames back from the bus (``OwnEchoFilter.on_echo``): the CMD of this
+        """One of our frames back from the bus (``Link.echoes``): the CMD of this
         cycle (its counter) gives the instant the SYNC went out."""
         self.own_echoes += 1
         if (msg.arbitration_id == CMD_ID and len(msg.data) >= 2 and msg.timestamp

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import enum
 
-__all__ = ["State", "Fault", "Event", "Mode", "TRANSITIONS", "next_state", "SAFE_STATES", "transition_table_md"]
+__all__ = ["State", "Fault", "Event", "Mode", "EstopReason", "TRANSITIONS", "next_state", "SAFE_STATES", "transition_table_md"]
 
 
 class State(enum.IntEnum):
@@ -26,6 +26,21 @@ class Mode(enum.IntEnum):
     DISABLED = 0
     FORCE = 1
     HOLD = 2
+
+
+class EstopReason(enum.IntEnum):
+    """``Reason`` signal of the ESTOP frame (4 bits)."""
+
+    OPERATOR = 0
+    NODE_FAULT = 1
+    FEEDBACK_TIMEOUT = 2
+    E2E_ERRORS = 3
+    DEADLINE_MISSES = 4
+    HEARTBEAT = 5
+    BUS_FAULT = 6
+    STROKE = 7
+    ESTIMATE = 8
+    INTERRUPTED = 9
 
 
 class Fault(enum.IntEnum):

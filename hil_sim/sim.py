@@ -64,10 +64,11 @@ class Simulator:
                  node_ids: tuple[int, ...], faults: tuple[FaultSpec, ...] = (), command_timeout: float,
                  status_period: float, mode: str = "lockstep", clock: Callable[[], float] = time.monotonic,
                  on_truth: Callable[[Truth], None] | None = None, wall_fallback: bool = True,
-                 truth_period: float = 0.0) -> None:
+                 truth_period: float = 0.0, fd: bool = False) -> None:
         """``period``: the control period T (s), one lockstep CMD's worth of physics;
         ``node_ids``: node id of actuator i; ``command_timeout``/``status_period``: the
-        nodes' watchdog and STATUS period (s, ``[can]``)."""
+        nodes' watchdog and STATUS period (s, ``[can]``); ``fd``: the nodes send CAN FD frames."""
+        self.fd = fd
         self.bus, self.mode, self.clock = bus, mode, clock
         self.sim_params, self.command_timeout = sim, command_timeout
         # Lockstep without CMDs for command_timeout of wall clock: follow the wall clock (a dead
@@ -124,6 +125,8 @@ class Simulator:
     def _put(self, msg: can.Message) -> None:
         """Onto the bus, counted (udp_multicast's loopback of our own frames is dropped by
         ``firmware_iface.bus.OwnEchoFilter``, as on a CAN bus)."""
+        if self.fd:
+            msg.is_fd = msg.bitrate_switch = True
         self.bus.send(msg)
         self.stats.frames_out += 1
 

@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 from cableloop.jsonio import emit
+from cableloop.app.bus_args import add_bus_args, bus_choice
 from cableloop.app.compose import load
 from cableloop.firmware_iface.busload import cyclic_load
 from cableloop.firmware_iface.codec import DBC_PATH, FrameError
@@ -32,8 +33,7 @@ def configure(p: argparse.ArgumentParser) -> None:
 
     m = csub.add_parser("monitor", help="decode live traffic on the configured bus")
     m.add_argument("config")
-    m.add_argument("--interface", default=None)
-    m.add_argument("--channel", default=None)
+    add_bus_args(m)
     m.add_argument("--duration", type=float, default=None, help="s (default: until Ctrl-C)")
     m.add_argument("--json", action="store_true", help="one JSON object per frame")
     m.set_defaults(func=_monitor)
@@ -46,8 +46,7 @@ def configure(p: argparse.ArgumentParser) -> None:
     r = csub.add_parser("replay", help="replay a CAN log onto the configured bus")
     r.add_argument("config")
     r.add_argument("log")
-    r.add_argument("--interface", default=None)
-    r.add_argument("--channel", default=None)
+    add_bus_args(r)
     r.add_argument("--json", action="store_true")
     r.set_defaults(func=_replay)
 
@@ -97,7 +96,7 @@ def _monitor(args: argparse.Namespace) -> int:
 
     cfg = load(args.config).cfg
     end = None if args.duration is None else time.monotonic() + args.duration
-    with open_bus(cfg.can, args.interface, args.channel) as bus:
+    with open_bus(cfg.can, choice=bus_choice(args)) as bus:
         while end is None or time.monotonic() < end:
             msg = bus.recv(timeout=0.1)
             if msg is not None:
@@ -120,7 +119,7 @@ def _replay(args: argparse.Namespace) -> int:
 
     cfg = load(args.config).cfg
     n = 0
-    with open_bus(cfg.can, args.interface, args.channel) as bus:
+    with open_bus(cfg.can, choice=bus_choice(args)) as bus:
         for msg in can.MessageSync(can.LogReader(args.log)):
             bus.send(msg)
             n += 1

@@ -58,7 +58,7 @@ def build(cfg: Config) -> Rig:
     if cfg.sim.gravity is not None and len(cfg.sim.gravity) != d:
         raise ConfigError(f"sim.gravity: expected a {d}-vector for a {cfg.mechanism.kind} mechanism")
     faults = parse_faults(cfg.sim.faults)
-    return Rig(cfg, mech, 1.0 / cfg.control.rate, tuple(ids) if ids else tuple(range(1, n + 1)), faults)
+    return Rig(cfg, mech, cfg.control.period, tuple(ids) if ids else tuple(range(1, n + 1)), faults)
 
 
 def load(path: str | Path) -> Rig:

@@ -36,16 +36,18 @@ def _traj_args(p: argparse.ArgumentParser) -> None:
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("config", help="TOML config file")
     _traj_args(p)
-    p.add_argument("--can", default=None, metavar="INTERFACE[:CHANNEL]",
-                   help="python-can bus, e.g. socketcan:vcan0 or udp_multicast (default: [can])")
     p.add_argument("--force", action="store_true", help="run a trajectory the pre-flight check refuses")
     p.add_argument("--duration", type=float, default=None, help="s: stop the run after this many seconds")
     p.add_argument("--can-log", default=None, metavar="FILE", help="write every frame (candump .log)")
     p.add_argument("--plot", default=None, metavar="PNG", help="plot plan, estimate (and truth), tensions")
     p.add_argument("--dry-run", action="store_true", help="pre-flight only: print the report and exit")
     p.add_argument("--json", action="store_true", help="one JSON summary object on stdout at the end")
+    p.add_argument("--can-log-max-bytes", type=int, default=0, metavar="N",
+                   help="rotate the CAN log at this size (bytes; 0: one file)")
+    from cableloop.app.bus_args import add_bus_args
     from cableloop.app.zenoh_args import add_zenoh_args
 
+    add_bus_args(p, can_option=True)
     add_zenoh_args(p)
 
 
@@ -86,7 +88,16 @@ def parse_stalls(items: list[str], option: str = "--stall") -> tuple[tuple[float
     return tuple(out)
 
 
+def _bus(args: argparse.Namespace):
+    from cableloop.app.bus_args import bus_choice
+
+    if args.can_log_max_bytes < 0:
+        raise ConfigError(f"--can-log-max-bytes: expected bytes >= 0, got {args.can_log_max_bytes}")
+    return bus_choice(args)
+
+
 def parse_can(text: str | None) -> tuple[str | None, str | None]:
+    """``INTERFACE[:CHANNEL]`` as (interface, channel)."""
     if not text:
         return None, None
     iface, _, ch = text.partition(":")
@@ -184,11 +195,12 @@ def _run(args: argparse.Namespace) -> int:
 
         check_rt_config(cfg.control)  # what the run would refuse, the dry run refuses too
         return _preflight_only(rig, traj, args)
-    iface, ch = parse_can(args.can)
+    choice = _bus(args)
     from cableloop.app.zenoh_args import apply_overrides
 
     tel = apply_overrides(cfg.telemetry, args)
-    s, ctrl = run_realtime(rig, traj, force=args.force, interface=iface, channel=ch, can_log=args.can_log,
+    s, ctrl = run_realtime(rig, traj, force=args.force, choice=choice, can_log=args.can_log,
+                           can_log_max_bytes=args.can_log_max_bytes,
                            max_cycles=_max_cycles(rig, args), telemetry=tel)
     if args.plot:
         from cableloop.controller.plots import plot_run
@@ -214,11 +226,12 @@ def _hil(args: argparse.Namespace) -> int:
     traj = build_trajectory(rig, args)
     if args.dry_run:
         return _preflight_only(rig, traj, args)
-    iface, ch = parse_can(args.can)
+    choice = _bus(args)
     from cableloop.app.zenoh_args import apply_overrides
 
     tel = apply_overrides(cfg.telemetry, args)
-    res = run_hil(rig, traj, force=args.force, faults=tuple(args.fault), interface=iface, channel=ch,
+    res = run_hil(rig, traj, force=args.force, faults=tuple(args.fault), choice=choice,
+                  can_log_max_bytes=args.can_log_max_bytes,
                   can_log=args.can_log, max_cycles=_max_cycles(rig, args), telemetry=tel, stalls=stalls,
                   late_syncs=late_syncs)
     s = res.summary

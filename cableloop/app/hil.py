@@ -26,7 +26,7 @@ from cableloop.controller.preflight import PreflightReport, preflight, require_f
 from cableloop.controller.session import run_session
 from cableloop.controller.summary import summarise
 from cableloop.controller.trajectory import Sinusoid, Trajectory
-from cableloop.firmware_iface.bus import open_bus
+from cableloop.firmware_iface.bus import BusChoice, open_link
 from cableloop.firmware_iface.canlog import TapBus
 from cableloop.firmware_iface.master import BusMaster
 from cableloop.hil_sim.sim import Simulator
@@ -51,7 +51,8 @@ def run_hil(cfg: Config | compose.Rig, traj: Trajectory, *, force: bool = False,
             on_cycle: Callable[[Controller, Any], None] | None = None,
             telemetry: TelemetrySection | None = None,
             stalls: tuple[tuple[float, float], ...] = (),
-            late_syncs: tuple[tuple[float, float], ...] = ()) -> HilResult:
+            late_syncs: tuple[tuple[float, float], ...] = (), choice: BusChoice | None = None,
+            can_log_max_bytes: int = 0) -> HilResult:
     """Pre-flight ``traj`` (refused with InfeasibleError unless ``force``), then run it in HIL.
     ``stalls``: ``(at, duration)`` (s, simulated) controller stalls; ``late_syncs``:
     ``(at, delay)`` preemptions between a cycle's wake-up and its SYNC (``LockstepDriver``)."""
@@ -59,17 +60,27 @@ def run_hil(cfg: Config | compose.Rig, traj: Trajectory, *, force: bool = False,
     cfg = rig.cfg
     rep = preflight(rig.mech, cfg.control, traj)
     require_feasible(rep, force)
-    if interface is None and channel is None:
+    pick = choice or BusChoice()
+    iface = interface or pick.interface or cfg.can.interface or "virtual"
+    if iface == "virtual" and channel is None and pick.channel is None:
         channel = f"cableloop-hil-{os.getpid()}-{next(_channels)}"  # private in-process channel
-    sim_bus = open_bus(cfg.can, interface, channel)
-    raw = open_bus(cfg.can, interface, channel)
-    ctl_bus = TapBus(raw, can_log)
+    # In-process by design: python-can's own configuration (~/.canrc) never sends a HIL run to a
+    # real bus; only the command line's choice does.
+    sim_bus = open_link(cfg.can, interface, channel, choice=choice, use_python_can_config=False).bus
+    link = open_link(cfg.can, interface, channel, choice=choice, use_python_can_config=False)
+    raw = link.bus
+    # Pumped by the driver, in this thread: a slow cycle (GC, a VM stall) is not a dead controller.
+    sim = compose.simulator(rig, sim_bus, mode="lockstep", extra_faults=faults, wall_fallback=False, fd=link.fd)
+
+    def clock() -> float:
+        """The simulated clock every part of the rig shares (the CAN log's stamps too)."""
+        return sim.now
+
+    ctl_bus = TapBus(raw, can_log, clock=clock, max_bytes=can_log_max_bytes)
     stack = contextlib.ExitStack()
     try:
-        # Pumped by the driver, in this thread: a slow cycle (GC, a VM stall) is not a dead controller.
-        sim = compose.simulator(rig, sim_bus, mode="lockstep", extra_faults=faults, wall_fallback=False)
-        clock = lambda: sim.now  # noqa: E731 - the simulated clock every part of the rig shares
-        master = BusMaster(ctl_bus, list(rig.node_ids), cfg.can.heartbeat_timeout, clock=clock)
+        master = BusMaster(ctl_bus, list(rig.node_ids), cfg.can.heartbeat_timeout, clock=clock,
+                           echoes=link.echoes, kernel_filters=link.kernel_filters, fd=link.fd)
         tel = None
         if telemetry is not None and telemetry.enabled:
             tel = compose.telemetry(rig, telemetry, role="hil")
@@ -77,7 +88,7 @@ def run_hil(cfg: Config | compose.Rig, traj: Trajectory, *, force: bool = False,
             stack.callback(tel.close)
         events = fan_out_events(on_event, tel, clock)
         ctrl = compose.controller(rig, master, traj, clock=clock, on_event=events)
-        driver = LockstepDriver(sim, frame_wait=0.0 if interface in (None, "virtual") else 0.02, stalls=stalls,
+        driver = LockstepDriver(sim, frame_wait=0.0 if iface == "virtual" else 0.02, stalls=stalls,
                                 late_syncs=late_syncs)
         if tel is not None:
             compose.observe(ctrl, tel)
@@ -105,6 +116,10 @@ def run_hil(cfg: Config | compose.Rig, traj: Trajectory, *, force: bool = False,
                     "node_faults": dict(sim.stats.node_faults),
                     "node_states": {n.node: n.state.name for n in sim.nodes}}
         s["preflight"] = rep.as_dict()
+        s["bus"] = {"interface": iface, "fd": link.fd}
+        if can_log is not None:
+            ctl_bus.flush_log()
+            s["can_log"] = {"path": str(can_log), "frames": ctl_bus.logged, "error": ctl_bus.log_error}
         if tel is not None:
             s["telemetry"] = {"published": tel.published, "dropped": tel.dropped, "robot": tel.robot}
         return HilResult(s, rep, ctrl, sim, truth)

@@ -19,7 +19,7 @@ from cableloop.controller.session import RealtimeDriver, run_session
 from cableloop.controller.summary import summarise
 from cableloop.controller.timing import Pacer, apply_realtime, check_rt_config, hold_cpu_latency, normal_priority_wait
 from cableloop.controller.trajectory import Sinusoid, Trajectory
-from cableloop.firmware_iface.bus import open_bus
+from cableloop.firmware_iface.bus import BusChoice, open_link
 from cableloop.firmware_iface.canlog import TapBus
 from cableloop.firmware_iface.master import BusMaster
 
@@ -31,7 +31,8 @@ log = logging.getLogger(__name__)
 def run_realtime(cfg: Config | compose.Rig, traj: Trajectory, *, force: bool = False, interface: str | None = None,
                  channel: str | None = None, can_log: str | Path | None = None,
                  max_cycles: int | None = None, on_event=None,
-                 telemetry: TelemetrySection | None = None) -> tuple[dict[str, Any], Controller]:
+                 telemetry: TelemetrySection | None = None, choice: BusChoice | None = None,
+                 can_log_max_bytes: int = 0) -> tuple[dict[str, Any], Controller]:
     """Pre-flight, then run ``traj`` on the bus of ``[can]`` (or the override) at ``[control] rate``.
 
     SIGINT/SIGTERM run the plan down to a smooth stop, then disable; the GC is
@@ -55,8 +56,10 @@ def run_realtime(cfg: Config | compose.Rig, traj: Trajectory, *, force: bool = F
             rt.append(f"waits at SCHED_FIFO, spinning at most {spin:g} s per period")
     stop = []
     old = {s: signal.signal(s, lambda *_: stop.append(1)) for s in (signal.SIGINT, signal.SIGTERM)}
-    raw = open_bus(cfg.can, interface, channel, own_echoes=True)  # SYNCs timed by the bus: Controller._sync_interval
-    bus = TapBus(raw, can_log)
+    # SYNCs timed by the bus's echoes of them: Controller._sync_interval
+    link = open_link(cfg.can, interface, channel, own_echoes=True, choice=choice)
+    raw = link.bus
+    bus = TapBus(raw, can_log, max_bytes=can_log_max_bytes)
     stack = contextlib.ExitStack()
     latency = hold_cpu_latency(cfg.control.cpu_dma_latency)  # withdrawn when the run ends
     stack.callback(latency.release)
@@ -64,7 +67,8 @@ def run_realtime(cfg: Config | compose.Rig, traj: Trajectory, *, force: bool = F
     for m in rt:
         log.info("real-time: %s", m)
     try:
-        master = BusMaster(bus, list(rig.node_ids), cfg.can.heartbeat_timeout, clock=time.perf_counter)
+        master = BusMaster(bus, list(rig.node_ids), cfg.can.heartbeat_timeout, clock=time.perf_counter,
+                           echoes=link.echoes, kernel_filters=link.kernel_filters, fd=link.fd)
         tel = None
         if telemetry is not None and telemetry.enabled:
             tel = compose.telemetry(rig, telemetry, role="controller")
@@ -90,6 +94,10 @@ def run_realtime(cfg: Config | compose.Rig, traj: Trajectory, *, force: bool = F
         s["realtime_measures"] = rt
         s["interrupted"] = bool(stop)
         s["preflight"] = rep.as_dict()
+        s["bus"] = {"channel_info": str(getattr(raw, "channel_info", "")), "fd": link.fd}
+        if can_log is not None:
+            bus.flush_log()
+            s["can_log"] = {"path": str(can_log), "frames": bus.logged, "error": bus.log_error}
         if tel is not None:
             s["telemetry"] = {"published": tel.published, "dropped": tel.dropped, "robot": tel.robot}
         return s, ctrl

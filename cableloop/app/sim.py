@@ -16,8 +16,6 @@ __all__ = ["configure"]
 def configure(p: argparse.ArgumentParser) -> None:
     """``cableloop sim``."""
     p.add_argument("config")
-    p.add_argument("--interface", default=None, help="python-can interface (default: [can] interface)")
-    p.add_argument("--channel", default=None, help="channel, e.g. vcan0 (default: [can] channel)")
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
                    help="lockstep: one control period of physics per CMD (deterministic; for a controller "
                         "that keeps time by its CMDs); realtime: physics follows the wall clock (use it "
@@ -25,19 +23,23 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=float, default=None, help="s of wall clock (default: until SIGTERM)")
     p.add_argument("--fault", action="append", default=[], metavar="NAME[:KEY=VALUE,...]", help=FAULT_HELP)
     p.add_argument("--json", action="store_true", help="print a summary object at exit")
+    from cableloop.app.bus_args import add_bus_args
     from cableloop.app.zenoh_args import add_zenoh_args
 
+    add_bus_args(p)
     add_zenoh_args(p)
     p.set_defaults(func=_sim)
 
 
 def _sim(args: argparse.Namespace) -> int:
-    from cableloop.firmware_iface.bus import open_bus
+    from cableloop.app.bus_args import bus_choice
+    from cableloop.firmware_iface.bus import open_link
     from cableloop.hil_sim.faults import parse_faults
 
     rig = compose.load(args.config)
     cfg = rig.cfg
     parse_faults(args.fault)  # validated before anything opens
+    choice = bus_choice(args)
     stopping = []
     signal.signal(signal.SIGTERM, lambda *_: stopping.append(1))
     from cableloop.app.zenoh_args import apply_overrides
@@ -47,8 +49,9 @@ def _sim(args: argparse.Namespace) -> int:
         tel = None
         if tsec.enabled:
             tel = stack.enter_context(compose.telemetry(rig, tsec, role="sim", rate=tsec.state_rate))
-        bus = stack.enter_context(open_bus(cfg.can, args.interface, args.channel))
-        sim = compose.simulator(rig, bus, mode=args.mode, extra_faults=tuple(args.fault),
+        link = open_link(cfg.can, choice=choice)
+        bus = stack.enter_context(link.bus)
+        sim = compose.simulator(rig, bus, mode=args.mode, fd=link.fd, extra_faults=tuple(args.fault),
                                 on_truth=None if tel is None else tel.truth_tap,
                                 truth_period=1.0 / tsec.state_rate)
         try:
@@ -60,7 +63,8 @@ def _sim(args: argparse.Namespace) -> int:
     out = {"sim_time": tr.t, "cmds": s.cmds, "frames_in": s.frames_in, "frames_out": s.frames_out,
            "dropped": s.dropped, "corrupted": s.corrupted, "delayed": s.delayed, "slack_events": tr.slack_events,
            "node_states": {n.node: n.state.name for n in sim.nodes},
-           "node_faults": {n.node: n.fault.name for n in sim.nodes}, "p": tr.p.tolist()}
+           "node_faults": {n.node: n.fault.name for n in sim.nodes}, "p": tr.p.tolist(),
+           "bus": {"interface": link.interface, "channel": link.channel, "fd": link.fd}}
     emit(out, args.json, f"simulated {tr.t:.3f} s, {s.cmds} commands, nodes "
          + ", ".join(f"{n.node}:{n.state.name}/{n.fault.name}" for n in sim.nodes))
     return 0

@@ -55,7 +55,7 @@ def test_run_refuses_before_the_bus_opens(capsys, monkeypatch, tmp_path):
     path.write_text(cfg)
     monkeypatch.setattr(cableloop.controller.timing, "rt_share", lambda: 0.95)
     opened = []
-    monkeypatch.setattr(cableloop.app.run, "open_bus", lambda *a, **k: opened.append(a))
+    monkeypatch.setattr(cableloop.app.run, "open_link", lambda *a, **k: opened.append(a))
     monkeypatch.setattr(cableloop.app.run, "apply_realtime", lambda *a, **k: opened.append("fifo") or [])
     rc = main(["run", str(path), "--can", "virtual:nobody-here", "--periods", "1"])
     assert rc == 2 and "control.spin_window = 0.0015" in capsys.readouterr().err

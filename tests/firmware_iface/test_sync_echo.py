@@ -43,8 +43,8 @@ def test_master_takes_the_echo_of_this_cycles_sync_only(tmp_path):
     log = tmp_path / "run.log"
     tap = TapBus(a, log)
     with b:
-        m = BusMaster(tap, [1, 2])
-        assert a.on_echo == m._own_echo  # found under the tap
+        m = BusMaster(tap, [1, 2], echoes=a)
+        assert a.on_echo == m._own_echo  # subscribed through the seam, under the tap
         m.send_command([1, 1], [0.5, -0.5])
         m.drain()
         assert m.sync_echo is not None and m.sync_echo[0] == m.cycle == 1
@@ -69,7 +69,7 @@ def test_master_takes_the_echo_of_this_cycles_sync_only(tmp_path):
 def test_a_bus_opened_without_echo_reports_gives_the_master_none():
     a, b = _pair(report=False)
     with a, b:
-        m = BusMaster(a, [1, 2])
+        m = BusMaster(a, [1, 2])  # no echo source given
         assert a.on_echo is None
         m.send_command([1, 1], [0.0, 0.0])
         m.drain()
@@ -79,7 +79,7 @@ def test_a_bus_opened_without_echo_reports_gives_the_master_none():
 def test_a_foreign_frame_on_our_ids_is_not_taken_for_an_echo():
     a, b = _pair()
     with a, b:
-        m = BusMaster(a, [1, 2])
+        m = BusMaster(a, [1, 2], echoes=a)
         m.send_command([1, 1], [0.0, 0.0])
         m.drain()
         first = m.sync_echo
@@ -91,7 +91,7 @@ def test_a_foreign_frame_on_our_ids_is_not_taken_for_an_echo():
         assert m.sync_echo == first and m.own_echoes == 1 and sum(m.rejects.values()) == 0
 
 
-class SocketcanBus(can.BusABC):  # stands in for python-can's, by the name the master checks
+class FilterBus(can.BusABC):  # records the filters that reach it
     def __init__(self):
         self.installed = None
         self.channel_info = "fake-socketcan"
@@ -107,13 +107,14 @@ class SocketcanBus(can.BusABC):  # stands in for python-can's, by the name the m
         return None, False
 
 
-def test_kernel_filters_reach_a_socketcan_bus_under_the_wrappers():
+def test_kernel_filters_reach_the_bus_under_the_wrappers():
     """The run's master talks to TapBus(OwnEchoFilter(SocketCAN)): the kernel filters (FB,
-    STATUS, and our own ids for their echoes) must reach the SocketCAN bus beneath (they did
-    not even under the tap alone: the check looked only at the outermost bus)."""
+    STATUS, and our own ids for their echoes) must reach the bus beneath."""
     for wrap in (lambda b: TapBus(b, None), lambda b: TapBus(OwnEchoFilter(b, report_echoes=True), None)):
-        inner = SocketcanBus()
+        inner = FilterBus()
         BusMaster(wrap(inner), [1, 2])
+        assert inner.installed is None  # a bus without kernel filters gets none (software ones drop error frames)
+        BusMaster(wrap(inner), [1, 2], kernel_filters=True)
         ids = sorted(f["can_id"] for f in inner.installed)
         assert ids == sorted([CMD_ID, NODE_CTRL_ID, ESTOP_ID, 0x101, 0x102, 0x701, 0x702])
         assert all(f["can_mask"] == 0x7FF and not f["extended"] for f in inner.installed)
