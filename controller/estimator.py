@@ -26,7 +26,7 @@ Two backends of the same filter (``[control] estimator``):
   its ``predict_x`` extension point). The reference.
 - ``compiled`` (default): the same equations in filterpy's order and forms
   (Joseph-form covariance update) as one numba kernel per cycle
-  (``mechanism.fast._ekf_step``). filterpy costs 40-170 µs per cycle here,
+  (:func:`ekf_step_kernel`). filterpy costs 40-170 µs per cycle here,
   most of it numpy call overhead on 6×6 matrices, more than the 150 µs compute
   budget of the 1 kHz loop allows; the kernel takes a few µs.
   ``tests/controller/test_estimator.py`` runs both on the same data and
@@ -35,13 +35,130 @@ Two backends of the same filter (``[control] estimator``):
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
+from numba import njit
 
-from cableloop.mechanism.fast import PointModel
+from cableloop.mechanism.fast import PointModel, k_forward_accel, k_inv, k_mat, k_measure, k_mv, k_terms
 from cableloop.mechanism.geometry import Mechanism
 
-__all__ = ["CableEKF"]
+__all__ = ["CableEKF", "EkfStep", "ekf_step_kernel", "measure_elastic", "measure_elastic_kernel"]
+
+
+@njit(cache=True)
+def measure_elastic_kernel(A, B, la0, lb0, mp, mm, fo, k, p, pd, fm, kc):
+    """z = [lm, δ] with cable compliance: a segment under T is (T - fo/4)/kc longer
+    than at the reference, so lm += (fa - fb)/(2kc), δ -= (fa + fb - fo/2)/(4kc),
+    with fa, fb of Eq. 10 for the acceleration that ``fm`` produces."""
+    z, _ = k_measure(A, B, la0, lb0, p)
+    acc = k_forward_accel(A, B, la0, lb0, mp, mm, fo, k, p, pd, fm, np.zeros(p.shape[0]))
+    _, fa, fb, _, _, _, n = k_terms(A, B, la0, lb0, mp, mm, fo, k, p, pd, acc)
+    for i in range(n):
+        z[i] += (fa[i] - fb[i]) / (2.0 * kc)
+        z[n + i] -= (fa[i] + fb[i] - 0.5 * fo) / (4.0 * kc)
+    return z
+
+
+@njit(cache=True)
+def ekf_step_kernel(A, B, la0, lb0, mp, mm, fo, k, x, P, predict, dt, q, fm, z, valid, r, kc):
+    """One EKF cycle in place, in filterpy's ``ExtendedKalmanFilter`` order and forms:
+
+    predict (if ``predict``): ``x = [p + ṗ dt + ½ a dt², ṗ + a dt]`` with ``a`` the rigid forward
+    dynamics under ``fm``; ``P = F P Fᵀ + Q`` (constant-velocity ``F``, white-noise
+    acceleration ``Q = q [[dt⁴/4, dt³/2], [dt³/2, dt²]] ⊗ I``);
+    update with the rows of ``z = [lm, δ]`` whose node is ``valid``:
+    ``S = H P Hᵀ + R``, ``K = P Hᵀ S⁻¹``, ``x += K (z - h(x))``,
+    ``P = (I - K H) P (I - K H)ᵀ + K R Kᵀ`` (Joseph form). ``h`` is the elastic
+    sensor model when ``kc > 0`` (``measure_elastic_kernel``, with the same ``fm``), else
+    Eqs. 1-2; ``H = [∂z/∂p, 0]``. ``r``: the 2n measurement variances."""
+    d = x.shape[0] // 2
+    n = la0.shape[0]
+    m2 = 2 * d
+    if predict:
+        p = x[:d].copy()
+        v = x[d:].copy()
+        a = k_forward_accel(A, B, la0, lb0, mp, mm, fo, k, p, v, fm, np.zeros(d))
+        for j in range(d):
+            x[j] = p[j] + v[j] * dt + 0.5 * a[j] * dt * dt
+            x[d + j] = v[j] + a[j] * dt
+        F = np.eye(m2)
+        Q = np.zeros((m2, m2))
+        for j in range(d):
+            F[j, d + j] = dt
+            Q[j, j] = q * dt ** 4 / 4.0
+            Q[j, d + j] = q * dt ** 3 / 2.0
+            Q[d + j, j] = q * dt ** 3 / 2.0
+            Q[d + j, d + j] = q * dt * dt
+        P[:, :] = k_mat(k_mat(F, P), F.T) + Q
+    rows = 0
+    for i in range(n):
+        if valid[i]:
+            rows += 2
+    if rows == 0:
+        return
+    p = x[:d].copy()
+    zf, Hp = k_measure(A, B, la0, lb0, p)
+    if kc > 0.0:
+        zf = measure_elastic_kernel(A, B, la0, lb0, mp, mm, fo, k, p, x[d:].copy(), fm, kc)
+    idx = np.empty(rows, dtype=np.int64)
+    c = 0
+    for i in range(n):  # rows in z's order: the lm rows, then the δ rows
+        if valid[i]:
+            idx[c] = i
+            c += 1
+    for i in range(n):
+        if valid[i]:
+            idx[c] = n + i
+            c += 1
+    H = np.zeros((rows, m2))
+    y = np.empty(rows)
+    R = np.zeros((rows, rows))
+    for a_ in range(rows):
+        q_ = idx[a_]
+        for j in range(d):
+            H[a_, j] = Hp[q_, j]
+        y[a_] = z[q_] - zf[q_]
+        R[a_, a_] = r[q_]
+    PHT = k_mat(P, H.T)
+    S = k_mat(H, PHT) + R
+    K = k_mat(PHT, k_inv(S))
+    x[:] = x + k_mv(K, y)
+    I_KH = np.eye(m2) - k_mat(K, H)
+    P[:, :] = k_mat(k_mat(I_KH, P), I_KH.T) + k_mat(k_mat(K, R), K.T)
+
+
+def measure_elastic(model: PointModel, p: np.ndarray, pd: np.ndarray, fm: np.ndarray, kc: float) -> np.ndarray:
+    """Sensor model ``z = [lm, δ]`` with cable compliance ``kc`` (N/m per segment)."""
+    return measure_elastic_kernel(*model.geometry, *model.params, np.asarray(p, float), np.asarray(pd, float),
+                                  np.asarray(fm, float), float(kc))
+
+
+class EkfStep(NamedTuple):
+    """One pending EKF step: the arguments :func:`ekf_step_kernel` takes after the model's
+    (state and covariance are the filter's own arrays, updated in place)."""
+
+    x: np.ndarray
+    """(2d,) state [p, ṗ]"""
+    P: np.ndarray
+    """(2d, 2d) covariance"""
+    predict: bool
+    """predict over ``dt`` first"""
+    dt: float
+    """s"""
+    q: float
+    """white-noise acceleration spectral density, (m/s²)²"""
+    fm: np.ndarray
+    """N, the forces applied over the interval"""
+    z: np.ndarray
+    """(2n,) [lm, δ] measured"""
+    valid: np.ndarray
+    """(n,) bool, the nodes whose feedback arrived"""
+    r: np.ndarray
+    """(2n,) measurement variances"""
+    kc: float
+    """N/m, cable compliance of one segment (0: rigid)"""
 
 
 class _EKF(ExtendedKalmanFilter):
@@ -89,6 +206,10 @@ class CableEKF:
         self._all = np.ones(n, dtype=bool)
         self._none = np.zeros(n, dtype=bool)
         self._z = np.zeros(2 * n)
+        if backend == "compiled":  # compile (or load) the kernel now, not in the first control cycle
+            ekf_step_kernel(*self.model.geometry, *self.model.params, np.concatenate([mech.p_ref, np.zeros(d)]),
+                            np.eye(2 * d) * 1e-6, True, dt, self._q, self._u, np.zeros(2 * n), self._all,
+                            self._r.copy(), float(self.kc))
 
     def reset(self, p: np.ndarray, v: np.ndarray | None = None, sigma_p: float = 1e-3,
               sigma_v: float = 1e-2) -> None:
@@ -122,7 +243,8 @@ class CableEKF:
         """Run a pending compiled predict on its own (its state is being read before an update)."""
         if self._pending:
             self._pending = False
-            self.model.ekf_step(self.kf.x, self.kf.P, True, self._dt, self._q, self._u, self._z, self._none,
+            ekf_step_kernel(*self.model.geometry, *self.model.params, self.kf.x, self.kf.P, True, self._dt, self._q,
+                            self._u, self._z, self._none,
                                 self._r, self.kc)
 
     def _set_dt(self, dt: float) -> None:
@@ -153,7 +275,7 @@ class CableEKF:
     def update(self, lm: np.ndarray, delta: np.ndarray, valid: np.ndarray | None = None) -> None:
         """Fuse ``lm``, ``δ`` (m, per node); ``valid`` masks nodes whose feedback arrived."""
         if self.backend == "compiled":
-            self.model.ekf_step(*self.kernel_update(lm, delta, valid))
+            ekf_step_kernel(*self.model.geometry, *self.model.params, *self.kernel_update(lm, delta, valid))
             return
         z = np.concatenate((lm, delta))
         if valid is None or valid.all():
@@ -165,21 +287,21 @@ class CableEKF:
         r = np.diag(self._r[rows])
         self.kf.update(z[rows], lambda x: self._jac(x)[rows], lambda x: self._hx(x)[rows], R=r)
 
-    def kernel_update(self, lm: np.ndarray, delta: np.ndarray, valid: np.ndarray | None = None) -> tuple:
-        """Compiled backend: the arguments of ``_ekf_step`` for the pending predict and this
-        update, for a caller that runs the step inside a larger kernel (``controller.law.
-        ekf_and_law``); the step counts as done (it must be run with exactly these)."""
+    def kernel_update(self, lm: np.ndarray, delta: np.ndarray, valid: np.ndarray | None = None) -> EkfStep:
+        """Compiled backend: the pending predict and this update as an :class:`EkfStep`, for a
+        caller that runs :func:`ekf_step_kernel` inside a larger kernel (``controller.law.
+        ekf_and_law``). The filter counts the step as done: the caller must run it."""
         if self.backend != "compiled":
             raise RuntimeError("kernel_update needs the compiled backend")
         z = self._z
         z[: self.n], z[self.n:] = lm, delta
         predict, self._pending = self._pending, False
         mask = self._all if valid is None else np.asarray(valid, dtype=bool)
-        return (self.kf.x, self.kf.P, predict, self._dt, self._q, self._u, z, mask, self._r, self.kc)
+        return EkfStep(self.kf.x, self.kf.P, predict, self._dt, self._q, self._u, z, mask, self._r, self.kc)
 
     def _hx(self, x: np.ndarray) -> np.ndarray:
         if self.kc > 0:
-            return self.model.measure_elastic(x[: self.d], x[self.d:], self._u, self.kc)
+            return measure_elastic(self.model, x[: self.d], x[self.d:], self._u, self.kc)
         return self.model.measure(x[: self.d])[0]
 
     def _jac(self, x: np.ndarray) -> np.ndarray:

@@ -15,7 +15,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from cableloop.mechanism.fast import PointModel, _ekf_step, _forward_accel, _mv, _terms
+from cableloop.controller.estimator import EkfStep, ekf_step_kernel
+from cableloop.mechanism.fast import PointModel, k_forward_accel, k_mv, k_terms
 
 __all__ = ["control_law", "ekf_and_law"]
 
@@ -23,15 +24,15 @@ __all__ = ["control_law", "ekf_and_law"]
 @njit(cache=True)
 def _law(A, B, la0, lb0, mp, mm, fo, k, p_hat, v_hat, fm_now, T, r_p, r_v, r_a, m_p, m_v, m_a, s, sdot,
          kp, kd):
-    a_now = _forward_accel(A, B, la0, lb0, mp, mm, fo, k, p_hat, v_hat, fm_now, np.zeros(p_hat.shape[0]))
+    a_now = k_forward_accel(A, B, la0, lb0, mp, mm, fo, k, p_hat, v_hat, fm_now, np.zeros(p_hat.shape[0]))
     p1 = p_hat + v_hat * T + 0.5 * a_now * T * T
     v1 = v_hat + a_now * T
     v_d = r_v * s
     a_d = r_a * s * s + r_v * sdot
     corr = kp * (r_p - p1) + kd * (v_d - v1)
-    fm_ff, _, _, Bm, _, _, _ = _terms(A, B, la0, lb0, mp, mm, fo, k, m_p, m_v * s, m_a * s * s + m_v * sdot)
-    fm = fm_ff + _mv(Bm, corr)
-    _, fa, fb, _, _, _, _ = _terms(A, B, la0, lb0, mp, mm, fo, k, p1, v1, a_d + corr)
+    fm_ff, _, _, Bm, _, _, _ = k_terms(A, B, la0, lb0, mp, mm, fo, k, m_p, m_v * s, m_a * s * s + m_v * sdot)
+    fm = fm_ff + k_mv(Bm, corr)
+    _, fa, fb, _, _, _, _ = k_terms(A, B, la0, lb0, mp, mm, fo, k, p1, v1, a_d + corr)
     return fm, fa, fb
 
 
@@ -40,17 +41,17 @@ def control_law(model: PointModel, p_hat: np.ndarray, v_hat: np.ndarray, fm_now:
                 s: float, sdot: float, kp: float, kd: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(fm, fa, fb) for this cycle; ``ref`` = plan (p, p', p'') at the next SYNC, ``mid`` at
     the middle of the period the force will be held (zero-order hold)."""
-    return _law(*model._g, *model._c, p_hat, v_hat, fm_now, float(T), ref[0], ref[1], ref[2], mid[0], mid[1],
+    return _law(*model.geometry, *model.params, p_hat, v_hat, fm_now, float(T), ref[0], ref[1], ref[2], mid[0], mid[1],
                 mid[2], float(s), float(sdot), float(kp), float(kd))
 
 
 @njit(cache=True)
 def _ekf_law(A, B, la0, lb0, mp, mm, fo, k, x, P, predict, dt, q, fm_prev, z, valid, r, kc, fm_now, T, r_p, r_v,
              r_a, m_p, m_v, m_a, s, sdot, kp, kd):
-    """The cycle's two kernels in one call: the EKF step (``mechanism.fast._ekf_step``, in
+    """The cycle's two kernels in one call: the EKF step (``estimator.ekf_step_kernel``, in
     place on ``x``, ``P``), then :func:`_law` at the new estimate; also returns that
     estimate ``p̂, v̂`` (fresh arrays)."""
-    _ekf_step(A, B, la0, lb0, mp, mm, fo, k, x, P, predict, dt, q, fm_prev, z, valid, r, kc)
+    ekf_step_kernel(A, B, la0, lb0, mp, mm, fo, k, x, P, predict, dt, q, fm_prev, z, valid, r, kc)
     d = x.shape[0] // 2
     p_hat, v_hat = x[:d].copy(), x[d:].copy()
     fm, fa, fb = _law(A, B, la0, lb0, mp, mm, fo, k, p_hat, v_hat, fm_now, T, r_p, r_v, r_a, m_p, m_v, m_a, s,
@@ -58,11 +59,11 @@ def _ekf_law(A, B, la0, lb0, mp, mm, fo, k, x, P, predict, dt, q, fm_prev, z, va
     return fm, fa, fb, p_hat, v_hat
 
 
-def ekf_and_law(model: PointModel, ekf_args: tuple, fm_now: np.ndarray, T: float,
+def ekf_and_law(model: PointModel, ekf_args: EkfStep, fm_now: np.ndarray, T: float,
                 ref: tuple[np.ndarray, np.ndarray, np.ndarray], mid: tuple[np.ndarray, np.ndarray, np.ndarray],
                 s: float, sdot: float, kp: float, kd: float) -> tuple[np.ndarray, ...]:
     """EKF update (``ekf_args`` from ``CableEKF.kernel_update``) and :func:`control_law` at the
     updated estimate, in one compiled call (the per-cycle path of the compiled backend):
     ``(fm, fa, fb, p̂, v̂)``."""
-    return _ekf_law(*model._g, *model._c, *ekf_args, fm_now, float(T), ref[0], ref[1], ref[2], mid[0], mid[1],
+    return _ekf_law(*model.geometry, *model.params, *ekf_args, fm_now, float(T), ref[0], ref[1], ref[2], mid[0], mid[1],
                     mid[2], float(s), float(sdot), float(kp), float(kd))

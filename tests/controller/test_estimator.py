@@ -4,10 +4,12 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from cableloop.controller.estimator import CableEKF
-from cableloop.mechanism.dynamics import actuator_force, forward_dynamics
+from cableloop.controller.estimator import CableEKF, measure_elastic
+from cableloop.mechanism.dynamics import actuator_force, dynamic_cable_forces, forward_dynamics
+from cableloop.mechanism.fast import PointModel
 from cableloop.mechanism.kinematics import forward, inverse
 from tests.conftest import MECHS
+from tests.mechanism.helpers import workspace_points
 
 
 def _simulate(mech, T=1e-3, n=1500):
@@ -129,3 +131,17 @@ def test_each_sync_interval_is_integrated_as_it_was(backend):
         if k > 100:
             err.append(np.linalg.norm(ekf.p - x[:d]))
     assert float(np.sqrt(np.mean(np.square(err)))) < 0.1e-6
+
+
+def test_elastic_measurement_against_composed_reference(mech):
+    """measure_elastic = rigid Eqs. 1-2 + compliance of the Eq. 10 forces under forward dynamics."""
+    pm = PointModel(mech)
+    rng = np.random.default_rng(6)
+    kc = 3.0e4
+    for p in workspace_points(mech, rng, 10):
+        pd, fm = rng.normal(0, 0.3, mech.d), rng.normal(0, 2.0, mech.n)
+        acc = forward_dynamics(mech, p, pd, fm)
+        fa, fb = dynamic_cable_forces(mech, p, acc)
+        delta, lm = inverse(mech, p)
+        want = np.concatenate([lm + (fa - fb) / (2 * kc), delta - (fa + fb - mech.fo / 2) / (4 * kc)])
+        np.testing.assert_allclose(measure_elastic(pm, p, pd, fm, kc), want, atol=1e-12)

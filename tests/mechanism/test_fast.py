@@ -60,17 +60,3 @@ def test_reference_pose_at_rest_closed_form(mech):
     np.testing.assert_allclose(t.fa, np.full(mech.n, mech.fo / 4), rtol=1e-12)
     np.testing.assert_allclose(t.fb, np.full(mech.n, mech.fo / 4), rtol=1e-12)
     np.testing.assert_allclose(t.fm, 0.0, atol=1e-12 * mech.fo)
-
-
-def test_elastic_measurement_against_composed_reference(mech):
-    """measure_elastic = rigid Eqs. 1-2 + compliance of the Eq. 10 forces under forward dynamics."""
-    pm = PointModel(mech)
-    rng = np.random.default_rng(6)
-    kc = 3.0e4
-    for p in workspace_points(mech, rng, 10):
-        pd, fm = rng.normal(0, 0.3, mech.d), rng.normal(0, 2.0, mech.n)
-        acc = forward_dynamics(mech, p, pd, fm)
-        fa, fb = dynamic_cable_forces(mech, p, acc)
-        delta, lm = inverse(mech, p)
-        want = np.concatenate([lm + (fa - fb) / (2 * kc), delta - (fa + fb - mech.fo / 2) / (4 * kc)])
-        np.testing.assert_allclose(pm.measure_elastic(p, pd, fm, kc), want, atol=1e-12)
