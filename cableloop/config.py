@@ -68,12 +68,12 @@ def unit_interval(v: float) -> str | None:
 class MechanismSection:
     """Geometry and masses (paper section 2; symbols r/a, mp, mm)."""
 
-    kind: str = _spec("str", choices=("planar", "spatial"))
+    kind: str = _spec("str", choices=("planar", "spatial"), doc="2-DOF square (Fig. 3) or 3-DOF octahedron (Fig. 4)")
     size: float = _spec("float", check=positive, doc="m: r (planar half side) or a (spatial half diagonal)")
     end_effector_mass: float = _spec("float", check=positive, doc="kg, mp")
     actuator_mass: float = _spec("float", check=positive, doc="kg, mm (each actuator)")
-    pulleys_a: tuple[tuple[float, ...], ...] | None = _spec("points", default=None)
-    pulleys_b: tuple[tuple[float, ...], ...] | None = _spec("points", default=None)
+    pulleys_a: tuple[tuple[float, ...], ...] | None = _spec("points", default=None, doc="m, pulley A_i of loop i (unset: the paper's symmetric layout of size)")
+    pulleys_b: tuple[tuple[float, ...], ...] | None = _spec("points", default=None, doc="m, pulley B_i (give both or neither)")
 
 
 @dataclass(frozen=True)
@@ -92,9 +92,9 @@ class CanSection:
                                   doc="python-can interface, e.g. socketcan, pcan, kvaser, udp_multicast (default: "
                                       "python-can's own configuration, CAN_INTERFACE or ~/.canrc, else virtual)")
     channel: str | None = _spec("str", default=None, doc="e.g. can0, vcan0, PCAN_USBBUS1 (default: as interface)")
-    bitrate: int = _spec("int", default=1_000_000, check=positive)
-    fd: bool = _spec("bool", default=False)
-    data_bitrate: int = _spec("int", default=2_000_000, check=positive)
+    bitrate: int = _spec("int", default=1_000_000, check=positive, doc="bit/s (arbitration phase)")
+    fd: bool = _spec("bool", default=False, doc="send CAN FD frames (with bit-rate switch)")
+    data_bitrate: int = _spec("int", default=2_000_000, check=positive, doc="bit/s of the CAN FD data phase")
     node_ids: tuple[int, ...] | None = _spec("ints", default=None, doc="node id of actuator i (1..3)")
     heartbeat_timeout: float = _spec("float", default=0.25, check=positive, doc="s")
     command_timeout: float = _spec("float", default=0.050, check=positive,
@@ -107,7 +107,8 @@ class ControlSection:
     """Real-time loop, gains, estimator and guards."""
 
     rate: float = _spec("float", default=1000.0, check=positive, doc="Hz")
-    timing: str = _spec("str", default="sleep_spin", choices=("sleep", "sleep_spin", "spin"))
+    timing: str = _spec("str", default="sleep_spin", choices=("sleep", "sleep_spin", "spin"),
+                        doc="wait for each deadline: sleep, sleep then spin spin_window, or spin")
     spin_window: float = _spec("float", default=0.0015, check=non_negative, doc="s")
     grid_phase: float = _spec("float", default=0.5, check=unit_interval,
                               doc="SYNCs at (k + grid_phase)·T of CLOCK_MONOTONIC: away from the kernel's tick")
@@ -168,9 +169,9 @@ class SimSection:
     encoder_resolution: float = _spec("float", default=1e-6, check=positive, doc="m")
     noise_lm: float = _spec("float", default=1e-6, check=non_negative, doc="m (1σ)")
     noise_delta: float = _spec("float", default=1e-5, check=non_negative, doc="m (1σ)")
-    latency_cycles: int = _spec("int", default=0, check=non_negative)
-    seed: int = _spec("int", default=1)
-    faults: tuple[str, ...] = _spec("strs", default=())
+    latency_cycles: int = _spec("int", default=0, check=non_negative, doc="sensor readings this many SYNCs old")
+    seed: int = _spec("int", default=1, doc="sensor noise seed")
+    faults: tuple[str, ...] = _spec("strs", default=(), doc="injected faults, as --fault (docs/hil.md)")
 
 
 def _endpoint(v: tuple[str, ...]) -> str | None:
@@ -192,7 +193,7 @@ class TelemetrySection:
 
     enabled: bool = _spec("bool", default=False, doc="publish telemetry over zenoh")
     robot: str = _spec("str", default="robot1", check=_robot_name, doc="the <robot> part of every key")
-    mode: str = _spec("str", default="peer", choices=("peer", "client"))
+    mode: str = _spec("str", default="peer", choices=("peer", "client"), doc="zenoh session mode (client: through a router)")
     listen: tuple[str, ...] = _spec("strs", default=(), check=_endpoint, doc="zenoh endpoints to listen on")
     connect: tuple[str, ...] = _spec("strs", default=(), check=_endpoint,
                                      doc="zenoh endpoints to connect to (a router, a peer)")

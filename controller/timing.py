@@ -2,7 +2,7 @@
 
 Strategies (``[control] timing``):
 - ``sleep``: ``time.sleep`` to the next absolute deadline (cheap, coarse:
-  Python's sleep overshoots by p99 0.5-1 ms on this VM);
+  Python's sleep overshoots by up to a millisecond on a loaded host);
 - ``sleep_spin``: sleep until ``spin_window`` before the deadline, then spin
   on ``perf_counter`` (default: accuracy of a spin loop, CPU of a sleep);
 - ``spin``: busy-wait the whole period (best timing, one core at 100 %).
@@ -15,13 +15,11 @@ C baselines of ``scripts/bench_loop.py`` do the same). A cycle whose period
 exceeds ``deadline_factor·T`` counts as a miss.
 
 Grid phase: Linux fires its scheduler tick at whole multiples of 1/HZ of
-CLOCK_MONOTONIC (``perf_counter`` here); on this VM a tick takes the CPU for
-15-75 µs (measured: spin-loop gaps at 3998.5-3999.4 µs mod 4 ms, HZ = 250). A
-grid started at a random instant puts every 4th wake-up into a tick in a few
-% of runs (25-38 % of a run's periods off by 2-14 µs, seen). With ``phase``
-the deadlines sit at ``(k + phase)·T`` of that clock: for ``T`` dividing 1/HZ
-(1 kHz with HZ = 100, 250, 1000) ``phase = 0.5`` keeps every wake-up half a
-period away from every tick.
+CLOCK_MONOTONIC (``perf_counter`` on Linux), and a tick can take the CPU for
+tens of µs. A grid started at a random instant can put every few wake-ups into
+a tick. With ``phase`` the deadlines sit at ``(k + phase)·T`` of that clock:
+for ``T`` dividing 1/HZ (1 kHz with HZ = 100, 250, 1000) ``phase = 0.5`` keeps
+every wake-up half a period away from every tick (docs/realtime.md).
 """
 
 from __future__ import annotations
@@ -222,9 +220,8 @@ def check_rt_budget(realtime: bool, strategy: str, spin_window: float, period: f
     """ConfigError if a SCHED_FIFO loop would spin into the kernel's RT throttling.
 
     A SCHED_FIFO task runnable for more than ``share`` of a second is stopped by the kernel
-    until that second ends (measured here: a FIFO spin loop stalls 48-52 ms every 950 ms; the
-    controller, which blocks briefly for feedback each cycle, 4-25 ms once a second). Such
-    a stall is as long as the nodes' watchdog: refused before anything moves."""
+    until that second ends (with the Linux default of 95 %: up to 50 ms once a second, as
+    long as the nodes' watchdog): refused before anything moves (docs/realtime.md)."""
     if not realtime or share is None or wait_policy == "other":
         return  # not FIFO, not throttled, or the wait runs at SCHED_OTHER
     how = f"the kernel's RT throttling (kernel.sched_rt_runtime_us = {share:.0%} of kernel.sched_rt_period_us)"
@@ -325,8 +322,8 @@ def hold_cpu_latency(us: int | None, path: str = CPU_DMA_LATENCY) -> CpuLatencyH
     Linux's PM QoS interface: write the value (s32, µs) to ``/dev/cpu_dma_latency`` and keep
     the file open (closing it withdraws the request; cyclictest does the same). The cpuidle
     governor then skips idle states slower than that; at 0 an idle CPU polls instead of
-    halting. In a VM that matters most: a halted vCPU is woken by the hypervisor (measured
-    here: C ``clock_nanosleep`` loop period-error p99 117-166 µs halting, 8-21 µs polling).
+    halting. In a VM that matters most: a halted vCPU is woken by the hypervisor, an order
+    of magnitude slower than a polling one (docs/benchmarks/realtime.md).
     Costs: idle CPUs spin (power, and host CPU in a VM). Never raises: says what it did."""
     if us is None:
         return CpuLatencyHold(None, "CPU wake-up latency: kernel default ([control] cpu_dma_latency unset)")

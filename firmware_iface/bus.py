@@ -127,8 +127,7 @@ class OwnEchoFilter(can.BusABC):
     ``receive_own_messages``. python-can's udp_multicast documents that option as off but
     the kernel loops every multicast datagram back to the sending socket too (needed: the
     other processes on this host receive through the same loopback), so each frame sent
-    was also received: the controller's CAN log held every CMD twice and its bus load
-    counted them twice (0.50 against 0.37 in the same run lockstep). A received frame equal
+    would also be received (logged twice, counted twice in the bus load). A received frame equal
     in id and data to one sent and not yet seen back is that echo, dropped once; a frame
     from another sender that is byte-identical to one of ours still in flight is dropped
     with it (only a second sender on our own ids can send one).

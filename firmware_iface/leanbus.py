@@ -1,8 +1,8 @@
 """python-can's in-process ``virtual`` bus, without its per-frame deep copy.
 
 ``can.interfaces.virtual.VirtualBus.send`` deep-copies every frame for every
-receiver and queues it through a locking ``queue.Queue``: about 27 µs per
-frame on this machine, which is most of a lockstep HIL cycle (four frames per
+receiver and queues it through a locking ``queue.Queue``: tens of µs per
+frame, which is most of a lockstep HIL cycle (four frames per
 millisecond). :class:`LeanVirtualBus` is the same bus (same channel registry:
 it talks to stock ``VirtualBus`` instances on the same channel) with
 

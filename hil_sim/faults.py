@@ -41,7 +41,7 @@ FAULT_KEYS: dict[str, dict[str, float | str | None]] = {
 
 FAULT_HELP = ("simulator fault, repeatable: " + "; ".join(
     f"{name}:" + ",".join(k if v is None else f"{k}={v}" for k, v in keys.items()) for name, keys in FAULT_KEYS.items())
-    + " (keys without a default are required; hil_sim/faults.py)")
+    + " (keys without a default are required; docs/hil.md)")
 
 
 @dataclass(frozen=True)

@@ -36,6 +36,9 @@ VERDICTS: dict[str, str] = {
     "spatial reference natural frequency": "DISAGREES dimensionally: the printed a·fo/mp has units m²/s²; "
                                            "the model gives ω = √(fo/(mp a)) rad/s; with the paper's a = 1 "
                                            "the printed value equals ω² (probably fo/(a mp) was meant)",
+    "spatial inscribed sphere in the workspace": "FALSE for Eqs. 3-7: the static workspace reaches a/√3 towards "
+                                                 "faces and vertices but only ≈0.535a towards the octahedron's "
+                                                 "edges; a sphere of radius 0.5a is inside",
 }
 
 

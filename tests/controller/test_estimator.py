@@ -103,12 +103,10 @@ def test_unknown_backend_is_refused():
 
 @pytest.mark.parametrize("backend", ["compiled", "filterpy"])
 def test_each_sync_interval_is_integrated_as_it_was(backend):
-    """SYNC intervals that jitter by a few % (their bus time stamps over udp_multicast here:
-    1-99 % at 961-1034 µs): each predict must integrate the interval it is given. Predicts
-    that kept the last interval while the new one was within 2 % of it (the old rule,
-    there to spare the filterpy backend rebuilding F and Q) integrated up to 20 µs wrong per
-    cycle: 1.2 µm RMS here against 0.012 µm now, and 120-320 µm of tracking error over
-    udp_multicast once the loop was timed by the bus."""
+    """SYNC intervals that jitter by a few % (bus time stamps over udp_multicast: 1-99 % at
+    961-1034 µs): each predict must integrate the interval it is given. A filter that kept
+    the last interval while the new one was within 2 % of it integrates up to 20 µs wrong
+    per cycle (1.2 µm RMS against the ODE truth; the exact one 0.012 µm)."""
     mech = MECHS["planar"]
     d, T = mech.d, 1e-3
     rng = np.random.default_rng(3)

@@ -63,12 +63,11 @@ def test_without_a_stall_no_correction_is_made():
 
 @pytest.mark.parametrize("delay", [0.0015, 0.004])
 def test_a_sync_sent_late_after_an_on_time_wake_is_timed_by_its_send(delay):
-    """The process loses the CPU between the pacer's wake-up and the send (seen over
-    udp_multicast here: a 1.47 ms send, then ±40 N commanded and the guard tripped). The
-    nodes sample when the SYNC arrives, so the plant's interval is send to send; timed from
-    the wake-ups the estimator and the plan were wrong by ``delay`` twice over (measured
-    before the fix: 1.76 mm max error and 2.2 N true minimum tension at 1.5 ms; at 4 ms 4.7 mm,
-    8 slack events)."""
+    """The process loses the CPU between the pacer's wake-up and the send (over udp_multicast
+    a 1.47 ms send has been seen). The nodes sample when the SYNC arrives, so the plant's
+    interval is send to send; timed from the wake-ups the estimator and the plan would be
+    wrong by ``delay`` twice over (1.76 mm max error and 2.2 N true minimum tension at
+    1.5 ms; at 4 ms 4.7 mm and 8 slack events)."""
     cfg, traj, res = _run(0.0, late_sync=delay)
     s, rec = res.summary, res.controller.rec
     T = 1.0 / cfg.control.rate

@@ -44,7 +44,7 @@ def test_sim_and_run_as_two_processes(tmp_path):
     rc = (out / "run.rc").read_text().strip()
     watchdog = load_config(CONFIGS / "planar.toml").can.command_timeout
     if run.get("estop") and run["timing"]["period_max_us"] * 1e-6 >= watchdog:
-        # This VM stalls every process now and then (60-100 ms seen in benchmark runs): a stall
+        # A shared host stalls every process now and then (60-100 ms seen): a stall
         # longer than the node watchdog must end in the nodes' safe state, and nothing else.
         assert rc == "5" and run["estop"]["reason"] == "node_fault", run["estop"]
         assert "COMMAND_TIMEOUT" in run["estop"]["detail"], run["estop"]

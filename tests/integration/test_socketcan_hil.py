@@ -54,7 +54,7 @@ def test_sim_and_run_processes_over_vcan(vcan, tmp_path):
     VM). At 10 kHz a node's FB came after the 0.6·T collect deadline every cycle: the emulated
     physics could not keep up, not the bus. kd = 20 1/s: the 1 kHz gain (40) at 50 Hz is
     kd·T = 0.8, beyond the pre-flight's limit (controller/preflight.py: a force oscillation
-    at the Nyquist frequency grows; it was why this test failed in sessions 2 and 3), and
+    at the Nyquist frequency grows), and
     sigma_lm = 50 µm: the sample timing jitter times the speed, so the estimator does not ring
     at 50 Hz (the pre-flight's estimator warning)."""
     cfg = tmp_path / "slow.toml"

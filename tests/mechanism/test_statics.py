@@ -50,7 +50,7 @@ def test_workspace_contains_centre_lines_planar():
 def test_inscribed_sphere_claim_spatial():
     """Section 5 says the inscribed sphere (radius a/√3) is always in the workspace.
     Eqs. 3-7 say otherwise: a sphere of radius 0.5a is, but towards the octahedron's
-    edges the boundary lies at ≈0.535a < a/√3 ≈ 0.577a (README, "The paper, checked")."""
+    edges the boundary lies at ≈0.535a < a/√3 ≈ 0.577a (docs/paper.md)."""
     rng = np.random.default_rng(7)
     u = rng.normal(size=(2000, 3))
     u /= np.linalg.norm(u, axis=1, keepdims=True)
