@@ -9,7 +9,8 @@ venv: $(STAMP)
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e '.[test,telemetry,vm]'
+	@# setuptools warns that ./cableloop shadows the package: it is the package (editable install)
+	PYTHONWARNINGS=ignore $(BIN)/python -m pip install -q -e '.[test,telemetry,vm]'
 	@touch $@
 
 # Main job: a HIL run on the embedded default (in-process virtual CAN, lockstep).

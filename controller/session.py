@@ -98,8 +98,8 @@ def run_session(ctrl: Controller, driver: Driver, stop_requested: Callable[[], i
     if not driver.idle(ctrl, lambda: (m.all_in(State.READY) and fresh()) or bool(m.faults()), c.enable_timeout):
         states = {i: v.state.name for i, v in m.nodes.items()}
         if all(v.last_status is None for v in m.nodes.values()):
-            raise NodesNotReady(f"no node answered within enable_timeout {c.enable_timeout:g} s: nothing on this "
-                                "bus sent a STATUS frame (an in-process virtual bus has no nodes: use `cableloop "
+            raise NodesNotReady(f"nodes not READY within enable_timeout {c.enable_timeout:g} s: no node answered, "
+                                "nothing on this bus sent a STATUS frame (an in-process virtual bus has no nodes: use `cableloop "
                                 "hil`, or `cableloop sim` on a shared bus; on hardware check power, wiring, "
                                 "node ids and bitrate with `cableloop can monitor`)")
         raise NodesNotReady(f"nodes not READY within enable_timeout {c.enable_timeout:g} s: {states}; "

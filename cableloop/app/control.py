@@ -8,6 +8,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 
 from cableloop.jsonio import emit
 from cableloop.app import compose
@@ -131,6 +133,28 @@ def build_trajectory(rig: compose.Rig, args: argparse.Namespace):
     return Sinusoid(e, amp, omega, periods=args.periods, ramp_periods=args.ramp_periods)
 
 
+def _title(rig: compose.Rig, traj: Any, s: dict[str, Any]) -> str:
+    """The run's settings and outcome in one line (the plot's title)."""
+    from cableloop.controller.trajectory import Quintic, Sinusoid
+
+    c = rig.cfg.control
+    if isinstance(traj, Sinusoid):
+        what = (f"sinusoid A = {traj.amplitude * 1e3:.0f} mm, ω = {traj.omega:.3g} rad/s along "
+                f"{np.round(traj.direction, 3).tolist()}")
+    elif isinstance(traj, Quintic):
+        what = f"quintic move in {traj.duration:g} s"
+    else:
+        what = f"waypoints, {traj.duration:g} s"
+    tr = s["tracking_rms"].get("truth") or s["tracking_rms"].get("estimate")
+    out = (f"{rig.cfg.mechanism.kind} ({rig.cfg.source}): {what}; {c.rate:g} Hz, kp {c.kp:g}, kd {c.kd:g}\n"
+           f"tracking RMS {tr * 1e6:.3g} µm" if tr is not None else f"{rig.cfg.mechanism.kind}: {what}")
+    if s.get("min_tension") is not None:
+        out += f", min true tension {s['min_tension']:.3g} N, slack events {s['slack_events']}"
+    if s.get("estop"):
+        out += f", e-stop {s['estop']['reason']}"
+    return out
+
+
 def _text(s: dict[str, Any]) -> str:
     tr, rel = s["tracking_rms"], s.get("tracking_rms_rel") or {}
     lines = [f"cycles {s['cycles']}, e-stop: {s['estop']['reason'] + ' (' + s['estop']['detail'] + ')' if s['estop'] else 'none'}"]
@@ -171,8 +195,15 @@ def _preflight_only(rig: compose.Rig, traj, args: argparse.Namespace) -> int:
                       f"dominant ω {rep.dominant_omega:.3g} rad/s vs smallest natural ω {rep.min_natural_omega:.3g}"
                       + (f", ω_max {rep.omega_max:.4g} rad/s" if rep.omega_max else "")]
                      + [f"  problem: {p}" for p in rep.problems] + [f"  warning: {w}" for w in rep.warnings])
+    from cableloop.errors import CableloopError
+
+    try:
+        require_feasible(rep, args.force)
+    except CableloopError as e:  # one JSON object either way: the report with the refusal in it
+        emit({**rep.as_dict(), "error": str(e), "exit_code": e.exit_code}, args.json, text)
+        print(f"cableloop {args.command}: error: {e}", file=sys.stderr)
+        return e.exit_code
     emit(rep.as_dict(), args.json, text)
-    require_feasible(rep, args.force)
     return 0
 
 
@@ -205,7 +236,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.plot:
         from cableloop.controller.plots import plot_run
 
-        plot_run(ctrl, None, Path(args.plot))
+        plot_run(ctrl, None, Path(args.plot), title=_title(rig, traj, s))
     if args.timing_log:
         ctrl.stats.write_csv(args.timing_log)
     emit(s, args.json, _text(s))
@@ -238,7 +269,7 @@ def _hil(args: argparse.Namespace) -> int:
     if args.plot:
         from cableloop.controller.plots import plot_run
 
-        plot_run(res.controller, res.truth_p, Path(args.plot))
+        plot_run(res.controller, res.truth_p, Path(args.plot), title=_title(rig, traj, s))
     emit(s, args.json, _text(s))
     if s["estop"]:
         print(f"cableloop hil: e-stop: {s['estop']['reason']}: {s['estop']['detail']}", file=sys.stderr)

@@ -76,8 +76,14 @@ def test_version(capsys):
     assert e.value.code == 0 and capsys.readouterr().out.strip() == f"cableloop {__version__}"
 
 
-def test_readme_refusal_example_is_exit_3(capsys):
-    assert main(["hil", "configs/planar.toml", "--omega", "30", "--dry-run", "--json"]) == 3
+def test_readme_refusal_example_is_exit_3_with_one_json_object(capsys):
+    import json
+
+    assert main(["hil", str(ROOT / "configs/planar.toml"), "--omega", "30", "--dry-run", "--json"]) == 3
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert len(lines) == 1
+    out = json.loads(lines[0])
+    assert out["ok"] is False and out["exit_code"] == 3 and out["omega_max"] < 30 and "omega_max" in out["error"]
 
 
 def test_generated_reference_pages_are_current():
