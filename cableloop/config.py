@@ -11,9 +11,10 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from cableloop.errors import ConfigError
 
@@ -72,8 +73,10 @@ class MechanismSection:
     size: float = _spec("float", check=positive, doc="m: r (planar half side) or a (spatial half diagonal)")
     end_effector_mass: float = _spec("float", check=positive, doc="kg, mp")
     actuator_mass: float = _spec("float", check=positive, doc="kg, mm (each actuator)")
-    pulleys_a: tuple[tuple[float, ...], ...] | None = _spec("points", default=None, doc="m, pulley A_i of loop i (unset: the paper's symmetric layout of size)")
-    pulleys_b: tuple[tuple[float, ...], ...] | None = _spec("points", default=None, doc="m, pulley B_i (give both or neither)")
+    pulleys_a: tuple[tuple[float, ...], ...] | None = _spec(
+        "points", default=None, doc="m, pulley A_i of loop i (unset: the paper's symmetric layout of size)")
+    pulleys_b: tuple[tuple[float, ...], ...] | None = _spec(
+        "points", default=None, doc="m, pulley B_i (give both or neither)")
 
 
 @dataclass(frozen=True)
@@ -193,7 +196,8 @@ class TelemetrySection:
 
     enabled: bool = _spec("bool", default=False, doc="publish telemetry over zenoh")
     robot: str = _spec("str", default="robot1", check=_robot_name, doc="the <robot> part of every key")
-    mode: str = _spec("str", default="peer", choices=("peer", "client"), doc="zenoh session mode (client: through a router)")
+    mode: str = _spec("str", default="peer", choices=("peer", "client"),
+                      doc="zenoh session mode (client: through a router)")
     listen: tuple[str, ...] = _spec("strs", default=(), check=_endpoint, doc="zenoh endpoints to listen on")
     connect: tuple[str, ...] = _spec("strs", default=(), check=_endpoint,
                                      doc="zenoh endpoints to connect to (a router, a peer)")

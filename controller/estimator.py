@@ -164,6 +164,8 @@ class EkfStep(NamedTuple):
 class _EKF(ExtendedKalmanFilter):
     """filterpy's EKF with the nonlinear process model (its documented extension point)."""
 
+    x: np.ndarray
+
     def __init__(self, dim_x: int, dim_z: int, model: PointModel, dt: float) -> None:
         super().__init__(dim_x, dim_z)
         self.model, self.dt = model, dt
@@ -171,7 +173,7 @@ class _EKF(ExtendedKalmanFilter):
     def predict_x(self, u: np.ndarray | int = 0) -> None:
         d = self.dim_x // 2
         p, v = self.x[:d], self.x[d:]
-        fm = np.zeros(d) if np.isscalar(u) else u
+        fm = np.zeros(d) if isinstance(u, int) else u
         a = self.model.forward_accel(p, v, fm)
         self.x = np.concatenate([p + v * self.dt + 0.5 * a * self.dt ** 2, v + a * self.dt])
 

@@ -14,7 +14,8 @@ One :class:`Controller` per run. Each cycle ``k`` (period ``T``):
    the guard; forces are limited to ``force_limit`` (counted).
 
 Drivers (:mod:`cableloop.controller.session`): a wall clock and a Pacer on
-hardware, or a simulator pumped between sync and collect in HIL. Everything on the cycle's path uses :class:`PointModel` (µs).
+hardware, or a simulator pumped between sync and collect in HIL. Everything on the
+cycle's path uses :class:`PointModel` (µs).
 """
 
 from __future__ import annotations
@@ -22,8 +23,9 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Any
 
 import numpy as np
 
@@ -32,7 +34,7 @@ from cableloop.controller.estimator import CableEKF
 from cableloop.controller.law import control_law, ekf_and_law
 from cableloop.controller.safety import EstopReason, SafetyStop, TensionGuard, WindowCount
 from cableloop.controller.timing import CycleStats
-from cableloop.controller.trajectory import Trajectory, sample1, sample2
+from cableloop.controller.trajectory import Trajectory, Triple, sample1, sample2
 from cableloop.firmware_iface.e2e import E2E_REASONS
 from cableloop.firmware_iface.master import BusMaster
 from cableloop.firmware_iface.states import Fault, Mode, State
@@ -112,7 +114,7 @@ class Controller:
     def __init__(self, master: BusMaster, traj: Trajectory, *, mech: Mechanism, control: ControlSection,
                  period: float, command_timeout: float,
                  clock: Callable[[], float] = time.perf_counter,
-                 on_event: Callable[[str, dict], None] | None = None) -> None:
+                 on_event: Callable[[str, dict[str, Any]], None] | None = None) -> None:
         """``period``: T (s); ``command_timeout``: the nodes' watchdog (s), the longest SYNC
         interval believed."""
         self.master, self.traj, self.clock = master, traj, clock
@@ -346,7 +348,7 @@ class Controller:
         if not float(p_hat @ p_hat) < self._r2:  # also False for NaN
             raise SafetyStop(EstopReason.ESTIMATE, f"estimate {np.round(p_hat, 4).tolist()} m is not credible")
 
-    def _plan(self) -> tuple[np.ndarray, tuple, tuple]:
+    def _plan(self) -> tuple[np.ndarray, Triple, Triple]:
         """(plan at this SYNC, plan at the next SYNC, plan mid-way through the hold interval),
         time-scaled by the guard."""
         s, tau = self.guard.s, self.tau
@@ -364,8 +366,8 @@ class Controller:
         self._credible(p_hat)  # refuses a non-credible estimate before its forces are used
         self._apply_law(t0, plan, p_hat, v_hat, fm, fa, fb)
 
-    def _apply_law(self, t0: float, plan: tuple, p_hat: np.ndarray, v_hat: np.ndarray, fm: np.ndarray,
-                   fa: np.ndarray, fb: np.ndarray) -> None:
+    def _apply_law(self, t0: float, plan: tuple[np.ndarray, Triple, Triple], p_hat: np.ndarray,
+                   v_hat: np.ndarray, fm: np.ndarray, fa: np.ndarray, fb: np.ndarray) -> None:
         """Guard, limits and bookkeeping of the forces the law gave for the next SYNC."""
         c = self.control
         g = self.guard
@@ -400,7 +402,7 @@ class Controller:
     def _record(self, tau: float, plan: np.ndarray, p_hat: np.ndarray, v_hat: np.ndarray,
                 tension: np.ndarray | None) -> None:
         r = self.rec
-        r.t.append(self._t_sync)
+        r.t.append(self.clock() if self._t_sync is None else self._t_sync)
         r.tau.append(tau)
         r.force.append(self.mode is Mode.FORCE)
         r.p_plan.append(plan)

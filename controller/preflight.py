@@ -40,8 +40,8 @@ from typing import Any
 import numpy as np
 
 from cableloop.config import ControlSection
-from cableloop.errors import InfeasibleError, WorkspaceError
 from cableloop.controller.trajectory import Sinusoid, Trajectory, dominant_frequency
+from cableloop.errors import InfeasibleError, WorkspaceError
 from cableloop.mechanism.dynamics import actuator_force, dynamic_cable_forces
 from cableloop.mechanism.frequency import feasible_frequency
 from cableloop.mechanism.geometry import Mechanism

@@ -74,7 +74,7 @@ class WindowCount:
 
     window: int
     count: int = 0
-    _events: deque = field(default_factory=deque)  # (cycle, n), oldest first
+    _events: deque[tuple[int, int]] = field(default_factory=deque)  # (cycle, n), oldest first
 
     def add(self, cycle: int, n: int = 1) -> None:
         if n:

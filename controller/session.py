@@ -23,16 +23,17 @@ from __future__ import annotations
 
 import logging
 import time
-from typing import Callable, Protocol
+from collections.abc import Callable
+from typing import Protocol
 
 import numpy as np
 
-from cableloop.errors import EXIT_NODES, CableloopError
 from cableloop.controller.loop import Controller
 from cableloop.controller.preflight import preflight, require_feasible
 from cableloop.controller.safety import EstopReason, SafetyStop
 from cableloop.controller.timing import Pacer
 from cableloop.controller.trajectory import Quintic, Sequence
+from cableloop.errors import EXIT_NODES, CableloopError
 from cableloop.firmware_iface.master import BusFault
 from cableloop.firmware_iface.states import Mode, State
 
@@ -94,13 +95,15 @@ def run_session(ctrl: Controller, driver: Driver, stop_requested: Callable[[], i
     ``stop_requested()``: how many stop requests (signals) arrived: 1 runs the plan
     down smoothly, 2 or more e-stop at once."""
     m, c = ctrl.master, ctrl.control
-    fresh = lambda: not m.stale_nodes()  # noqa: E731
-    if not driver.idle(ctrl, lambda: (m.all_in(State.READY) and fresh()) or bool(m.faults()), c.enable_timeout):
+    def ready() -> bool:
+        return (m.all_in(State.READY) and not m.stale_nodes()) or bool(m.faults())
+
+    if not driver.idle(ctrl, ready, c.enable_timeout):
         states = {i: v.state.name for i, v in m.nodes.items()}
         if all(v.last_status is None for v in m.nodes.values()):
             raise NodesNotReady(f"nodes not READY within enable_timeout {c.enable_timeout:g} s: no node answered, "
-                                "nothing on this bus sent a STATUS frame (an in-process virtual bus has no nodes: use `cableloop "
-                                "hil`, or `cableloop sim` on a shared bus; on hardware check power, wiring, "
+                                "nothing on this bus sent a STATUS frame (an in-process virtual bus has no nodes: use "
+                                "`cableloop hil`, or `cableloop sim` on a shared bus; on hardware check power, wiring, "
                                 "node ids and bitrate with `cableloop can monitor`)")
         raise NodesNotReady(f"nodes not READY within enable_timeout {c.enable_timeout:g} s: {states}; "
                             "check power, wiring, node ids and the bus (cableloop can monitor)")

@@ -32,13 +32,17 @@ import math
 import os
 import struct
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from cableloop.errors import ConfigError
+
+if TYPE_CHECKING:
+    from cableloop.config import ControlSection
 
 __all__ = ["Pacer", "CycleStats", "CpuLatencyHold", "apply_realtime", "hold_cpu_latency", "percentiles_us",
            "rt_share", "spin_limit", "check_rt_budget", "check_rt_config", "normal_priority_wait",
@@ -87,12 +91,12 @@ class CycleStats:
         with open(path, "w", newline="") as f:
             w = csv.writer(f)
             w.writerow(["cycle", "t_s", "period_s", "compute_s", "sync_send_s"])
-            periods = [None, *self.periods]
-            cols = (self.starts, periods, self.computes, self.sends)
-            for k in range(max(map(len, cols))):
+            periods: list[float | None] = [None, *self.periods]
+            cols: tuple[list[float] | list[float | None], ...] = (self.starts, periods, self.computes, self.sends)
+            for k in range(max(len(c) for c in cols)):
                 w.writerow([k] + [repr(x[k]) if k < len(x) and x[k] is not None else "" for x in cols])
 
-    def tail(self, window: int) -> "CycleStats":
+    def tail(self, window: int) -> CycleStats:
         """A copy holding the last ``window`` cycles (what an observer may keep and read later)."""
         out = copy.copy(self)
         out.starts, out.periods = self.starts[-window:], self.periods[-window:]
@@ -239,7 +243,7 @@ def check_rt_budget(realtime: bool, strategy: str, spin_window: float, period: f
                           f"{how} stops it for up to {(1 - share) * 1e3:.0f} ms each second; {fix}")
 
 
-def check_rt_config(control) -> float | None:
+def check_rt_config(control: ControlSection) -> float | None:
     """:func:`check_rt_budget` for a ``[control]`` section on this machine's throttling
     (``rt_share()``), which it returns: the one check ``run`` and ``run --dry-run`` share."""
     share = rt_share()

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import csv
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
@@ -43,8 +44,13 @@ class Sample:
 
 
 class Trajectory(Protocol):
-    duration: float
-    dim: int
+    """Anything with a duration (s), a dimension and samples of ``p, ṗ, p̈``."""
+
+    @property
+    def duration(self) -> float: ...
+
+    @property
+    def dim(self) -> int: ...
 
     def sample(self, t: np.ndarray | float) -> Sample: ...
 
@@ -59,17 +65,17 @@ def smoothstep5(s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 @njit(cache=True)
-def _step5_nb(s):
+def _step5_nb(s):  # type: ignore[no-untyped-def]  # numba types it
     """Scalar :func:`smoothstep5`, for compiled callers (``_step5``: the same, plain Python)."""
     s = min(max(s, 0.0), 1.0)
     return s ** 3 * (10 - 15 * s + 6 * s * s), 30 * s * s * (1 - s) ** 2, 60 * s * (1 - s) * (1 - 2 * s)
 
 
-_step5 = _step5_nb.py_func  # one source; Python callers never trigger a compile
+_step5: Callable[[float], tuple[float, float, float]] = _step5_nb.py_func  # one source; no compile for Python callers
 
 
 @njit(cache=True)
-def _sinusoid1(e, p0, A, om, tr, duration, t):
+def _sinusoid1(e, p0, A, om, tr, duration, t):  # type: ignore[no-untyped-def]  # numba types it
     """:meth:`Sinusoid.sample` at one time, compiled (same formulas as ``_envelope``)."""
     t = min(max(t, 0.0), duration)
     w1, d1, dd1 = _step5_nb(t / tr)
@@ -89,12 +95,15 @@ def _sinusoid1(e, p0, A, om, tr, duration, t):
 
 
 @njit(cache=True)
-def _sinusoid2(e, p0, A, om, tr, duration, t1, t2):
+def _sinusoid2(e, p0, A, om, tr, duration, t1, t2):  # type: ignore[no-untyped-def]  # numba types it
     """:func:`_sinusoid1` at two times in one call (the cycle samples two: one dispatch less)."""
     return _sinusoid1(e, p0, A, om, tr, duration, t1), _sinusoid1(e, p0, A, om, tr, duration, t2)
 
 
-def sample2(traj: Trajectory, t1: float, t2: float) -> tuple[tuple, tuple]:
+Triple = tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
+def sample2(traj: Trajectory, t1: float, t2: float) -> tuple[Triple, Triple]:
     """:func:`sample1` at two times (one compiled call where the trajectory has one)."""
     f = getattr(traj, "sample2", None)
     if f is not None:
@@ -124,6 +133,7 @@ class Sinusoid:
     centre: np.ndarray | None = None
     dim: int = field(init=False)
     duration: float = field(init=False)
+    _p0: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         e = np.asarray(self.direction, dtype=float)
@@ -156,22 +166,22 @@ class Sinusoid:
         return _sinusoid1(self.direction, self._p0, self.amplitude, self.omega, self.ramp_time, self.duration,
                           float(t))
 
-    def sample2(self, t1: float, t2: float) -> tuple[tuple, tuple]:
+    def sample2(self, t1: float, t2: float) -> tuple[Triple, Triple]:
         """:meth:`sample1` at two times, one compiled call."""
         return _sinusoid2(self.direction, self._p0, self.amplitude, self.omega, self.ramp_time, self.duration,
                           float(t1), float(t2))
 
     def sample(self, t: np.ndarray | float) -> Sample:
-        t = np.clip(np.asarray(t, dtype=float), 0.0, self.duration)
-        w, dw, ddw = self._envelope(t)
-        s, c = np.sin(self.omega * t), np.cos(self.omega * t)
+        tt = np.clip(np.asarray(t, dtype=float), 0.0, self.duration)
+        w, dw, ddw = self._envelope(tt)
+        s, c = np.sin(self.omega * tt), np.cos(self.omega * tt)
         A, om = self.amplitude, self.omega
         x = A * w * s
         xd = A * (dw * s + w * om * c)
         xdd = A * (ddw * s + 2 * dw * om * c - w * om * om * s)
         e = self.direction
         p0 = np.zeros(self.dim) if self.centre is None else np.asarray(self.centre, dtype=float)
-        return Sample(t, p0 + x[..., None] * e, xd[..., None] * e, xdd[..., None] * e)
+        return Sample(tt, p0 + x[..., None] * e, xd[..., None] * e, xdd[..., None] * e)
 
 
 @dataclass(frozen=True)
@@ -197,11 +207,11 @@ class Quintic:
         return self.start + w * dp, (dw / T) * dp, (ddw / T ** 2) * dp
 
     def sample(self, t: np.ndarray | float) -> Sample:
-        t = np.clip(np.asarray(t, dtype=float), 0.0, self.duration)
-        w, dw, ddw = smoothstep5(t / self.duration)
+        tt = np.clip(np.asarray(t, dtype=float), 0.0, self.duration)
+        w, dw, ddw = smoothstep5(tt / self.duration)
         dp = self.end - self.start
         T = self.duration
-        return Sample(t, self.start + w[..., None] * dp, (dw / T)[..., None] * dp, (ddw / T ** 2)[..., None] * dp)
+        return Sample(tt, self.start + w[..., None] * dp, (dw / T)[..., None] * dp, (ddw / T ** 2)[..., None] * dp)
 
 
 class Waypoints:
@@ -233,8 +243,8 @@ class Waypoints:
     def sample(self, t: np.ndarray | float) -> Sample:
         if self._q is not None:
             return self._q.sample(t)
-        t = np.clip(np.asarray(t, dtype=float), 0.0, self.duration)
-        return Sample(t, self._spl(t), self._spl(t, 1), self._spl(t, 2))
+        tt = np.clip(np.asarray(t, dtype=float), 0.0, self.duration)
+        return Sample(tt, self._spl(tt), self._spl(tt, 1), self._spl(tt, 2))
 
 
 def load_waypoints(path: Path, dim: int) -> Waypoints:
@@ -281,7 +291,7 @@ class Sequence:
         k, t = self._part(t)
         return sample1(self.parts[k], t - float(self.starts[k]))
 
-    def sample2(self, t1: float, t2: float) -> tuple[tuple, tuple]:
+    def sample2(self, t1: float, t2: float) -> tuple[Triple, Triple]:
         (k1, t1), (k2, t2) = self._part(t1), self._part(t2)
         if k1 == k2:
             s0 = float(self.starts[k1])
@@ -297,8 +307,8 @@ class Sequence:
         return k, t
 
     def sample(self, t: np.ndarray | float) -> Sample:
-        t = np.clip(np.asarray(t, dtype=float), 0.0, self.duration)
-        flat = np.atleast_1d(t)
+        tt = np.clip(np.asarray(t, dtype=float), 0.0, self.duration)
+        flat = np.atleast_1d(tt)
         idx = np.clip(np.searchsorted(self.starts, flat, side="right") - 1, 0, len(self.parts) - 1)
         p = np.empty(flat.shape + (self.dim,))
         v, a = np.empty_like(p), np.empty_like(p)
@@ -307,9 +317,9 @@ class Sequence:
             if np.any(m):
                 s = part.sample(flat[m] - self.starts[k])
                 p[m], v[m], a[m] = s.p, s.v, s.a
-        if t.ndim == 0:
-            return Sample(t, p[0], v[0], a[0])
-        return Sample(t, p, v, a)
+        if tt.ndim == 0:
+            return Sample(tt, p[0], v[0], a[0])
+        return Sample(tt, p, v, a)
 
 
 def dominant_frequency(traj: Trajectory, dt: float = 1e-3) -> float:

@@ -6,9 +6,9 @@ from __future__ import annotations
 import logging
 import time
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any, Callable, Protocol
+from typing import Any, Protocol
 
 import can
 
@@ -145,7 +145,7 @@ class OwnEchoFilter(can.BusABC):
         self.echoes = 0  # own frames seen back and dropped
         self._pending: deque[tuple[int, bytes]] = deque(maxlen=window)  # sent, echo not yet seen
         self.channel_info = f"no-echo({inner.channel_info})"
-        super().__init__(channel=getattr(inner, "channel", None), **kwargs)
+        super().__init__(channel=getattr(inner, "channel", None) or "", **kwargs)
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         self.inner.send(msg, timeout)

@@ -59,13 +59,14 @@ class TapBus(can.BusABC):
             self._thread = threading.Thread(target=self._write, args=(writer,), name="can-log", daemon=True)
             self._thread.start()
         self.channel_info = f"tap({inner.channel_info})"
-        super().__init__(channel=getattr(inner, "channel", None), **kwargs)
+        super().__init__(channel=getattr(inner, "channel", None) or "", **kwargs)
 
     def _stamp(self, msg: can.Message, is_rx: bool) -> can.Message:
         t = self._clock() if self._clock is not None else (msg.timestamp or time.time())
         return can.Message(timestamp=t, arbitration_id=msg.arbitration_id, data=bytes(msg.data),
                            is_extended_id=msg.is_extended_id, is_rx=is_rx, is_error_frame=msg.is_error_frame,
-                           is_fd=msg.is_fd, bitrate_switch=msg.bitrate_switch, error_state_indicator=msg.error_state_indicator,
+                           is_fd=msg.is_fd, bitrate_switch=msg.bitrate_switch,
+                           error_state_indicator=msg.error_state_indicator,
                            channel=msg.channel or "can0", dlc=msg.dlc)
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:

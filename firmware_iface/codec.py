@@ -18,9 +18,10 @@ import functools
 import keyword
 import math
 from collections import Counter
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any
 
 import cantools
 
@@ -57,7 +58,7 @@ class FrameError(ValueError):
         self.reason = reason
 
 
-class RejectCounter(Counter):
+class RejectCounter(Counter[str]):
     """Rejected frames per reason (a ``collections.Counter``)."""
 
     def as_dict(self) -> dict[str, int]:
@@ -85,10 +86,13 @@ class _Msg:
     signals: tuple[_Sig, ...]
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def load_database(path: str = str(DBC_PATH)) -> cantools.database.can.Database:
     """The cantools database (strict parsing: overlapping signals are errors)."""
-    return cantools.database.load_file(path, strict=True)
+    db = cantools.database.load_file(path, strict=True)
+    if not isinstance(db, cantools.database.can.Database):
+        raise ValueError(f"{path}: not a CAN database")
+    return db
 
 
 def _check_crc_layout(msg: _Msg) -> None:
@@ -229,7 +233,7 @@ class Codec:
         return msg.name, dict(zip((sg.name for sg in msg.signals), unpack(data)))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def codec() -> Codec:
     """The project's codec (one per process)."""
     return Codec()

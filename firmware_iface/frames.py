@@ -8,13 +8,23 @@ message into one of the dataclasses or raises :class:`FrameError`.
 from __future__ import annotations
 
 import functools
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Callable, Sequence
+from typing import Any
 
 import can
 
-from cableloop.firmware_iface.codec import (CMD_ID, ESTOP_ID, FB_BASE, NODE_CTRL_ID, STATUS_BASE, FrameError, codec,
-                                  fb_id, status_id)
+from cableloop.firmware_iface.codec import (
+    CMD_ID,
+    ESTOP_ID,
+    FB_BASE,
+    NODE_CTRL_ID,
+    STATUS_BASE,
+    FrameError,
+    codec,
+    fb_id,
+    status_id,
+)
 from cableloop.firmware_iface.e2e import REJECTS_MODULO
 from cableloop.firmware_iface.states import Fault, Mode, State
 
@@ -99,7 +109,7 @@ _ORDER = {"CMD": ("Counter", "Mode1", "Mode2", "Mode3", "Force1", "Force2", "For
           "STATUS": ("Counter", "State", "Fault", "Force", "Velocity", "Rejects")}
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def packer(name: str) -> Callable[..., bytes]:
     """Positional packer of ``name``; the argument order below is checked against the DBC."""
     expected = _ORDER[name.rstrip("0123456789")]
@@ -139,8 +149,8 @@ def make_estop(counter: int, reason: int = 0) -> can.Message:
 _MODES = {int(m): m for m in Mode}  # Mode(raw) is an order of magnitude slower than a dict
 
 
-@functools.lru_cache(maxsize=None)
-def _unpacker(aid: int) -> Callable[[bytes | bytearray], tuple] | None:
+@functools.cache
+def _unpacker(aid: int) -> Callable[[bytes | bytearray], tuple[Any, ...]] | None:
     """Positional decoder of id ``aid`` (Crc first); field order checked against the DBC."""
     c = codec()
     msg = c.by_id.get(aid)

@@ -12,16 +12,33 @@ from __future__ import annotations
 import errno
 import logging
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
 
 import can
 
 from cableloop.firmware_iface.bus import EchoSource
-from cableloop.firmware_iface.codec import CMD_ID, ESTOP_ID, FB_BASE, NODE_CTRL_ID, STATUS_BASE, FrameError, RejectCounter
+from cableloop.firmware_iface.codec import (
+    CMD_ID,
+    ESTOP_ID,
+    FB_BASE,
+    NODE_CTRL_ID,
+    STATUS_BASE,
+    FrameError,
+    RejectCounter,
+)
 from cableloop.firmware_iface.e2e import REJECTS_MODULO, CounterCheck
-from cableloop.firmware_iface.frames import (CTRL_CLEAR_FAULT, CTRL_DISABLE, CTRL_ENABLE, Feedback, Status, make_cmd,
-                                   make_estop, make_node_ctrl, parse)
+from cableloop.firmware_iface.frames import (
+    CTRL_CLEAR_FAULT,
+    CTRL_DISABLE,
+    CTRL_ENABLE,
+    Feedback,
+    Status,
+    make_cmd,
+    make_estop,
+    make_node_ctrl,
+    parse,
+)
 from cableloop.firmware_iface.states import Fault, Mode, State
 
 __all__ = ["BusFault", "NodeView", "BusMaster"]
@@ -196,7 +213,8 @@ class BusMaster:
                 view.rx_cycle, view.rx_count = k, 0
             view.rx_count += 1
             idx = view.feedback_index = self._answers(view, frame.counter)
-            if view.suspect and idx == k and view.rx_count == 1 and view.prev_rx_count <= 1 and view.anchored_cycle != k:
+            if (view.suspect and idx == k and view.rx_count == 1 and view.prev_rx_count <= 1
+                    and view.anchored_cycle != k):
                 view.suspect = False  # answering one SYNC per cycle, promptly: the index holds
             view.feedback_cycle = -1 if view.suspect else idx
             if view.feedback_cycle != self.cycle:

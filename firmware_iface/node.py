@@ -21,8 +21,18 @@ import can
 
 from cableloop.firmware_iface.codec import CMD_ID, ESTOP_ID, FB_BASE, NODE_CTRL_ID, FrameError, RejectCounter
 from cableloop.firmware_iface.e2e import E2E_REASONS, REJECTS_MODULO, CounterCheck
-from cableloop.firmware_iface.frames import (CTRL_CLEAR_FAULT, CTRL_DISABLE, CTRL_ENABLE, Command, Estop, Frame,
-                                   NodeCtrl, make_status, packer, parse)
+from cableloop.firmware_iface.frames import (
+    CTRL_CLEAR_FAULT,
+    CTRL_DISABLE,
+    CTRL_ENABLE,
+    Command,
+    Estop,
+    Frame,
+    NodeCtrl,
+    make_status,
+    packer,
+    parse,
+)
 from cableloop.firmware_iface.states import SAFE_STATES, Event, Fault, Mode, State, next_state
 
 __all__ = ["NodeLogic"]

@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import enum
 
-__all__ = ["State", "Fault", "Event", "Mode", "EstopReason", "TRANSITIONS", "next_state", "SAFE_STATES", "transition_table_md"]
+__all__ = ["State", "Fault", "Event", "Mode", "EstopReason", "TRANSITIONS", "next_state", "SAFE_STATES",
+           "transition_table_md"]
 
 
 class State(enum.IntEnum):

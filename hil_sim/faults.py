@@ -7,9 +7,9 @@ Syntax, one string each (config ``sim.faults`` or ``--fault``):
 |----------|------------------------------------------|--------|
 | drop     | rate                                     | each frame (either direction) lost with probability ``rate`` |
 | delay    | rate, by=0.002 (s)                       | frames held back ``by`` seconds with probability ``rate`` |
-| corrupt  | rate                                     | one random bit of the payload flipped with probability ``rate`` |
+| corrupt  | rate, dir=both                           | one random payload bit flipped, probability ``rate`` |
 | silent   | node, at=0 (s)                           | node stops sending anything from ``at`` |
-| burst    | node, at, duration=0.02 (s)              | node holds back everything it sends from ``at`` for ``duration``, then sends it in one burst (a stalled node or adapter) |
+| burst    | node, at, duration=0.02 (s)              | node holds back all it sends for ``duration``, then bursts |
 | freeze   | node, at=0, sensor=lm                    | that sensor reading stops changing |
 | jump     | node, at=0, size=0.001 (m), sensor=lm    | that sensor reading offset by ``size`` |
 | saturate | node, force (N)                          | the actuator's force limit drops to ``force`` |

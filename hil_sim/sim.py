@@ -17,8 +17,8 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import can
 import numpy as np
@@ -246,7 +246,7 @@ class Simulator:
                 n.raise_fault(Fault.STROKE_LIMIT)
             elif n.applies_force and abs(n.force_setpoint) > self._force_limits[i]:
                 n.raise_fault(Fault.OVER_FORCE)
-            if n.state is State.FAULT:
+            if n.state is State.FAULT:  # type: ignore[comparison-overlap]  # raise_fault changed it
                 self.stats.node_faults[n.node] = n.fault.name
 
     def _now(self) -> float:

@@ -222,8 +222,8 @@ class PointModel:
         self.measure(m.p_ref)
 
     def terms(self, p: np.ndarray, pd: np.ndarray, pdd: np.ndarray) -> PoseTerms:
-        fm, fa, fb, Bm, lm, delta, _ = k_terms(*self.geometry, *self.params, np.asarray(p, float), np.asarray(pd, float),
-                                              np.asarray(pdd, float))
+        fm, fa, fb, Bm, lm, delta, _ = k_terms(*self.geometry, *self.params, np.asarray(p, float),
+                                               np.asarray(pd, float), np.asarray(pdd, float))
         return PoseTerms(fm, fa, fb, Bm, lm, delta)
 
     def forward_accel(self, p: np.ndarray, pd: np.ndarray, fm: np.ndarray,

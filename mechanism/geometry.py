@@ -68,20 +68,20 @@ class Mechanism:
 
     # ------------------------------------------------------------------ builders
     @classmethod
-    def planar(cls, r: float, mp: float, mm: float, fo: float, k: float = 0.0) -> "Mechanism":
+    def planar(cls, r: float, mp: float, mm: float, fo: float, k: float = 0.0) -> Mechanism:
         """Square of side 2r; loop 1 on the diagonal A1=(r,r)–B1=(-r,-r), loop 2 on
         A2=(-r,r)–B2=(r,-r) (Fig. 3)."""
         a = np.array([[r, r], [-r, r]])
         return cls("planar", a, -a, mp, mm, fo, k, r)
 
     @classmethod
-    def spatial(cls, a: float, mp: float, mm: float, fo: float, k: float = 0.0) -> "Mechanism":
+    def spatial(cls, a: float, mp: float, mm: float, fo: float, k: float = 0.0) -> Mechanism:
         """Regular octahedron of half diagonal a: A_i = a·e_i, B_i = -a·e_i (Fig. 4)."""
         pa = a * np.eye(3)
         return cls("spatial", pa, -pa, mp, mm, fo, k, a)
 
     @classmethod
-    def from_sections(cls, m: "MechanismSection", s: "SpringSection") -> "Mechanism":
+    def from_sections(cls, m: MechanismSection, s: SpringSection) -> Mechanism:
         """Build from ``[mechanism]``/``[spring]``; raises ConfigError on bad pulleys."""
         n, d = (2, 2) if m.kind == "planar" else (3, 3)
         if (m.pulleys_a is None) != (m.pulleys_b is None):

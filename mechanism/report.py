@@ -116,11 +116,11 @@ def write_report(mech: Mechanism, out: Path, grid: int = 61, source: str = "") -
     # Closed forms against numbers.
     for direction, amp in _cases(mech):
         lim = feasible_frequency(mech, direction_vector(mech, direction), amp)
-        for qty, num, pap in (("omega_max", lim.omega_max, omega_max_paper(mech, direction, amp)),
+        for qty, num_q, pap_q in (("omega_max", lim.omega_max, omega_max_paper(mech, direction, amp)),
                               ("fm_max", lim.fm_max, fm_max_paper(mech, direction, amp))):
             rows.append({"quantity": f"{mech.kind} {direction} {qty}", "amplitude": amp,
-                         "numerical": num, "paper": pap,
-                         "rel_diff": None if pap is None else (pap - num) / num,
+                         "numerical": num_q, "paper": pap_q,
+                         "rel_diff": None if pap_q is None else (pap_q - num_q) / num_q,
                          "verdict": VERDICTS[f"{mech.kind} {direction} {qty}"]})
     ref = natural_modes(mech, mech.p_ref)
     printed = natural_frequency_reference_paper(mech)
@@ -139,10 +139,10 @@ def write_report(mech: Mechanism, out: Path, grid: int = 61, source: str = "") -
              "| quantity | amplitude (m) | numerical | paper (as read) | rel. diff | verdict |",
              "|---|---|---|---|---|---|"]
     for r in rows:
-        amp = "—" if r["amplitude"] is None else f"{r['amplitude']:.4g}"
-        pap = "—" if r["paper"] is None else f"{r['paper']:.6g}"
+        amp_s = "—" if r["amplitude"] is None else f"{r['amplitude']:.4g}"
+        pap_s = "—" if r["paper"] is None else f"{r['paper']:.6g}"
         rd = "—" if r["rel_diff"] is None else f"{r['rel_diff']:+.2e}"
-        lines.append(f"| {r['quantity']} | {amp} | {r['numerical']:.6g} | {pap} | {rd} | {r['verdict']} |")
+        lines.append(f"| {r['quantity']} | {amp_s} | {r['numerical']:.6g} | {pap_s} | {rd} | {r['verdict']} |")
     lines += ["", f"Natural frequencies at the reference position: "
               f"{', '.join(f'{w:.5g}' for w in ref.omega)} rad/s.", ""]
     lines += [f"![{f}]({f})" for f in figures]

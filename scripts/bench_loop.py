@@ -379,7 +379,7 @@ def _report(work: Path, plot: str | None) -> dict:
         _goals(res, errors, loops)
     except (OSError, ValueError, KeyError) as e:
         raise SystemExit(f"bench_loop: --report {work}: expected the directory of a finished --keep run "
-                         f"(bench.json, timing-R.csv, LOOP-R.txt): {type(e).__name__}: {e}")
+                         f"(bench.json, timing-R.csv, LOOP-R.txt): {type(e).__name__}: {e}") from None
     if plot:
         res["plot"] = str(_plot(errors, loops, res, Path(plot)))
     return res
@@ -436,12 +436,12 @@ def _table(r: dict) -> str:
         x = r[k]
         per = " ".join(f"{rnd[k]['period_error_p99_us']:.1f}" for rnd in r["per_round"])
         out.append(f"{labels[k]:38s} {x['period_error_p50_us']:8.1f} {x['period_error_p99_us']:8.1f} "
-                   f"{x['period_error_p99_9_us']:8.1f} {x['period_error_max_us']:9.1f} {x['deadline_misses']:7d}   {per}")
+                   f"{x['period_error_p99_9_us']:8.1f} {x['period_error_max_us']:9.1f} {x['deadline_misses']:7d}   {per}")  # noqa: E501
     for f in r["floors"]:
         g = r[f"goal_{f}"]
         out.append(f"controller p99 / max(better C p99 with the neighbour {f}, {RATIO_FLOOR_US:g} µs) = "
                    f"{g['p99_ratio_pooled']:.2f} pooled, {g['p99_ratio_median_of_rounds']:.2f} median of rounds "
-                   f"({', '.join(format(x[f'p99_ratio_{f}'], '.2f') for x in r['per_round'])}) (goal <= {GOAL_RATIO:g}: "
+                   f"({', '.join(format(x[f'p99_ratio_{f}'], '.2f') for x in r['per_round'])}) (goal <= {GOAL_RATIO:g}: "  # noqa: E501
                    f"met in {g['rounds_meeting_goal']} of {r['rounds']} rounds)")
         sp, nr = g["p99_ratio_spread"], g["noisy_rounds"]
         out.append(f"  resampling the rounds ({sp['resamples']}×): pooled ratio {sp['p2_5']:.2f}-{sp['p97_5']:.2f} "

@@ -22,17 +22,18 @@ import argparse
 import json
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import can
 import numpy as np
 
+from cableloop.app import compose
 from cableloop.config import Config, load_config
 from cableloop.firmware_iface.leanbus import LeanVirtualBus
 from cableloop.firmware_iface.master import BusMaster
 from cableloop.firmware_iface.states import Mode, State
-from cableloop.app import compose
+from cableloop.hil_sim.sim import Simulator
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -18,8 +18,8 @@ Pure functions of the per-round period errors (µs); the tests check them on syn
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
-from typing import Sequence
 
 import numpy as np
 

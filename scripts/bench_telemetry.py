@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from cableloop.config import TelemetrySection, load_config
 from cableloop.app.hil import run_hil
+from cableloop.config import TelemetrySection, load_config
 from cableloop.controller.trajectory import Sinusoid
 from cableloop.mechanism.frequency import direction_vector
 from cableloop.mechanism.geometry import Mechanism
@@ -80,7 +80,7 @@ def main() -> None:
     print(json.dumps(out) if a.json else
           f"telemetry tap (loop side) per cycle: mean {out['tap_us_mean']:.2f} µs, p50 {out['tap_us_p50']:.2f}, "
           f"p99 {out['tap_us_p99']:.2f}, max {out['tap_us_max']:.1f} µs over {len(t)} cycles\n"
-          f"controller compute p50/p99 without telemetry {out['compute_p50_us_off']:.0f}/{out['compute_p99_us_off']:.0f}"
+          f"controller compute p50/p99 without telemetry {out['compute_p50_us_off']:.0f}/{out['compute_p99_us_off']:.0f}"  # noqa: E501
           f" µs, with {out['compute_p50_us_on']:.0f}/{out['compute_p99_us_on']:.0f} µs (lockstep: the simulator and the"
           f" telemetry worker share this process)\npublished {out['published']}, dropped {out['dropped']}, "
           f"received by the viewer {out['received']}")

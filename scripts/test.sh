@@ -14,6 +14,12 @@ if ! command -v chromium >/dev/null || ! command -v chromedriver >/dev/null; the
     echo "test.sh: chromium + chromium-driver missing and not root: the dashboard test will fail" >&2
   fi
 fi
+# Static checks first: ruff (rule set in pyproject.toml) and mypy (strict on the model, the
+# protocol and the controller).
+if [ $# -eq 0 ]; then
+  "$BIN/ruff" check . || exit 1
+  bash scripts/typecheck.sh || exit 1
+fi
 "$BIN/python" -m pytest -q -p no:cacheprovider "$@"
 rc=$?
 if [ "$rc" -ne 0 ]; then

@@ -37,7 +37,7 @@ TRACEFS = Path("/sys/kernel/tracing")
 EVENTS = ("sched/sched_switch", "sched/sched_wakeup", "irq/irq_handler_entry", "irq/softirq_entry",
           "irq_vectors/local_timer_entry", "irq_vectors/call_function_entry",
           "irq_vectors/call_function_single_entry", "irq_vectors/reschedule_entry", "timer/hrtimer_expire_entry")
-LINE = re.compile(r"^\s*(?P<task>.+?)-(?P<pid>\d+)\s+\[(?P<cpu>\d+)\]\s+\S+\s+(?P<t>[\d.]+):\s+(?P<ev>\w+):\s*(?P<rest>.*)$")
+LINE = re.compile(r"^\s*(?P<task>.+?)-(?P<pid>\d+)\s+\[(?P<cpu>\d+)\]\s+\S+\s+(?P<t>[\d.]+):\s+(?P<ev>\w+):\s*(?P<rest>.*)$")  # noqa: E501
 
 
 def _w(name: str, value: str) -> None:

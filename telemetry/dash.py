@@ -103,7 +103,7 @@ def _handler(hub: Hub, stop: threading.Event):
                 q = hub.add_client()
                 try:
                     while not stop.is_set():
-                        batch = []
+                        batch: list[Any] = []
                         while q and len(batch) < 2000:
                             batch.append(q.popleft())
                         if batch:

@@ -57,13 +57,13 @@ class Telemetry:
         self._status: dict[str, Any] = {"role": role, "cycles": 0}
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._session = None
+        self._session: Any = None
         self._pubs: dict[str, Any] = {}
         self._decl: list[Any] = []
         self._node_tokens: dict[int, Any] = {}
 
     # ------------------------------------------------------------- lifecycle
-    def __enter__(self) -> "Telemetry":
+    def __enter__(self) -> Telemetry:
         self.start()
         return self
 

@@ -9,10 +9,10 @@ Keys (``<robot>`` = ``[telemetry] robot`` or ``--robot``):
 | ``cableloop/<robot>/cables`` | controller | state_rate | fa, fb (Eq. 10 predicted, N), margin, min |
 | ``cableloop/<robot>/timing`` | controller | timing_rate | period/compute p50/p99/max (µs), misses, cycles |
 | ``cableloop/<robot>/events`` | controller | on event | kind (enable, force, guard, estop, disable…), info |
-| ``cableloop/<robot>/sim/truth`` | simulator | state_rate | p, pdot, lm, delta, tension_a, tension_b, min_tension, slack_events |
+| ``cableloop/<robot>/sim/truth`` | simulator | state_rate | p, pdot, lm, delta, tension_a/b, min_tension, slack |
 | ``cableloop/<robot>/config`` | queryable | on query | the loaded config (sections as tables) |
 | ``cableloop/<robot>/status`` | queryable | on query | cycles, mode, estop, node states |
-| ``cableloop/<robot>/alive`` | liveliness | while up | controller (``…/alive/controller``), simulator (``…/alive/sim``) |
+| ``cableloop/<robot>/alive`` | liveliness | while up | ``…/alive/controller``, ``…/alive/sim`` |
 | ``cableloop/<robot>/nodes/<i>/alive`` | liveliness | while the node's heartbeat is fresh | — |
 
 Every message is one JSON object (zenoh encoding ``application/json``) with

@@ -7,9 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
-from cableloop.jsonio import emit
 from cableloop.app.compose import load
 from cableloop.errors import WorkspaceError
+from cableloop.jsonio import emit
 from cableloop.mechanism.closed_forms import fm_max_paper, omega_max_paper
 from cableloop.mechanism.frequency import default_amplitude, direction_vector, feasible_frequency
 from cableloop.mechanism.modes import natural_modes

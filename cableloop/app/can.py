@@ -9,12 +9,12 @@ import sys
 import time
 from pathlib import Path
 
-from cableloop.jsonio import emit
 from cableloop.app.bus_args import add_bus_args, bus_choice
 from cableloop.app.compose import load
 from cableloop.firmware_iface.busload import cyclic_load
 from cableloop.firmware_iface.codec import DBC_PATH, FrameError
 from cableloop.firmware_iface.frames import parse
+from cableloop.jsonio import emit
 
 __all__ = ["configure", "C_DIR", "generate_c"]
 

@@ -10,12 +10,10 @@ from typing import Any
 
 import numpy as np
 
-
-from cableloop.jsonio import emit
 from cableloop.app import compose
-from cableloop.config import Config
 from cableloop.errors import EXIT_ESTOP, EXIT_GUARD, ConfigError
 from cableloop.hil_sim.faults import FAULT_HELP
+from cableloop.jsonio import emit
 
 __all__ = ["configure_run", "configure_hil", "build_trajectory", "parse_can"]
 
@@ -157,7 +155,8 @@ def _title(rig: compose.Rig, traj: Any, s: dict[str, Any]) -> str:
 
 def _text(s: dict[str, Any]) -> str:
     tr, rel = s["tracking_rms"], s.get("tracking_rms_rel") or {}
-    lines = [f"cycles {s['cycles']}, e-stop: {s['estop']['reason'] + ' (' + s['estop']['detail'] + ')' if s['estop'] else 'none'}"]
+    e = s["estop"]
+    lines = [f"cycles {s['cycles']}, e-stop: {e['reason'] + ' (' + e['detail'] + ')' if e else 'none'}"]
     for k in ("estimate", "truth"):
         if tr.get(k) is not None:
             extra = f" ({100 * rel[k]:.3f} % of A)" if rel.get(k) is not None else ""

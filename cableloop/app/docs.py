@@ -24,8 +24,8 @@ _KIND = {"float": "number", "int": "integer", "bool": "bool", "str": "string", "
 def _default(f: dataclasses.Field) -> str:
     if f.default is not dataclasses.MISSING:
         v = f.default
-    elif f.default_factory is not dataclasses.MISSING:  # type: ignore[misc]
-        v = f.default_factory()  # type: ignore[misc]
+    elif f.default_factory is not dataclasses.MISSING:
+        v = f.default_factory()
     else:
         return "**required**"
     if v is None:

@@ -40,7 +40,7 @@ class LockstepDriver:
         self.min_tension = float("inf")
         self.on_truth: Callable[[object], None] | None = None
 
-    def wait_next(self) -> None:
+    def wait_next(self) -> float | None:
         time.sleep(0)  # between cycles: other threads (telemetry's worker) run here, not mid-cycle
         while self.stalls and self.sim.now >= self.stalls[0][0]:
             self.sim.idle_step(self.stalls.pop(0)[1])

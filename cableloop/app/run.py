@@ -78,7 +78,8 @@ def run_realtime(cfg: Config | compose.Rig, traj: Trajectory, *, force: bool = F
                                   on_event=fan_out_events(on_event, tel, time.perf_counter))
         if tel is not None:
             compose.observe(ctrl, tel)
-        driver = RealtimeDriver(Pacer(T, c.timing, c.spin_window, phase=c.grid_phase, around_wait=around), feedback_wait=0.6 * T)
+        pacer = Pacer(T, c.timing, c.spin_window, phase=c.grid_phase, around_wait=around)
+        driver = RealtimeDriver(pacer, feedback_wait=0.6 * T)
         gc.collect()
         gc.freeze()
         gc.disable()

@@ -6,9 +6,9 @@ import argparse
 import contextlib
 import signal
 
-from cableloop.jsonio import emit
 from cableloop.app import compose
 from cableloop.hil_sim.faults import FAULT_HELP
+from cableloop.jsonio import emit
 
 __all__ = ["configure"]
 

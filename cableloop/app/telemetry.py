@@ -10,11 +10,11 @@ import threading
 import time
 from pathlib import Path
 
-from cableloop.jsonio import emit
 from cableloop.app.compose import load
+from cableloop.app.zenoh_args import add_zenoh_args
 from cableloop.config import TelemetrySection
 from cableloop.errors import ConfigError
-from cableloop.app.zenoh_args import add_zenoh_args
+from cableloop.jsonio import emit
 
 __all__ = ["configure_echo", "configure_record", "configure_replay", "configure_router", "configure_dash"]
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+from typing import Any
 
 from cableloop.config import TelemetrySection
 from cableloop.errors import ConfigError
@@ -25,7 +26,7 @@ def add_zenoh_args(p: argparse.ArgumentParser, robot: bool = True) -> None:
 
 def apply_overrides(sec: TelemetrySection, args: argparse.Namespace, enable: bool = False) -> TelemetrySection:
     """[telemetry] with the command line applied; giving an endpoint turns telemetry on."""
-    kw = {}
+    kw: dict[str, Any] = {}
     if getattr(args, "zenoh_listen", None):
         kw["listen"] = tuple(args.zenoh_listen)
     if getattr(args, "zenoh_connect", None):

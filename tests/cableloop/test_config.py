@@ -10,7 +10,6 @@ import pytest
 from cableloop.app.compose import build, load
 from cableloop.config import load_config, parse_config
 from cableloop.errors import ConfigError
-
 from tests.conftest import CONFIGS, ROOT
 
 GOOD = {

@@ -16,8 +16,7 @@ from scipy.stats import binomtest
 from tests.conftest import ROOT
 
 sys.path.insert(0, str(ROOT / "scripts"))
-from bench_stats import (bootstrap_ratio, noisy_rounds, pooled_ratio, ratio, share_over,  # noqa: E402
-                         sign_test_p)
+from bench_stats import bootstrap_ratio, noisy_rounds, pooled_ratio, ratio, share_over, sign_test_p  # noqa: E402
 
 
 def _rounds(seed: int, n: int = 8, size: int = 2000, noisy: tuple[int, ...] = ()) -> list[np.ndarray]:
@@ -129,7 +128,7 @@ def _kept(tmp_path, ctrl_us: float, sleep_us: float, spin_us: float, rounds: int
                           "c_spin": {"period_error_p99_us": spin_us},
                           "p99_ratio_idle": ctrl_us / max(min(sleep_us, spin_us), 1.0)})
     res = {"rate_hz": 1000.0, "rounds": rounds, "floors": ["idle"], "per_round": per_round, "timing": "sleep_spin",
-           "realtime": True, "controller": {"period_error_p99_us": ctrl_us}, "c_sleep": {"period_error_p99_us": sleep_us},
+           "realtime": True, "controller": {"period_error_p99_us": ctrl_us}, "c_sleep": {"period_error_p99_us": sleep_us},  # noqa: E501
            "c_spin": {"period_error_p99_us": spin_us}}
     (tmp_path / "bench.json").write_text(json.dumps(res))
     return tmp_path

@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cableloop.config import load_config
 from cableloop.app import compose
+from cableloop.config import load_config
 from cableloop.controller.safety import EstopReason, SafetyStop
 from cableloop.controller.trajectory import Sinusoid
 from cableloop.firmware_iface.leanbus import LeanVirtualBus
@@ -23,7 +23,8 @@ def ctrl():
     cfg = load_config(CONFIGS / "planar.toml")
     mech = Mechanism.from_sections(cfg.mechanism, cfg.spring)
     with LeanVirtualBus(channel="cycle-checks") as bus:
-        c = compose.controller(compose.build(cfg), BusMaster(bus, [1, 2]), Sinusoid(direction_vector(mech, "centre"), 0.01, 5.0))
+        traj = Sinusoid(direction_vector(mech, "centre"), 0.01, 5.0)
+        c = compose.controller(compose.build(cfg), BusMaster(bus, [1, 2]), traj)
         c.mode = Mode.FORCE
         yield c
 

@@ -10,10 +10,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cableloop.config import load_config
-from cableloop.app.hil import run_hil
 from cableloop.app import compose
+from cableloop.app.hil import run_hil
 from cableloop.app.lockstep import LockstepDriver
+from cableloop.config import load_config
 from cableloop.controller.session import run_session
 from cableloop.controller.trajectory import Sinusoid
 from cableloop.firmware_iface.frames import make_cmd, make_feedback

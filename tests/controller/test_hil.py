@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cableloop.config import load_config
-from cableloop.errors import InfeasibleError
 from cableloop.app.hil import run_hil
+from cableloop.config import load_config
 from cableloop.controller.trajectory import Quintic, Sinusoid
+from cableloop.errors import InfeasibleError
 from cableloop.mechanism.frequency import default_amplitude, direction_vector, feasible_frequency
 from cableloop.mechanism.geometry import Mechanism
 from tests.conftest import CONFIGS

@@ -4,7 +4,8 @@ import numpy as np
 
 from cableloop.controller.law import control_law
 from cableloop.mechanism.dynamics import actuator_force, dynamic_cable_forces, forward_dynamics
-from cableloop.mechanism.fast import PointModel, k_inv as _inv
+from cableloop.mechanism.fast import PointModel
+from cableloop.mechanism.fast import k_inv as _inv
 from tests.mechanism.helpers import workspace_points
 
 

@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
+from cableloop.app.compose import build
 from cableloop.config import load_config
-from cableloop.app.compose import build, load
 from cableloop.controller.preflight import preflight
 from cableloop.controller.trajectory import Quintic, Sinusoid
 from cableloop.mechanism.dynamics import dynamic_cable_forces

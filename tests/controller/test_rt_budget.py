@@ -5,8 +5,8 @@ import pytest
 import cableloop.app.run
 import cableloop.controller.timing
 from cableloop.cli import main
-from cableloop.errors import ConfigError
 from cableloop.controller.timing import check_rt_budget, rt_share, spin_limit
+from cableloop.errors import ConfigError
 from tests.conftest import CONFIGS
 
 

@@ -9,11 +9,11 @@ import sys
 import numpy as np
 import pytest
 
-from cableloop.config import load_config
-from cableloop.errors import ConfigError
 from cableloop.app.control import parse_stalls
 from cableloop.app.hil import run_hil
+from cableloop.config import load_config
 from cableloop.controller.trajectory import Sinusoid
+from cableloop.errors import ConfigError
 from cableloop.mechanism.frequency import default_amplitude, direction_vector, feasible_frequency
 from cableloop.mechanism.geometry import Mechanism
 from tests.conftest import CONFIGS

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import pytest
 
-from cableloop.config import load_config
 from cableloop.app import compose
+from cableloop.config import load_config
 from cableloop.controller.trajectory import Sinusoid
 from cableloop.firmware_iface.leanbus import LeanVirtualBus
 from cableloop.firmware_iface.master import BusMaster
@@ -31,7 +31,8 @@ def setup():
     clock = FakeClock()
     with LeanVirtualBus(channel="sync-timing") as bus:
         m = BusMaster(bus, [1, 2], clock=clock)
-        c = compose.controller(compose.build(cfg), m, Sinusoid(direction_vector(mech, "centre"), 0.01, 5.0), clock=clock)
+        traj = Sinusoid(direction_vector(mech, "centre"), 0.01, 5.0)
+        c = compose.controller(compose.build(cfg), m, traj, clock=clock)
         c.mode = Mode.HOLD
         yield c, m, clock
 

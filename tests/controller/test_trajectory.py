@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
+from cableloop.controller.trajectory import Quintic, Sequence, Sinusoid, Waypoints, dominant_frequency, load_waypoints
 from cableloop.errors import ConfigError
-from cableloop.controller.trajectory import (Quintic, Sequence, Sinusoid, Waypoints, dominant_frequency, load_waypoints)
 
 TRAJS = {
     "sinusoid": lambda: Sinusoid(np.array([1.0, 1.0]), 0.1, 12.0, periods=3, ramp_periods=2),

@@ -7,8 +7,8 @@ import dataclasses
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cableloop.config import load_config
 from cableloop.app.hil import run_hil
+from cableloop.config import load_config
 from cableloop.controller.safety import WindowCount
 from cableloop.controller.trajectory import Sinusoid
 from cableloop.mechanism.frequency import direction_vector

@@ -15,7 +15,6 @@ from cableloop.firmware_iface.frames import make_cmd, make_feedback
 from cableloop.firmware_iface.master import BusFault, BusMaster
 from cableloop.firmware_iface.node import NodeLogic
 from cableloop.firmware_iface.states import Fault, Mode, State
-
 from tests.conftest import ROOT
 
 

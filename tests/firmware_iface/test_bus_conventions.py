@@ -5,12 +5,10 @@ disk stops the log and not the run)."""
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import can
 import pytest

@@ -3,6 +3,7 @@
 import random
 import shutil
 import subprocess
+from pathlib import Path
 
 import pytest
 
@@ -10,8 +11,6 @@ from cableloop.app.can import C_DIR, generate_c
 from cableloop.firmware_iface.e2e import CounterCheck
 from cableloop.firmware_iface.frames import make_cmd, make_estop, make_feedback, make_node_ctrl, make_status, saturate
 from cableloop.firmware_iface.states import Fault, State
-
-from pathlib import Path
 
 HERE = Path(__file__).parent
 gcc = shutil.which("gcc")
@@ -36,7 +35,7 @@ def vectors(rng: random.Random) -> list[str]:
         c = rng.randrange(16)
         out.append(f"CMD {make_cmd(c, modes, forces).data.hex()} {c} {' '.join(map(str, modes))} "
                    + " ".join(repr(f) for f in forces))
-    for i in range(40):  # saturation: out-of-range inputs clamped to the DBC range, same in C
+    for _ in range(40):  # saturation: out-of-range inputs clamped to the DBC range, same in C
         modes = [1, 1, 1]
         raw = [rng.choice([-1000.0, 250.0, 160.5, -160.01]), rng.uniform(-100, 100), rng.uniform(-100, 100)]
         forces = [round(saturate("CMD", f"Force{j + 1}", v)[0], 2) for j, v in enumerate(raw)]
@@ -49,7 +48,7 @@ def vectors(rng: random.Random) -> list[str]:
         de = max(-0.1, min(0.13, de))
         c = rng.randrange(16)
         out.append(f"FB {node} {make_feedback(node, c, pos, de).data.hex()} {c} {pos!r} {de!r}")
-    for i in range(100):
+    for _ in range(100):
         node, c = rng.randint(1, 3), rng.randrange(16)
         st, fa = rng.choice(list(State)), rng.choice(list(Fault))
         force, vel, rej = round(rng.uniform(-320, 320), 2), round(rng.uniform(-3.2, 3.2), 4), rng.randrange(256)
@@ -65,7 +64,7 @@ def vectors(rng: random.Random) -> list[str]:
         bit = rng.randrange(8 * len(data))
         data[bit // 8] ^= 1 << (bit % 8)
         out.append(f"BADCRC {msg.arbitration_id:x} {data.hex()}")
-    for i in range(20):
+    for _ in range(20):
         cc = CounterCheck(resync_after=3)
         seq = [rng.randrange(16) for _ in range(30)]
         res = [{None: 0, "repeated": 1, "out_of_order": 2}[cc.check(c)] for c in seq]

@@ -5,7 +5,6 @@ import pytest
 from cableloop.cli import main
 from cableloop.config import parse_config
 from cableloop.firmware_iface.bus import BusOpenError, open_bus
-
 from tests.conftest import CONFIGS, SOCKETCAN
 
 

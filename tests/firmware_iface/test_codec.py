@@ -1,6 +1,7 @@
 import cantools
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from cableloop.firmware_iface.codec import DBC_PATH, FrameError, codec
 from cableloop.firmware_iface.e2e import crc8, frame_crc

@@ -1,12 +1,20 @@
 import can
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from cableloop.firmware_iface.frames import (CTRL_CLEAR_FAULT, CTRL_DISABLE, CTRL_ENABLE, make_cmd, make_estop,
-                                   make_feedback, make_node_ctrl, parse)
+from cableloop.firmware_iface.frames import (
+    CTRL_CLEAR_FAULT,
+    CTRL_DISABLE,
+    CTRL_ENABLE,
+    make_cmd,
+    make_estop,
+    make_feedback,
+    make_node_ctrl,
+    parse,
+)
 from cableloop.firmware_iface.node import NodeLogic
-from cableloop.firmware_iface.states import Event, Fault, Mode, State, TRANSITIONS, next_state, transition_table_md
-
+from cableloop.firmware_iface.states import TRANSITIONS, Event, Fault, Mode, State, next_state, transition_table_md
 from tests.conftest import ROOT
 
 

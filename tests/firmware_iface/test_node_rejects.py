@@ -10,8 +10,16 @@ import can
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cableloop.firmware_iface.frames import CTRL_ENABLE, Status, make_cmd, make_estop, make_feedback, make_node_ctrl, \
-    make_status, parse
+from cableloop.firmware_iface.frames import (
+    CTRL_ENABLE,
+    Status,
+    make_cmd,
+    make_estop,
+    make_feedback,
+    make_node_ctrl,
+    make_status,
+    parse,
+)
 from cableloop.firmware_iface.master import BusMaster
 from cableloop.firmware_iface.node import NodeLogic
 from cableloop.firmware_iface.states import Fault, Mode, State

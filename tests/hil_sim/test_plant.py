@@ -3,13 +3,13 @@
 import numpy as np
 import pytest
 
+from cableloop.hil_sim.plant import Plant, PlantParams
 from cableloop.mechanism.dynamics import actuator_force, dynamic_cable_forces
 from cableloop.mechanism.frequency import direction_vector, feasible_frequency
 from cableloop.mechanism.geometry import Mechanism
 from cableloop.mechanism.kinematics import jacobian
 from cableloop.mechanism.modes import rigid_modes
 from cableloop.mechanism.statics import static_cable_forces
-from cableloop.hil_sim.plant import Plant, PlantParams
 
 PLANAR = Mechanism.planar(0.3, 0.25, 0.5, 20.0, 0.0)
 PLANAR_K = Mechanism.planar(0.3, 0.25, 0.5, 20.0, 30.0)

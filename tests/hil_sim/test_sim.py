@@ -8,13 +8,12 @@ import time
 import numpy as np
 import pytest
 
+from cableloop.app import compose
 from cableloop.config import load_config
 from cableloop.firmware_iface.frames import make_cmd
 from cableloop.firmware_iface.master import BusMaster
 from cableloop.firmware_iface.states import Fault, Mode, State
-from cableloop.app import compose
 from cableloop.hil_sim.sim import Simulator
-
 from tests.conftest import CONFIGS, ROOT
 
 

@@ -11,7 +11,6 @@ from pathlib import Path
 import pytest
 
 from cableloop.config import load_config
-
 from tests.conftest import CONFIGS, ROOT
 
 SCRIPT = ROOT / "scripts" / "netns_hil.sh"

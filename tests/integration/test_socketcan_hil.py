@@ -14,8 +14,8 @@ from pathlib import Path
 
 import pytest
 
-from cableloop.config import load_config
 from cableloop.app.hil import run_hil
+from cableloop.config import load_config
 from cableloop.controller.trajectory import Sinusoid
 from cableloop.mechanism.frequency import direction_vector
 from cableloop.mechanism.geometry import Mechanism

@@ -4,12 +4,9 @@ import sys
 
 import pytest
 
+from cableloop.app.compose import load
 from cableloop.cli import main
 from cableloop.mechanism.frequency import direction_vector, feasible_frequency
-from cableloop.mechanism.geometry import Mechanism
-from cableloop.config import load_config
-from cableloop.app.compose import build, load
-
 from tests.conftest import CONFIGS, ROOT
 
 

@@ -1,10 +1,10 @@
 import numpy as np
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from cableloop.mechanism.dynamics import actuator_force, dynamic_cable_forces, forward_dynamics, mass_matrix
 from cableloop.mechanism.kinematics import inverse, unit_vectors
 from cableloop.mechanism.statics import spring_force
-
 from tests.conftest import MECHS
 from tests.mechanism.helpers import workspace_points
 

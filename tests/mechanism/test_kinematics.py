@@ -1,9 +1,9 @@
 import numpy as np
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from cableloop.mechanism.geometry import Mechanism
 from cableloop.mechanism.kinematics import forward, inverse, jacobian, kl_matrix, kl_pdot, unit_vectors
-
 from tests.conftest import MECHS
 from tests.mechanism.helpers import workspace_points
 

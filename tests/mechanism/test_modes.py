@@ -7,7 +7,6 @@ from cableloop.errors import WorkspaceError
 from cableloop.mechanism.kinematics import unit_vectors
 from cableloop.mechanism.modes import frequency_map, g_matrix, natural_modes, rigid_modes
 from cableloop.mechanism.statics import static_cable_forces
-
 from tests.mechanism.helpers import workspace_points
 
 

@@ -1,9 +1,9 @@
 import numpy as np
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from cableloop.mechanism.kinematics import inverse, unit_vectors
 from cableloop.mechanism.statics import in_workspace, spring_force, static_actuator_force, static_cable_forces
-
 from tests.conftest import MECHS
 from tests.mechanism.helpers import workspace_points
 

@@ -13,8 +13,8 @@ import pytest
 
 zenoh = pytest.importorskip("zenoh")
 
-from cableloop.config import load_config  # noqa: E402
 from cableloop.app.hil import run_hil  # noqa: E402
+from cableloop.config import load_config  # noqa: E402
 from cableloop.controller.trajectory import Sinusoid  # noqa: E402
 from cableloop.mechanism.frequency import direction_vector  # noqa: E402
 from cableloop.mechanism.geometry import Mechanism  # noqa: E402
