@@ -3,7 +3,7 @@
 OUT=$1; shift
 cd "$(dirname "$0")/.."
 {
-  modprobe vcan && ip link add dev vcan0 type vcan && ip link set up vcan0
+  modprobe vcan && ip link add dev vcan0 type vcan && ip link set vcan0 mtu 72 && ip link set up vcan0  # mtu 72: CAN FD
   ip -details link show vcan0
   uname -r
 } >"$OUT/setup.log" 2>&1

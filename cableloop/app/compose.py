@@ -8,7 +8,9 @@ sections and objects they use.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -24,11 +26,13 @@ if TYPE_CHECKING:
     from cableloop.config import TelemetrySection
     from cableloop.controller.loop import Controller
     from cableloop.controller.trajectory import Trajectory
+    from cableloop.firmware_iface.bus import Link
     from cableloop.firmware_iface.master import BusMaster
     from cableloop.hil_sim.sim import Simulator
     from cableloop.telemetry.publisher import Telemetry
 
-__all__ = ["Rig", "build", "load", "controller", "simulator", "telemetry", "observe", "config_dict"]
+__all__ = ["Rig", "build", "load", "controller", "simulator", "master", "telemetry", "open_telemetry", "observe",
+           "config_dict"]
 
 
 @dataclass(frozen=True)
@@ -87,6 +91,25 @@ def simulator(rig: Rig, bus: can.BusABC, *, extra_faults: tuple[str, ...] = (), 
     return Simulator(bus, mech=rig.mech, sim=c.sim, period=rig.period, node_ids=rig.node_ids,
                      faults=rig.faults + parse_faults(extra_faults), command_timeout=c.can.command_timeout,
                      status_period=c.can.status_period, **kw)
+
+
+def master(rig: Rig, bus: can.BusABC, link: Link, clock: Callable[[], float]) -> BusMaster:
+    """The protocol master of ``rig``'s nodes on ``bus`` (``link``: what the opened bus can do)."""
+    from cableloop.firmware_iface.master import BusMaster
+
+    return BusMaster(bus, list(rig.node_ids), rig.cfg.can.heartbeat_timeout, clock=clock, echoes=link.echoes,
+                     kernel_filters=link.kernel_filters, fd=link.fd)
+
+
+def open_telemetry(rig: Rig, sec: TelemetrySection | None, role: str,
+                   stack: contextlib.ExitStack) -> Telemetry | None:
+    """Started telemetry when ``sec`` enables it (closed with ``stack``), else None."""
+    if sec is None or not sec.enabled:
+        return None
+    tel = telemetry(rig, sec, role=role)
+    tel.start()
+    stack.callback(tel.close)
+    return tel
 
 
 def config_dict(cfg: Config) -> dict[str, Any]:

@@ -29,7 +29,6 @@ from cableloop.controller.summary import summarise
 from cableloop.controller.trajectory import Sinusoid, Trajectory
 from cableloop.firmware_iface.bus import BusChoice, open_link
 from cableloop.firmware_iface.canlog import TapBus
-from cableloop.firmware_iface.master import BusMaster
 from cableloop.hil_sim.sim import Simulator
 
 __all__ = ["HilResult", "run_hil"]
@@ -80,13 +79,8 @@ def run_hil(cfg: Config | compose.Rig, traj: Trajectory, *, force: bool = False,
     ctl_bus = TapBus(raw, can_log, clock=clock, max_bytes=can_log_max_bytes)
     stack = contextlib.ExitStack()
     try:
-        master = BusMaster(ctl_bus, list(rig.node_ids), cfg.can.heartbeat_timeout, clock=clock,
-                           echoes=link.echoes, kernel_filters=link.kernel_filters, fd=link.fd)
-        tel = None
-        if telemetry is not None and telemetry.enabled:
-            tel = compose.telemetry(rig, telemetry, role="hil")
-            tel.start()
-            stack.callback(tel.close)
+        master = compose.master(rig, ctl_bus, link, clock)
+        tel = compose.open_telemetry(rig, telemetry, "hil", stack)
         events = fan_out_events(on_event, tel, clock)
         ctrl = compose.controller(rig, master, traj, clock=clock, on_event=events)
         driver = LockstepDriver(sim, frame_wait=0.0 if iface == "virtual" else 0.02, stalls=stalls,

@@ -21,7 +21,6 @@ from cableloop.controller.timing import Pacer, apply_realtime, check_rt_config, 
 from cableloop.controller.trajectory import Sinusoid, Trajectory
 from cableloop.firmware_iface.bus import BusChoice, open_link
 from cableloop.firmware_iface.canlog import TapBus
-from cableloop.firmware_iface.master import BusMaster
 
 __all__ = ["run_realtime"]
 
@@ -67,13 +66,8 @@ def run_realtime(cfg: Config | compose.Rig, traj: Trajectory, *, force: bool = F
     for m in rt:
         log.info("real-time: %s", m)
     try:
-        master = BusMaster(bus, list(rig.node_ids), cfg.can.heartbeat_timeout, clock=time.perf_counter,
-                           echoes=link.echoes, kernel_filters=link.kernel_filters, fd=link.fd)
-        tel = None
-        if telemetry is not None and telemetry.enabled:
-            tel = compose.telemetry(rig, telemetry, role="controller")
-            tel.start()
-            stack.callback(tel.close)
+        master = compose.master(rig, bus, link, time.perf_counter)
+        tel = compose.open_telemetry(rig, telemetry, "controller", stack)
         ctrl = compose.controller(rig, master, traj, clock=time.perf_counter,
                                   on_event=fan_out_events(on_event, tel, time.perf_counter))
         if tel is not None:

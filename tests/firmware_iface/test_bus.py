@@ -15,7 +15,7 @@ from cableloop.firmware_iface.frames import make_cmd, make_feedback
 from cableloop.firmware_iface.master import BusFault, BusMaster
 from cableloop.firmware_iface.node import NodeLogic
 from cableloop.firmware_iface.states import Fault, Mode, State
-from tests.conftest import ROOT
+from tests.conftest import BACKENDS, ROOT, SOCKETCAN
 
 
 class NodeServer(threading.Thread):
@@ -153,3 +153,32 @@ def test_bus_off_and_error_passive_are_surfaced():
     with pytest.raises(BusFault, match="bus-off"):
         m.handle(can.Message(is_error_frame=True, arbitration_id=0x040, data=bytes(8)))
     m.bus.shutdown()
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_fd_config_sends_fd_frames_on_the_bus(backend):
+    """``[can] fd = true``: the controller's and the nodes' frames go out as CAN FD (with bit-rate
+    switch), and a CAN FD reader on the same bus receives them as such (SocketCAN: vcan with
+    mtu 72 in the VM lane)."""
+    from cableloop.config import CanSection
+    from cableloop.firmware_iface.bus import open_link
+
+    if backend == "virtual":
+        sec = CanSection(interface="virtual", channel=f"fd-{backend}-{time.monotonic_ns()}", fd=True)
+        reader = can.Bus(interface="virtual", channel=sec.channel)
+    else:
+        sec = CanSection(interface="socketcan", channel=SOCKETCAN, fd=True)
+        reader = can.Bus(interface="socketcan", channel=SOCKETCAN, fd=True)
+    link = open_link(sec)
+    try:
+        assert link.fd
+        m = BusMaster(link.bus, [1, 2], fd=link.fd)
+        m.send_command([1, 1], [2.5, -2.5])
+        got = reader.recv(timeout=2.0)
+        while got is not None and got.arbitration_id != 0x010:
+            got = reader.recv(timeout=2.0)
+        assert got is not None and got.is_fd and got.bitrate_switch
+        assert make_cmd(m._cmd_counter, [1, 1, 0], [2.5, -2.5, 0.0]).data == got.data[:8]
+    finally:
+        link.bus.shutdown()
+        reader.shutdown()
