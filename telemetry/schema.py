@@ -1,4 +1,4 @@
-"""The telemetry key space and message schema (one place; README and the dashboard follow it).
+"""The telemetry key space and message schema (one place; docs/telemetry.md and the dashboard follow it).
 
 Keys (``<robot>`` = ``[telemetry] robot`` or ``--robot``):
 

@@ -1,7 +1,7 @@
 """Every closed form of sections 5-6 against the numerical evaluation of Eqs. 1-11.
 
 The ones found to agree are asserted equal to ~1e-9; the ones found wrong are
-asserted to differ, so README's list of disagreements cannot go stale."""
+asserted to differ, so docs/paper.md (generated from VERDICTS) cannot go stale."""
 
 import math
 
