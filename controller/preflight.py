@@ -93,6 +93,9 @@ class PreflightReport:
     omega_max: float | None = None  # rad/s, section 5 (sinusoids only)
     problems: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+    hard_problems: list[str] = field(default_factory=list)
+    """the problems ``--force`` cannot override: hull and static workspace, stroke, actuator
+    force, a non-finite plan (each is also in ``problems``)"""
 
     @property
     def ok(self) -> bool:
@@ -110,17 +113,29 @@ def preflight(mech: Mechanism, ctl: ControlSection, traj: Trajectory, dt: float 
     t = np.arange(0.0, traj.duration + 0.5 * dt, dt)
     s = traj.sample(t)
     problems: list[str] = []
+    hard: list[str] = []
+
+    def refuse(msg: str) -> None:
+        problems.append(msg)
+        hard.append(msg)
+
+    bad = ~(np.isfinite(s.p).all(axis=-1) & np.isfinite(s.v).all(axis=-1) & np.isfinite(s.a).all(axis=-1))
+    if bad.any():
+        i = int(np.argmax(bad))
+        refuse(f"the plan is not finite (NaN or inf) at t = {t[i]:.4f} s")
+        return PreflightReport(len(t), traj.duration, float("nan"), float(t[i]), "", float("nan"), float("nan"),
+                               float("nan"), float("nan"), problems=problems, hard_problems=hard)
     warnings: list[str] = []
     inside = mech.contains(s.p, margin=-1e-9)
     if not np.all(inside):
         i = int(np.argmin(inside))
-        problems.append(f"leaves the pulleys' hull at t = {t[i]:.4f} s, p = {np.round(s.p[i], 5).tolist()} m")
+        refuse(f"leaves the pulleys' hull at t = {t[i]:.4f} s, p = {np.round(s.p[i], 5).tolist()} m")
         return PreflightReport(len(t), traj.duration, float("nan"), float(t[i]), "", float("nan"), float("nan"),
-                               float("nan"), float("nan"), problems=problems)
+                               float("nan"), float("nan"), problems=problems, hard_problems=hard)
     static_ok = in_workspace(mech, s.p)
     if not np.all(static_ok):
         i = int(np.argmin(static_ok))
-        problems.append(f"leaves the static workspace at t = {t[i]:.4f} s, p = {np.round(s.p[i], 5).tolist()} m")
+        refuse(f"leaves the static workspace at t = {t[i]:.4f} s, p = {np.round(s.p[i], 5).tolist()} m")
     fa, fb = dynamic_cable_forces(mech, s.p, s.a)
     f = np.concatenate([fa, fb], axis=-1)
     k = int(np.argmin(f.min(axis=-1)))
@@ -135,13 +150,13 @@ def preflight(mech: Mechanism, ctl: ControlSection, traj: Trajectory, dt: float 
     fm_max = float(np.max(np.abs(fm)))
     if fm_max > ctl.force_limit:
         i = int(np.argmax(np.max(np.abs(fm), axis=-1)))
-        problems.append(f"actuator force {fm_max:.4g} N > force_limit {ctl.force_limit:g} N (Eq. 11) "
+        refuse(f"actuator force {fm_max:.4g} N > force_limit {ctl.force_limit:g} N (Eq. 11) "
                         f"at t = {t[i]:.4f} s")
     _, lm = inverse(mech, s.p)
     stroke = float(np.max(np.abs(lm)))
     if stroke > ctl.stroke_limit:
         i = int(np.argmax(np.max(np.abs(lm), axis=-1)))
-        problems.append(f"actuator displacement {stroke:.4g} m > stroke_limit {ctl.stroke_limit:g} m "
+        refuse(f"actuator displacement {stroke:.4g} m > stroke_limit {ctl.stroke_limit:g} m "
                         f"at t = {t[i]:.4f} s")
     # Section 6 along the path (static poses only; outside, the problem above is reported).
     idx = np.unique(np.linspace(0, len(t) - 1, min(len(t), 200)).astype(int))
@@ -168,7 +183,7 @@ def preflight(mech: Mechanism, ctl: ControlSection, traj: Trajectory, dt: float 
                         f"process_accel = {ctl.process_accel:g} m/s^2 at {ctl.rate:g} Hz; sample timing jitter "
                         f"excites it: set sigma_lm to include jitter x speed, lower process_accel, or raise the rate")
     rep = PreflightReport(len(t), traj.duration, fmin, float(t[k]), cable, fm_max, stroke, w_dom, w_nat,
-                          problems=problems, warnings=warnings)
+                          problems=problems, warnings=warnings, hard_problems=hard)
     if isinstance(traj, Sinusoid):
         try:
             lim = feasible_frequency(mech, traj.direction, traj.amplitude, margin=ctl.tension_margin)
@@ -184,7 +199,11 @@ def preflight(mech: Mechanism, ctl: ControlSection, traj: Trajectory, dt: float 
 
 
 def require_feasible(rep: PreflightReport, force: bool = False) -> None:
-    """Raise InfeasibleError (exit 3) naming the limits unless ``force``."""
+    """Raise InfeasibleError (exit 3) naming the limits; ``force`` overrides only the soft ones
+    (feasible frequency, cable-force margin), never a hard one (``hard_problems``)."""
+    if rep.hard_problems:
+        raise InfeasibleError("pre-flight refused the trajectory (hard limits, --force does not override them):"
+                              "\n  - " + "\n  - ".join(rep.hard_problems))
     if rep.problems and not force:
         raise InfeasibleError("pre-flight refused the trajectory (use --force to run it anyway):\n  - "
                               + "\n  - ".join(rep.problems))

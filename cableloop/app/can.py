@@ -4,17 +4,25 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from cableloop.app.bus_args import add_bus_args, bus_choice
 from cableloop.app.compose import load
+from cableloop.errors import ConfigError
 from cableloop.firmware_iface.busload import cyclic_load
 from cableloop.firmware_iface.codec import DBC_PATH, FrameError
-from cableloop.firmware_iface.frames import parse
+from cableloop.firmware_iface.frames import CTRL_ENABLE, Command, NodeCtrl, parse
+from cableloop.firmware_iface.states import Mode
 from cableloop.jsonio import emit
+
+if TYPE_CHECKING:
+    import can
 
 __all__ = ["configure", "C_DIR", "generate_c"]
 
@@ -47,6 +55,11 @@ def configure(p: argparse.ArgumentParser) -> None:
     r.add_argument("config")
     r.add_argument("log")
     add_bus_args(r)
+    r.add_argument("--live", action="store_true",
+                   help="allow a bus other than the in-process virtual one (it may reach powered nodes)")
+    r.add_argument("--all-frames", action="store_true",
+                   help="also send NODE_CTRL enable and CMD frames with FORCE modes (stripped by default: "
+                        "replayed open loop they would move a powered rig)")
     r.add_argument("--json", action="store_true")
     r.set_defaults(func=_replay)
 
@@ -59,6 +72,8 @@ def configure(p: argparse.ArgumentParser) -> None:
 def _busload(args: argparse.Namespace) -> int:
     rig = load(args.config)
     cfg, n = rig.cfg, rig.mech.n
+    if args.rate is not None and not (math.isfinite(args.rate) and 0 < args.rate <= 100_000):
+        raise ConfigError(f"--rate: expected a control rate in (0, 100000] Hz, got {args.rate:g}")
     rate = args.rate or cfg.control.rate
     bl = cyclic_load(n, rate, cfg.can.bitrate, cfg.can.status_period, cfg.can.fd, cfg.can.data_bitrate)
     out = {"bus_load": bl.load, "bits_per_second": bl.bits_per_second, "frames_per_second": bl.frames_per_second,
@@ -95,6 +110,8 @@ def _monitor(args: argparse.Namespace) -> int:
     from cableloop.firmware_iface.bus import open_bus
 
     cfg = load(args.config).cfg
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise ConfigError(f"--duration: expected a positive number of seconds, got {args.duration:g}")
     end = None if args.duration is None else time.monotonic() + args.duration
     with open_bus(cfg.can, choice=bus_choice(args)) as bus:
         while end is None or time.monotonic() < end:
@@ -105,25 +122,61 @@ def _monitor(args: argparse.Namespace) -> int:
 
 
 def _decode(args: argparse.Namespace) -> int:
-    from cableloop.firmware_iface.canlog import read_log
-
-    for msg in read_log(args.log):
+    for msg in _log_frames(args.log):
         _print(_describe(msg), args.json)
     return 0
+
+
+def _log_frames(path: str) -> Iterator[can.Message]:
+    """The frames of a CAN log, one by one; ConfigError (exit 2) naming the file if it is none."""
+    import can
+
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"{path}: no such CAN log file")
+    try:
+        reader = can.LogReader(str(p))
+    except (OSError, ValueError, NotImplementedError) as e:
+        raise ConfigError(f"{path}: not a CAN log python-can reads (.log, .asc, .blf, .trc, .csv): {e}") from None
+    try:
+        yield from reader
+    except (OSError, ValueError, UnicodeDecodeError, IndexError, KeyError) as e:
+        raise ConfigError(f"{path}: not a CAN log python-can reads: {type(e).__name__}: {e}") from None
+
+
+def _moves_hardware(msg: can.Message) -> bool:
+    """A NODE_CTRL enable, or a CMD with a node in FORCE mode."""
+    try:
+        f = parse(msg)
+    except FrameError:
+        return False
+    if isinstance(f, NodeCtrl):
+        return f.command == CTRL_ENABLE
+    return isinstance(f, Command) and any(m == Mode.FORCE for m in f.modes)
 
 
 def _replay(args: argparse.Namespace) -> int:
     import can
 
-    from cableloop.firmware_iface.bus import open_bus
+    from cableloop.firmware_iface.bus import bus_kwargs, open_bus
 
     cfg = load(args.config).cfg
-    n = 0
-    with open_bus(cfg.can, choice=bus_choice(args)) as bus:
-        for msg in can.MessageSync(can.LogReader(args.log)):
+    choice = bus_choice(args)
+    iface = bus_kwargs(cfg.can, choice=choice)["interface"]
+    if iface != "virtual" and not args.live:
+        raise ConfigError(f"--live: replaying onto a {iface} bus may reach powered nodes; say --live to do it "
+                          "(enable and force frames are stripped unless --all-frames)")
+    frames = list(_log_frames(args.log))  # read (and checked) whole before anything is sent
+    n = stripped = 0
+    with open_bus(cfg.can, choice=choice) as bus:
+        for msg in can.MessageSync(frames):
+            if not args.all_frames and _moves_hardware(msg):
+                stripped += 1
+                continue
             bus.send(msg)
             n += 1
-    emit({"frames": n}, args.json, f"replayed {n} frames")
+    emit({"frames": n, "stripped": stripped}, args.json,
+         f"replayed {n} frames" + (f", {stripped} enable/force frames stripped" if stripped else ""))
     return 0
 
 

@@ -61,8 +61,55 @@ def build(cfg: Config) -> Rig:
             raise ConfigError(f"can.node_ids: expected distinct ids in 1..3, got {list(ids)}")
     if cfg.sim.gravity is not None and len(cfg.sim.gravity) != d:
         raise ConfigError(f"sim.gravity: expected a {d}-vector for a {cfg.mechanism.kind} mechanism")
+    _safety_bounds(cfg)
     faults = parse_faults(cfg.sim.faults)
+    check_faults(faults, n)
     return Rig(cfg, mech, cfg.control.period, tuple(ids) if ids else tuple(range(1, n + 1)), faults)
+
+
+COMMAND_TIMEOUT_MAX = 0.2
+"""s: the longest node watchdog accepted (a dead controller's last command acts this long)"""
+HEARTBEAT_TIMEOUT_MAX = 1.0
+"""s: the longest a silent node may go unnoticed"""
+
+
+def _safety_bounds(cfg: Config) -> None:
+    """The safety settings within what the wire and the hardware allow (ConfigError names the key)."""
+    from cableloop.firmware_iface.frames import signal_range
+
+    can_, c = cfg.can, cfg.control
+    if can_.command_timeout > COMMAND_TIMEOUT_MAX:
+        raise ConfigError(f"can.command_timeout: {can_.command_timeout:g} s is longer than {COMMAND_TIMEOUT_MAX:g} s: "
+                          "after a controller failure the nodes would keep its last force that long")
+    if can_.heartbeat_timeout > HEARTBEAT_TIMEOUT_MAX:
+        raise ConfigError(f"can.heartbeat_timeout: {can_.heartbeat_timeout:g} s is longer than "
+                          f"{HEARTBEAT_TIMEOUT_MAX:g} s")
+    if can_.heartbeat_timeout <= can_.status_period:
+        raise ConfigError(f"can.heartbeat_timeout: {can_.heartbeat_timeout:g} s must exceed can.status_period "
+                          f"{can_.status_period:g} s (every heartbeat would be stale)")
+    f_lo, f_hi = signal_range("CMD", "Force1")
+    if c.force_limit > f_hi:
+        raise ConfigError(f"control.force_limit: {c.force_limit:g} N is beyond what CMD can carry "
+                          f"([{f_lo:g}, {f_hi:g}] N)")
+    l_lo, l_hi = signal_range("FB1", "Position")
+    if c.stroke_limit >= l_hi:
+        raise ConfigError(f"control.stroke_limit: {c.stroke_limit:g} m must lie inside what FB can report "
+                          f"(|lm| < {l_hi:g} m)")
+    if not c.tension_margin > 0:
+        raise ConfigError(f"control.tension_margin: expected a positive cable force (N), got {c.tension_margin:g}: "
+                          "with 0 a plan may command slack cables")
+
+
+def check_faults(faults: tuple[FaultSpec, ...], n: int) -> None:
+    """Faults that name an actuator (``node``, 1..n) or a cable the robot has (ConfigError naming it)."""
+    cables = {f"{side}{i}" for side in "ab" for i in range(1, n + 1)}
+    for f in faults:
+        if "node" in f.params and not 1 <= int(float(f["node"])) <= n:
+            raise ConfigError(f"sim.faults: {f.name}: node {f['node']:g} is not one of this robot's {n} actuators "
+                              f"(1..{n})")
+        if "cable" in f.params and str(f["cable"]) not in cables:
+            raise ConfigError(f"sim.faults: {f.name}: cable {f['cable']!r} is not one of this robot's cables "
+                              f"{sorted(cables)}")
 
 
 def load(path: str | Path) -> Rig:
@@ -88,8 +135,10 @@ def simulator(rig: Rig, bus: can.BusABC, *, extra_faults: tuple[str, ...] = (), 
     from cableloop.hil_sim.sim import Simulator
 
     c = rig.cfg
+    extra = parse_faults(extra_faults)
+    check_faults(extra, rig.mech.n)
     return Simulator(bus, mech=rig.mech, sim=c.sim, period=rig.period, node_ids=rig.node_ids,
-                     faults=rig.faults + parse_faults(extra_faults), command_timeout=c.can.command_timeout,
+                     faults=rig.faults + extra, command_timeout=c.can.command_timeout,
                      status_period=c.can.status_period, **kw)
 
 

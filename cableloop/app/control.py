@@ -36,7 +36,9 @@ def _traj_args(p: argparse.ArgumentParser) -> None:
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("config", help="TOML config file")
     _traj_args(p)
-    p.add_argument("--force", action="store_true", help="run a trajectory the pre-flight check refuses")
+    p.add_argument("--force", action="store_true",
+                   help="run a trajectory the pre-flight refuses for a soft limit (feasible frequency, cable-force "
+                        "margin, gains); hard limits (workspace, stroke, force, non-finite plan) always refuse")
     p.add_argument("--duration", type=float, default=None, help="s: stop the run after this many seconds")
     p.add_argument("--can-log", default=None, metavar="FILE", help="write every frame (candump .log)")
     p.add_argument("--plot", default=None, metavar="PNG", help="plot plan, estimate (and truth), tensions")
@@ -209,8 +211,8 @@ def _preflight_only(rig: compose.Rig, traj, args: argparse.Namespace) -> int:
 def _max_cycles(rig: compose.Rig, args: argparse.Namespace) -> int | None:
     if args.duration is None:
         return None
-    if not args.duration > 0:
-        raise ConfigError(f"--duration: expected a positive number of seconds, got {args.duration}")
+    if not (math.isfinite(args.duration) and args.duration > 0):
+        raise ConfigError(f"--duration: expected a positive, finite number of seconds, got {args.duration}")
     return int(round(args.duration / rig.period))
 
 

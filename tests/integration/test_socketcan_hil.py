@@ -61,8 +61,8 @@ def test_sim_and_run_processes_over_vcan(vcan, tmp_path):
     text = (CONFIGS / "planar.toml").read_text().replace("rate = 1000.0", "rate = 50.0")
     text = text.replace("physics_rate = 10000.0", "physics_rate = 4000.0")
     assert "physics_rate = 4000.0" in text and "rate = 50.0" in text
-    # Emulated CPUs stall for tens of ms at a time: watchdog and heartbeat limits sized for that.
-    text = text.replace("[can]", "[can]\ncommand_timeout = 1.0\nheartbeat_timeout = 2.0")
+    # Emulated CPUs stall for tens of ms at a time: the longest watchdog and heartbeat accepted.
+    text = text.replace("[can]", "[can]\ncommand_timeout = 0.2\nheartbeat_timeout = 1.0")
     # No spinning: under TCG a spinning controller can starve the simulator process of the CPU.
     assert "\nkd =" not in text  # the default kd (40) applies in planar.toml: override it
     text = text.replace("[control]", '[control]\ntiming = "sleep"\nfeedback_timeout_cycles = 100\n'
@@ -86,9 +86,8 @@ def test_sim_and_run_processes_over_vcan(vcan, tmp_path):
     assert set(s["node_states"].values()) == {"READY"}
     assert r["late_feedback_cycles"] < 0.2 * r["cycles"], r["late_feedback_cycles"]  # FB fused, not lost
     assert r["tracking_rms_rel"]["estimate"] < 0.10
-    # SocketCAN's receive_own_messages: the SYNCs timed by the kernel's stamps of their echoes
-    # (0 before this was built). Under TCG 163 of 182 cycles were (a cycle falls back to the
-    # clock when its echo or the one before is missing, or their interval is under 0.2·T:
-    # an emulated stall of most of a period between one wake and its send); which of these
-    # the 19 were was not measured. The bound says the echo path works on SocketCAN.
+    # SocketCAN's receive_own_messages: the SYNCs timed by the kernel's stamps of their echoes.
+    # Under TCG about 90 % of the cycles are (a cycle falls back to the clock when its echo or
+    # the one before is missing, or their interval is under 0.2·T: an emulated stall of most of
+    # a period between one wake and its send). The bound says the echo path works on SocketCAN.
     assert r["sync_timing"]["bus_echo_cycles"] >= 0.5 * r["cycles"], r["sync_timing"]
