@@ -146,6 +146,9 @@ class ControlSection:
     cable_stiffness: float = _spec("float", default=0.0, check=non_negative,
                                    doc="N/m, EA/L of one cable segment for the estimator (0: rigid)")
     guard_cycles: int = _spec("int", default=3, check=positive, doc="cycles below the margin before the guard acts")
+    tracking_limit: float = _spec("float", default=0.02, check=positive,
+                                  doc="m, |estimate - plan| beyond this for tracking_cycles cycles: e-stop")
+    tracking_cycles: int = _spec("int", default=5, check=positive, doc="cycles beyond tracking_limit before e-stop")
     guard_decel: float = _spec("float", default=2.0, check=positive, doc="1/s, tension guard slow-down rate")
     enable_timeout: float = _spec("float", default=2.0, check=positive, doc="s, wait for nodes READY/ENABLED")
     hold_after: float = _spec("float", default=0.1, check=non_negative, doc="s, hold at the end before disable")

@@ -161,6 +161,8 @@ class Controller:
         self._echo_last: tuple[int, float] | None = None  # (cycle, bus time stamp) of the last SYNC's echo
         self.sync_echo_cycles = 0  # cycles whose dt came from the bus's time stamps
         self.finished = False
+        self.expect_enabled = False  # the session enabled every node: any other state is a fault
+        self._off_plan = 0  # consecutive cycles with |p̂ - plan| > tracking_limit
         self.estop: SafetyStop | None = None
         self._p_fk = np.array(self.mech.p_ref, dtype=float)
         self.lm = np.zeros(n)
@@ -225,8 +227,10 @@ class Controller:
     def _health(self) -> None:
         m, c = self.master, self.control
         now, hb = m.clock(), m.heartbeat_timeout
+        expect = self.expect_enabled
         for v in m.nodes.values():  # the common case in one pass; the checks below name the node
-            if v.state is State.FAULT or v.last_status is None or now - v.last_status > hb:
+            if (v.state is State.FAULT or v.last_status is None or now - v.last_status > hb
+                    or (expect and (v.state is not State.ENABLED or v.claimed_state is not None))):
                 # Judge on everything the nodes sent: after a stall of this process the STATUS
                 # frames saying why (their watchdog's FAULT) may still be queued, unread.
                 m.drain()
@@ -234,6 +238,14 @@ class Controller:
                 if faults:
                     i, f = next(iter(faults.items()))
                     raise SafetyStop(EstopReason.NODE_FAULT, f"node {i} reports FAULT/{f.name}")
+                if expect:
+                    left = {i: w.state.name for i, w in m.nodes.items() if w.state is not State.ENABLED}
+                    left.update({i: f"{w.claimed_state.name} (a STATUS with a restarted counter: rebooted?)"
+                                 for i, w in m.nodes.items() if w.claimed_state not in (None, State.ENABLED)})
+                    if left:
+                        i, st = next(iter(left.items()))
+                        raise SafetyStop(EstopReason.NODE_STATE, f"node {i} left ENABLED without a command: {st}"
+                                                                 + (f" (also {left})" if len(left) > 1 else ""))
                 stale = m.stale_nodes()
                 if stale:
                     raise SafetyStop(EstopReason.HEARTBEAT, f"no STATUS from node(s) {stale} for more than "
@@ -375,6 +387,16 @@ class Controller:
         tau1 = self.tau + g.s * self.T
         plan_k, ref = plan[0], plan[1]
         self._plan_next = ref[0]
+        e = p_hat - plan_k
+        if float(e @ e) > c.tracking_limit * c.tracking_limit:
+            self._off_plan += 1
+            if self._off_plan >= c.tracking_cycles:
+                raise SafetyStop(EstopReason.TRACKING, f"estimate {np.round(p_hat, 4).tolist()} m is "
+                                                       f"{float(np.sqrt(e @ e)) * 1e3:.1f} mm from the plan for "
+                                                       f"{self._off_plan} cycles (tracking_limit "
+                                                       f"{c.tracking_limit * 1e3:g} mm)")
+        else:
+            self._off_plan = 0
         fm_list = fm.tolist()
         tension = np.concatenate((fa, fb))
         t_list = tension.tolist()

@@ -202,8 +202,10 @@ def require_feasible(rep: PreflightReport, force: bool = False) -> None:
     """Raise InfeasibleError (exit 3) naming the limits; ``force`` overrides only the soft ones
     (feasible frequency, cable-force margin), never a hard one (``hard_problems``)."""
     if rep.hard_problems:
+        soft = [p for p in rep.problems if p not in rep.hard_problems]
         raise InfeasibleError("pre-flight refused the trajectory (hard limits, --force does not override them):"
-                              "\n  - " + "\n  - ".join(rep.hard_problems))
+                              "\n  - " + "\n  - ".join(rep.hard_problems)
+                              + ("\n  and (soft):\n  - " + "\n  - ".join(soft) if soft else ""))
     if rep.problems and not force:
         raise InfeasibleError("pre-flight refused the trajectory (use --force to run it anyway):\n  - "
                               + "\n  - ".join(rep.problems))

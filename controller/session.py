@@ -131,6 +131,7 @@ def run_session(ctrl: Controller, driver: Driver, stop_requested: Callable[[], i
             require_feasible(rep)
             ctrl.traj = Sequence([move, ctrl.traj])
             ctrl.on_event("approach", {"from": ctrl.ekf.p.tolist(), "distance": gap, "duration": move.duration})
+        ctrl.expect_enabled = True
         ctrl.start_force()
         interrupted = False
         while not ctrl.finished:
@@ -148,6 +149,7 @@ def run_session(ctrl: Controller, driver: Driver, stop_requested: Callable[[], i
         ctrl.mode = Mode.HOLD
         for _ in range(int(round(c.hold_after * c.rate))):
             _cycle(ctrl, driver)
+        ctrl.expect_enabled = False
         m.disable()
         ctrl.on_event("disable", {})
         driver.idle(ctrl, lambda: m.all_in(State.READY), c.enable_timeout)

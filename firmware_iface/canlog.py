@@ -85,11 +85,26 @@ class TapBus(can.BusABC):
             self._q.put(self._stamp(msg, True))
         return msg, True
 
+    BUDGET = 5e-5
+    """s of writing per turn before the interpreter lock is handed back: the control thread
+    waits for it no longer than that (it would wait up to the 5 ms switch interval)"""
+
+    def _frames(self) -> Any:
+        """The queue's items, in turns of at most :attr:`BUDGET`, yielding the lock between."""
+        while True:
+            yield self._q.get()  # blocks (lock released) while there is nothing to write
+            end = time.perf_counter() + self.BUDGET
+            while time.perf_counter() < end:
+                try:
+                    yield self._q.get_nowait()
+                except queue.Empty:
+                    break
+            time.sleep(0)
+
     def _write(self, writer: Any) -> None:
         """The writer thread: frames from the queue into the file until told to stop."""
         ok = True
-        while True:
-            m = self._q.get()
+        for m in self._frames():
             if m is _STOP:
                 break
             if isinstance(m, threading.Event):

@@ -67,6 +67,9 @@ class NodeView:
     node_rejects: int = 0  # E2E rejects the node reported (STATUS Rejects) since the master first heard it
     rejects_field: int | None = None  # the last STATUS Rejects (mod 256); None: no STATUS yet
     last_status: float | None = None
+    claimed_state: State | None = None
+    """the state of a STATUS refused for its counter alone (CRC valid) that differs from ``state``:
+    a node that restarted (its counters restart too) says so before its counter is trusted again"""
     last_feedback: float | None = None
     feedback: Feedback | None = None
     feedback_cycle: int = -1  # cycle number of the CMD this feedback answers
@@ -223,7 +226,10 @@ class BusMaster:
             bad = view.st_counter.check(frame.counter)
             if bad:
                 self.rejects[bad] += 1
+                if frame.state is not view.state:
+                    view.claimed_state = frame.state
                 return
+            view.claimed_state = None
             if view.rejects_field is not None and frame.state is State.ENABLED and view.state is State.ENABLED:
                 new = (frame.rejects - view.rejects_field) % REJECTS_MODULO  # the field wraps
                 view.node_rejects += new

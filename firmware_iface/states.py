@@ -42,6 +42,10 @@ class EstopReason(enum.IntEnum):
     STROKE = 7
     ESTIMATE = 8
     INTERRUPTED = 9
+    NODE_STATE = 10
+    """a node left ENABLED without being told to (rebooted, disabled by someone else)"""
+    TRACKING = 11
+    """the estimate stayed further from the plan than ``tracking_limit``"""
 
 
 class Fault(enum.IntEnum):

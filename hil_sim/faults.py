@@ -14,6 +14,7 @@ Syntax, one string each (config ``sim.faults`` or ``--fault``):
 | jump     | node, at=0, size=0.001 (m), sensor=lm    | that sensor reading offset by ``size`` |
 | saturate | node, force (N)                          | the actuator's force limit drops to ``force`` |
 | break    | cable (e.g. a1, b2), at=0                | that cable segment breaks (carries no force) |
+| reboot   | node, at                                 | the node restarts at ``at`` (BOOT, then READY; counters reset) |
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ FAULT_KEYS: dict[str, dict[str, float | str | None]] = {
     "jump": {"node": None, "at": 0.0, "size": 0.001, "sensor": "lm"},
     "saturate": {"node": None, "force": None},
     "break": {"cable": None, "at": 0.0},
+    "reboot": {"node": None, "at": None},
 }
 
 

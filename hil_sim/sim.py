@@ -109,7 +109,8 @@ class Simulator:
         for way in ("to_nodes", "from_nodes"):  # corrupt: per direction (dir=both is both)
             self._rates["corrupt_" + way] = max((float(f["rate"]) for f in self.faults if f.name == "corrupt"
                                                  and f["dir"] in ("both", way)), default=0.0)
-        self._timed = any(f.name in ("silent", "burst", "jump", "freeze", "break") for f in self.faults)
+        self._timed = any(f.name in ("silent", "burst", "jump", "freeze", "break", "reboot") for f in self.faults)
+        self._rebooted: set[int] = set()  # reboot faults done (index into faults)
         self._lossy = any(v > 0 for v in self._rates.values())
         for f in self.faults:
             if f.name == "saturate":
@@ -231,6 +232,18 @@ class Simulator:
             k = (0 if c[0] == "a" else self.mech.n) + int(c[1]) - 1
             self.plant.broken[k] = 1
 
+    def _reboots(self) -> None:
+        """``reboot`` faults: the node's logic starts afresh (BOOT, self-test, READY), once."""
+        for k, f in enumerate(self.faults):
+            if f.name == "reboot" and k not in self._rebooted and self.plant.t >= float(f["at"]):
+                self._rebooted.add(k)
+                i = int(f["node"]) - 1
+                old = self.nodes[i]
+                self.nodes[i] = NodeLogic(old.node, command_timeout=old.command_timeout,
+                                          status_period=old.status_period)
+                self.nodes[i].boot()
+                log.info("node %d rebooted at %.4f s (fault)", old.node, self.plant.t)
+
     def _local_faults(self, yl: list[float]) -> None:
         """Stroke and over-force faults of the nodes (``yl``: the plant state as a list)."""
         o, stroke = 2 * self.mech.d, self.sim_params.stroke
@@ -319,6 +332,8 @@ class Simulator:
         """Watchdogs, local faults, plant inputs, STATUS, delayed frames, truth callback.
         ``yl``: ``plant.y.tolist()`` if the caller has it already."""
         self._node_now = max(self._node_now, now)
+        if self._timed:
+            self._reboots()
         for n in self.nodes:
             n.tick(now)
         self._local_faults(self.plant.y.tolist() if yl is None else yl)

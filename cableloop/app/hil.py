@@ -11,6 +11,8 @@ from __future__ import annotations
 import contextlib
 import itertools
 import os
+import signal
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -97,13 +99,22 @@ def run_hil(cfg: Config | compose.Rig, traj: Trajectory, *, force: bool = False,
             driver.on_truth = _on_truth
         t0 = sim.now
         wall0 = time.perf_counter()
-        run_session(ctrl, driver, max_cycles=max_cycles)
+        stop: list[int] = []
+        old = {}
+        if threading.current_thread() is threading.main_thread():  # Ctrl-C/SIGTERM: a smooth stop
+            old = {sg: signal.signal(sg, lambda *_: stop.append(1)) for sg in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            run_session(ctrl, driver, stop_requested=lambda: len(stop), max_cycles=max_cycles)
+        finally:
+            for sg, h in old.items():
+                signal.signal(sg, h)
         elapsed = sim.now - t0
         wall = time.perf_counter() - wall0
         truth = np.asarray(driver.truth_p)
         s = summarise(ctrl, truth, driver.min_tension, sim.truth().slack_events, ctl_bus.bits, elapsed,
                       cfg.can.bitrate, amplitude=traj.amplitude if isinstance(traj, Sinusoid) else None)
         s["mode"] = "lockstep"
+        s["interrupted"] = bool(stop)
         s["simulated_s"] = elapsed
         s["wall_s"] = wall
         s["real_time_factor"] = elapsed / wall if wall > 0 else None

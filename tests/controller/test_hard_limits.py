@@ -15,7 +15,7 @@ from cableloop.app.compose import build, load
 from cableloop.cli import main
 from cableloop.controller.preflight import preflight, require_feasible
 from cableloop.controller.trajectory import Sample
-from cableloop.errors import ConfigError, InfeasibleError
+from cableloop.errors import InfeasibleError
 from cableloop.firmware_iface.canlog import TapBus
 from cableloop.firmware_iface.frames import make_cmd, make_node_ctrl, parse
 from cableloop.firmware_iface.states import Mode

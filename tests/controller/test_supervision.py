@@ -1,0 +1,115 @@
+"""Supervision of what the robot really does: a node that leaves ENABLED on its own, a plant
+that no longer follows the plan, and Ctrl-C/SIGTERM on `cableloop hil` (a smooth stop)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from cableloop.app.hil import run_hil
+from cableloop.config import load_config
+from cableloop.controller.trajectory import Sinusoid
+from cableloop.mechanism.frequency import direction_vector, feasible_frequency
+from cableloop.mechanism.geometry import Mechanism
+from tests.conftest import CONFIGS, ROOT
+
+FAULT_AT = 2.5
+
+
+def _paper_sinusoid(cfg, periods: int = 6):
+    mech = Mechanism.from_sections(cfg.mechanism, cfg.spring)
+    e = direction_vector(mech, "centre")
+    amp = 0.5 * mech.size if mech.kind == "planar" else 0.5 * mech.size / 3 ** 0.5
+    om = 0.5 * feasible_frequency(mech, e, amp, margin=cfg.control.tension_margin).omega_max
+    return Sinusoid(e, amp, om, periods=periods, ramp_periods=1)
+
+
+def _estop_time(events):
+    return next(t for k, t in events if k == "estop")
+
+
+@pytest.mark.parametrize("config", ["planar.toml", "spatial.toml"])
+def test_a_node_that_reboots_mid_run_is_named_and_stops_the_run(config):
+    cfg = load_config(CONFIGS / config)
+    events: list[tuple[str, float]] = []
+    box: dict = {}
+
+    def on_event(kind, info):
+        events.append((kind, box["ctrl"].clock() if "ctrl" in box else 0.0))
+
+    def on_cycle(ctrl, tr):
+        box["ctrl"] = ctrl
+
+    res = run_hil(cfg, _paper_sinusoid(cfg), faults=(f"reboot:node=2,at={FAULT_AT}",), on_event=on_event,
+                  on_cycle=on_cycle)
+    s = res.summary
+    assert s["estop"] is not None and s["estop"]["reason"] == "node_state", s["estop"]
+    assert "node 2" in s["estop"]["detail"] and "READY" in s["estop"]["detail"]
+    detected = _estop_time(events) - FAULT_AT
+    assert 0 <= detected <= 0.020, detected  # within 20 cycles at 1 kHz
+
+
+def test_without_the_check_a_reboot_goes_unnamed(monkeypatch):
+    """The check is what names it: with the session never expecting ENABLED the same fault
+    is not a node_state stop (the mutation this test guards against)."""
+    import cableloop.controller.session as session
+
+    cfg = load_config(CONFIGS / "planar.toml")
+    real = session.run_session
+
+    def no_expect(ctrl, *a, **k):
+        type(ctrl).expect_enabled = property(lambda self: False, lambda self, v: None)
+        try:
+            return real(ctrl, *a, **k)
+        finally:
+            del type(ctrl).expect_enabled
+
+    monkeypatch.setattr("cableloop.app.hil.run_session", no_expect)
+    s = run_hil(cfg, _paper_sinusoid(cfg, periods=2), faults=(f"reboot:node=2,at={FAULT_AT}",)).summary
+    assert s["estop"] is None or s["estop"]["reason"] != "node_state"
+
+
+@pytest.mark.parametrize("config", ["planar.toml", "spatial.toml"])
+def test_a_broken_cable_ends_in_a_named_stop_not_completed(config):
+    cfg = load_config(CONFIGS / config)
+    s = run_hil(cfg, _paper_sinusoid(cfg), faults=(f"break:cable=a1,at={FAULT_AT}",)).summary
+    assert not s["completed"]
+    assert s["estop"] is not None, s
+    assert s["estop"]["reason"] in ("tracking", "estimate", "stroke", "node_fault"), s["estop"]
+
+
+def test_nominal_runs_stay_well_inside_the_tracking_limit():
+    cfg = load_config(CONFIGS / "planar.toml")
+    s = run_hil(cfg, _paper_sinusoid(cfg, periods=2)).summary
+    assert s["completed"] and s["estop"] is None
+    assert s["tracking_max"]["estimate"] < 0.01 * cfg.control.tracking_limit
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_ctrl_c_or_sigterm_on_hil_is_a_smooth_stop(tmp_path, sig):
+    log = tmp_path / "run.log"
+    p = subprocess.Popen([sys.executable, "-m", "cableloop", "hil", str(CONFIGS / "planar.toml"), "--periods", "200",
+                          "--can-log", str(log), "--json"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True)
+    try:
+        end = time.monotonic() + 120
+        while time.monotonic() < end and (not log.exists() or log.stat().st_size < 400_000):
+            time.sleep(0.05)  # until the run is well under way (its own log growing)
+        assert log.exists() and log.stat().st_size >= 400_000, "the run did not start"
+        os.kill(p.pid, sig)
+        out, err = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 6, (p.returncode, err[-2000:])
+    assert "Traceback" not in err
+    s = json.loads(out)
+    assert s["interrupted"] and s["estop"] is None and s["guard"]["stopped"]
+    assert s["slack_events"] == 0 and s["min_tension"] > 0
+    assert set(s["node_states"].values()) == {"READY"}
