@@ -94,3 +94,15 @@ def test_crc_covers_the_id():
     fb = codec().encode("FB1", {"Counter": 2, "Position": 0.1, "Deflection": 0.01})
     with pytest.raises(FrameError, match="crc"):
         codec().decode(0x102, fb)
+
+
+def test_protocol_md_lists_every_estop_reason_with_its_code():
+    import re
+
+    from cableloop.firmware_iface.states import EstopReason
+    from tests.conftest import ROOT
+
+    text = (ROOT / "firmware_iface/PROTOCOL.md").read_text()
+    block = text[text.index("ESTOP `Reason`"):]
+    listed = {int(c): n for c, n in re.findall(r"(\d+) ([a-z0-9_]+)", block[:block.index("\n\n")])}
+    assert listed == {int(r): r.name.lower() for r in EstopReason}
