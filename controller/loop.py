@@ -42,7 +42,7 @@ from cableloop.mechanism.fast import PointModel
 from cableloop.mechanism.geometry import Mechanism
 from cableloop.mechanism.kinematics import forward
 
-__all__ = ["Controller", "CycleRecord", "CycleSnapshot", "NodeView", "E2E_REASONS"]
+__all__ = ["Controller", "CycleRecord", "CycleSnapshot", "NodeView", "RunOutcome", "E2E_REASONS"]
 
 log = logging.getLogger(__name__)
 
@@ -106,6 +106,34 @@ class CycleSnapshot:
 
 
 Observer = Callable[[CycleSnapshot], None]
+
+
+@dataclass(frozen=True)
+class RunOutcome:
+    """A run as it ended, for its summary and plots: the per-cycle record and the end state."""
+
+    mech: Mechanism
+    control: ControlSection
+    record: CycleRecord
+    stats: CycleStats
+    cycles: int
+    estop: SafetyStop | None
+    guard_tripped_at: float | None
+    """plan time (s) at which the tension guard acted (None: never)"""
+    guard_time_scale: float
+    guard_stopped: bool
+    force_saturations: int
+    """cycles whose forces were clipped to ``force_limit``"""
+    sync_echo_cycles: int
+    """cycles whose dt came from the bus's echo of the SYNC"""
+    finished: bool
+    """the plan ran to its end (or the guard stopped it)"""
+    node_states: dict[int, str]
+    node_faults: dict[int, str]
+    node_rejects: dict[int, int]
+    """per node: the controller's frames it refused for E2E (its STATUS Rejects)"""
+    rejects: dict[str, int]
+    """frames the controller refused, per reason"""
 
 
 class Controller:
@@ -482,6 +510,14 @@ class Controller:
 
     def nodes_safe(self) -> bool:
         return all(v.state in (State.READY, State.FAULT, State.BOOT) for v in self.master.nodes.values())
+
+    def outcome(self) -> RunOutcome:
+        """The run so far (copies of the end state; the record itself is shared)."""
+        m, g = self.master, self.guard
+        return RunOutcome(self.mech, self.control, self.rec, self.stats, self.cycles, self.estop, g.tripped_at,
+                          g.s, g.stopped, self.saturated, self.sync_echo_cycles, self.finished,
+                          {i: v.state.name for i, v in m.nodes.items()}, {i: v.fault.name for i, v in m.nodes.items()},
+                          {i: v.node_rejects for i, v in m.nodes.items()}, m.rejects.as_dict())
 
     def fault_summary(self) -> dict[int, str]:
         return {i: v.fault.name for i, v in self.master.nodes.items() if v.fault is not Fault.NONE}

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from cableloop.controller.loop import Controller
+from cableloop.controller.loop import RunOutcome
 
 __all__ = ["plot_run"]
 
@@ -25,19 +25,19 @@ def _log_errors(a: Any, t: np.ndarray, series: list[tuple[str, np.ndarray]]) -> 
     a.set_ylim(bottom=lo)
 
 
-def plot_run(ctrl: Controller, truth_p: np.ndarray | None, out: Path, title: str | None = None) -> Path:
-    """Write the figure of ``ctrl``'s run (``truth_p``: the simulator's positions per cycle)."""
+def plot_run(run: RunOutcome, truth_p: np.ndarray | None, out: Path, title: str | None = None) -> Path:
+    """Write the figure of a run (``truth_p``: the simulator's positions per cycle)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    r = ctrl.rec
+    r = run.record
     t = np.asarray(r.t) - r.t[0]
     plan, est = np.asarray(r.p_plan), np.asarray(r.p_est)
     truth = truth_p if truth_p is not None and len(truth_p) == len(t) else None
-    run = np.asarray(r.force, dtype=bool)  # cycles of the plan (FORCE mode)
-    d, n = ctrl.mech.d, ctrl.mech.n
+    active = np.asarray(r.force, dtype=bool)  # cycles of the plan (FORCE mode)
+    d, n = run.mech.d, run.mech.n
     fig, ax = plt.subplots(2, 2, figsize=(12, 8))
     a = ax[0, 0]
     for j, name in enumerate("xyz"[:d]):
@@ -50,8 +50,8 @@ def plot_run(ctrl: Controller, truth_p: np.ndarray | None, out: Path, title: str
     a.set_title("end-effector position per axis")
     a.legend(fontsize=7, ncol=d)
     a = ax[0, 1]
-    tt = t[run] if run.any() else t
-    sel = run if run.any() else slice(None)
+    tt = t[active] if active.any() else t
+    sel = active if active.any() else slice(None)
     series = [("|estimate − plan|", 1e6 * np.linalg.norm(est[sel] - plan[sel], axis=1))]
     if truth is not None:
         series += [("|truth − plan|", 1e6 * np.linalg.norm(truth[sel] - plan[sel], axis=1)),
@@ -66,7 +66,7 @@ def plot_run(ctrl: Controller, truth_p: np.ndarray | None, out: Path, title: str
     for i in range(n):
         a.plot(t, tp[:, i], lw=0.8, label=f"fa{i + 1}")
         a.plot(t, tp[:, n + i], lw=0.8, ls="--", label=f"fb{i + 1}")
-    margin = ctrl.control.tension_margin
+    margin = run.control.tension_margin
     a.axhline(margin, color="r", lw=1.0, ls=":", label=f"margin {margin:g} N")
     a.axhline(0, color="k", lw=0.6)
     a.set_xlabel("t (s)")

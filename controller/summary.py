@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from cableloop.controller.loop import Controller
+from cableloop.controller.loop import RunOutcome
 from cableloop.mechanism.kinematics import forward_batch
 
 __all__ = ["summarise", "SUMMARY_KEYS"]
@@ -27,24 +27,24 @@ def _max(e: np.ndarray) -> float:
     return float(np.max(np.linalg.norm(e, axis=-1))) if e.size else float("nan")
 
 
-def summarise(ctrl: Controller, truth_p: np.ndarray | None = None, min_tension: float | None = None,
+def summarise(run: RunOutcome, truth_p: np.ndarray | None = None, min_tension: float | None = None,
               slack_events: int | None = None, bus_bits: int = 0, elapsed: float = 0.0,
               bitrate: int = 1_000_000, amplitude: float | None = None) -> dict[str, Any]:
     """Errors in m (Euclidean norm of the position error per cycle), over the cycles in FORCE mode.
 
     ``truth_p`` (cycles, d): the simulator's true position at each SYNC (HIL only)."""
-    r = ctrl.rec
+    r = run.record
     force = np.asarray(r.force, dtype=bool)
-    plan = np.asarray(r.p_plan)[force] if force.any() else np.zeros((0, ctrl.mech.d))
-    est = np.asarray(r.p_est)[force] if force.any() else np.zeros((0, ctrl.mech.d))
-    fk = np.zeros((0, ctrl.mech.d))
+    plan = np.asarray(r.p_plan)[force] if force.any() else np.zeros((0, run.mech.d))
+    est = np.asarray(r.p_est)[force] if force.any() else np.zeros((0, run.mech.d))
+    fk = np.zeros((0, run.mech.d))
     if force.any():
         # Plain forward kinematics of the same encoder readings (the baseline), after the run.
         lm = np.asarray(r.lm)[force]
         ok = np.asarray(r.lm_valid)[force].all(axis=-1)
         fk = np.full(plan.shape, np.nan)
         if ok.any():
-            fk[ok] = forward_batch(ctrl.mech, lm[ok], plan[ok])
+            fk[ok] = forward_batch(run.mech, lm[ok], plan[ok])
     out: dict[str, Any] = {}
     if truth_p is not None and len(truth_p) == len(force):
         tru = np.asarray(truth_p)[force]
@@ -59,30 +59,28 @@ def summarise(ctrl: Controller, truth_p: np.ndarray | None = None, min_tension: 
         out["fk_rms"] = None
     if amplitude:
         out["tracking_rms_rel"] = {k: (None if v is None else v / amplitude) for k, v in out["tracking_rms"].items()}
-    tp = np.asarray(r.tension_pred)[force] if force.any() else np.zeros((0, 2 * ctrl.mech.n))
+    tp = np.asarray(r.tension_pred)[force] if force.any() else np.zeros((0, 2 * run.mech.n))
     out["min_tension"] = min_tension
     out["min_predicted_tension"] = float(tp.min()) if tp.size else None
     out["slack_events"] = slack_events
-    timing = ctrl.stats.summary()
-    out["deadline_misses"] = ctrl.stats.misses
-    out["cycles"] = ctrl.cycles
+    timing = run.stats.summary()
+    out["deadline_misses"] = run.stats.misses
+    out["cycles"] = run.cycles
     out.update({k: timing[k] for k in ("period_p50_us", "period_p99_us", "period_max_us", "compute_p99_us")})
     out["timing"] = timing
     out["bus_load"] = (bus_bits / (elapsed * bitrate)) if elapsed > 0 else None
-    out["estop"] = None if ctrl.estop is None else {"reason": ctrl.estop.reason.name.lower(),
-                                                    "detail": ctrl.estop.detail}
-    m = ctrl.master
-    node_rejects = {i: v.node_rejects for i, v in m.nodes.items()}
-    out["frames_rejected"] = int(sum(m.rejects.values()) + sum(node_rejects.values()))
-    out["rejects"] = {"controller": m.rejects.as_dict(), "nodes": node_rejects}
-    out["guard"] = {"tripped_at": ctrl.guard.tripped_at, "time_scale": ctrl.guard.s,
-                    "stopped": ctrl.guard.stopped}
-    out["force_saturations"] = ctrl.saturated
-    out["late_feedback_cycles"] = ctrl.stats.late_feedback
+    out["estop"] = None if run.estop is None else {"reason": run.estop.reason.name.lower(),
+                                                   "detail": run.estop.detail}
+    out["frames_rejected"] = int(sum(run.rejects.values()) + sum(run.node_rejects.values()))
+    out["rejects"] = {"controller": dict(run.rejects), "nodes": dict(run.node_rejects)}
+    out["guard"] = {"tripped_at": run.guard_tripped_at, "time_scale": run.guard_time_scale,
+                    "stopped": run.guard_stopped}
+    out["force_saturations"] = run.force_saturations
+    out["late_feedback_cycles"] = run.stats.late_feedback
     # how the plant's dt was timed: by the bus's echo of each SYNC, or the controller's clock
-    out["sync_timing"] = {"bus_echo_cycles": ctrl.sync_echo_cycles,
-                          "clock_cycles": ctrl.cycles - ctrl.sync_echo_cycles}
-    out["node_states"] = {i: v.state.name for i, v in m.nodes.items()}
-    out["node_faults"] = {i: v.fault.name for i, v in m.nodes.items()}
-    out["completed"] = bool(ctrl.finished and ctrl.estop is None and not ctrl.guard.stopped)
+    out["sync_timing"] = {"bus_echo_cycles": run.sync_echo_cycles,
+                          "clock_cycles": run.cycles - run.sync_echo_cycles}
+    out["node_states"] = dict(run.node_states)
+    out["node_faults"] = dict(run.node_faults)
+    out["completed"] = bool(run.finished and run.estop is None and not run.guard_stopped)
     return out

@@ -237,7 +237,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.plot:
         from cableloop.controller.plots import plot_run
 
-        plot_run(ctrl, None, Path(args.plot), title=_title(rig, traj, s))
+        plot_run(ctrl.outcome(), None, Path(args.plot), title=_title(rig, traj, s))
     if args.timing_log:
         ctrl.stats.write_csv(args.timing_log)
     emit(s, args.json, _text(s))
@@ -270,7 +270,7 @@ def _hil(args: argparse.Namespace) -> int:
     if args.plot:
         from cableloop.controller.plots import plot_run
 
-        plot_run(res.controller, res.truth_p, Path(args.plot), title=_title(rig, traj, s))
+        plot_run(res.controller.outcome(), res.truth_p, Path(args.plot), title=_title(rig, traj, s))
     emit(s, args.json, _text(s))
     if s["estop"]:
         print(f"cableloop hil: e-stop: {s['estop']['reason']}: {s['estop']['detail']}", file=sys.stderr)

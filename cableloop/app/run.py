@@ -83,7 +83,7 @@ def run_realtime(cfg: Config | compose.Rig, traj: Trajectory, *, force: bool = F
         finally:
             gc.enable()
         elapsed = time.perf_counter() - t0
-        s = summarise(ctrl, None, None, None, bus.bits, elapsed, cfg.can.bitrate,
+        s = summarise(ctrl.outcome(), None, None, None, bus.bits, elapsed, cfg.can.bitrate,
                       amplitude=traj.amplitude if isinstance(traj, Sinusoid) else None)
         s["mode"] = "realtime"
         s["realtime_measures"] = rt
