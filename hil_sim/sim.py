@@ -30,6 +30,7 @@ from cableloop.firmware_iface.node import NodeLogic
 from cableloop.firmware_iface.states import Fault, State
 from cableloop.hil_sim.faults import FaultSpec
 from cableloop.hil_sim.plant import Plant, PlantParams, Truth
+from cableloop.hil_sim.sensors import Sensors
 from cableloop.mechanism.geometry import Mechanism
 
 __all__ = ["Simulator", "SimStats"]
@@ -38,9 +39,7 @@ log = logging.getLogger(__name__)
 
 RX_HORIZON = 1.0  # s: a kernel RX timestamp older than this is not believed (the frame is "now")
 
-# What the sensors and STATUS can report: the wire's ranges (a sensor at its end stop reads its end value).
-LM_RANGE = signal_range("FB1", "Position")  # m
-DELTA_RANGE = signal_range("FB1", "Deflection")  # m
+# What STATUS can report: the wire's ranges.
 FORCE_RANGE = signal_range("STATUS1", "Force")  # N
 VELOCITY_RANGE = signal_range("STATUS1", "Velocity")  # m/s
 
@@ -92,11 +91,8 @@ class Simulator:
         self.on_truth = on_truth
         self.truth_period = truth_period  # s of simulated time between on_truth calls (0: every frame)
         self._last_truth = -float("inf")
-        self._history: list[tuple[list[float], list[float]]] = []
-        self._z: list[float] = []
-        self._zi = 0
+        self.sensors = Sensors(s, self.mech.n, self.mech.d, self.rng)
         self._inputs: tuple[list[float], list[int]] = ([], [])  # last (fm, hold) given to the plant
-        self._frozen: dict[tuple[int, str], float] = {}
         self._delayed: list[tuple[float, can.Message]] = []
         self._held: dict[int, list[can.Message]] = {}  # node -> frames a burst fault holds back
         self._last_cmd_wall = clock()
@@ -174,50 +170,11 @@ class Simulator:
         self.stats.corrupted += 1
 
     # ---------------------------------------------------------------- sensors
-    def _normals(self, k: int) -> list[float]:
-        """``k`` standard normal draws, from a block drawn ahead (one rng call per 4096)."""
-        if self._zi + k > len(self._z):
-            self._z, self._zi = self.rng.standard_normal(max(4096, k)).tolist(), 0
-        self._zi += k
-        return self._z[self._zi - k: self._zi]
-
     def _sensors(self, yl: list[float], back: float = 0.0) -> tuple[list[float], list[float]]:
-        """Encoder lm (quantised, noisy) and spring deflection δ (noisy), with latency.
-
-        ``yl``: the plant state as a list (``plant.y.tolist()``). ``back`` (s): sample the
-        state that long before ``plant.t`` (first order; negative: after it), i.e. at the
-        SYNC's reception instant as firmware sampling in its RX interrupt does: the realtime
-        mode passes the kernel-timestamped latency plus the physics grid's offset, so neither
-        process scheduling nor the step size jitters the sampling instant. Scalar Python on
-        purpose: numpy's per-call overhead dominates at n = 2-3."""
-        s = self.sim_params
-        n = self.mech.n
-        o = 2 * self.mech.d
-        ox, oh = o, o + 2 * n
-        if back != 0.0:
-            x = [yl[ox + i] - back * yl[ox + n + i] for i in range(n)]
-            h = [yl[oh + i] - back * yl[oh + n + i] for i in range(n)]
-        else:
-            x, h = yl[ox: ox + n], yl[oh: oh + n]
-        if s.latency_cycles:
-            self._history.append((x, h))
-            if len(self._history) > s.latency_cycles + 1:
-                self._history.pop(0)
-            x, h = self._history[0]
-        z = self._normals(2 * n)
-        q, sl, sd = s.encoder_resolution, s.noise_lm, s.noise_delta
-        lm = [round((x[i] + sl * z[i]) / q) * q for i in range(n)]
-        de = [h[i] + sd * z[n + i] for i in range(n)]
+        """The nodes' readings now (``Sensors.read``) with the sensor faults active."""
         if self._timed:
-            for f in self._active("jump"):
-                i = int(f["node"]) - 1
-                (lm if f["sensor"] == "lm" else de)[i] += float(f["size"])
-            for f in self._active("freeze"):
-                i, which = int(f["node"]) - 1, str(f["sensor"])
-                arr = lm if which == "lm" else de
-                arr[i] = self._frozen.setdefault((i, which), float(arr[i]))
-        (l0, l1), (d0, d1) = LM_RANGE, DELTA_RANGE
-        return [l0 if v < l0 else l1 if v > l1 else v for v in lm], [d0 if v < d0 else d1 if v > d1 else v for v in de]
+            return self.sensors.read(yl, back, self._active("jump"), self._active("freeze"))
+        return self.sensors.read(yl, back)
 
     # ------------------------------------------------------------------ core
     def _apply_plant_inputs(self) -> None:
