@@ -13,8 +13,9 @@ Phases and their safe ends:
    first cycle) until all nodes are ENABLED and the estimator is initialised;
 3. if the estimate is more than 1 mm from the plan's start, a quintic approach
    move is prepended (and pre-flight checked);
-4. FORCE mode: the plan, with the tension guard; Ctrl-C / SIGTERM trips the
-   guard, so the plan runs down smoothly to a stop;
+4. FORCE mode: the plan, with the tension guard; Ctrl-C / SIGTERM and the end
+   of ``max_cycles`` (``--duration``) trip the guard, so the plan runs down
+   smoothly to a stop;
 5. HOLD for ``hold_after``, NODE_CTRL disable → READY (safe state).
 Any :class:`SafetyStop` or bus fault → ESTOP frame → nodes FAULT/ESTOP (safe).
 """
@@ -144,8 +145,13 @@ def run_session(ctrl: Controller, driver: Driver, stop_requested: Callable[[], i
                 log.warning("stop requested: running the plan down to a stop")
             _cycle(ctrl, driver)
             cycles += 1
-            if max_cycles is not None and cycles >= max_cycles:
-                break
+            if max_cycles is not None and cycles >= max_cycles and not interrupted:
+                # The run's time is up: a controlled stop, like Ctrl-C (an abrupt HOLD at speed
+                # would leave the cables to catch the end-effector).
+                interrupted = True
+                ctrl.guard.tripped_at = ctrl.tau
+                ctrl.on_event("duration", {"tau": ctrl.tau})
+                log.info("run time reached: running the plan down to a stop")
         ctrl.mode = Mode.HOLD
         for _ in range(int(round(c.hold_after * c.rate))):
             _cycle(ctrl, driver)

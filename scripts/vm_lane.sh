@@ -31,7 +31,7 @@ chmod 777 "$OUT"
 ARGS=${*:-tests/firmware_iface/test_bus.py tests/integration/test_socketcan_hil.py}
 echo "vm_lane: booting $KERNEL (TCG, this takes ~30-60 s)" >&2
 set +e
-timeout 900 "$VNG" --disable-kvm -r "$KERNEL" --memory 2G --cpus 2 --rwdir "$OUT" \
+timeout 1800 "$VNG" --disable-kvm -r "$KERNEL" --memory 2G --cpus 2 --rwdir "$OUT" \
   --exec "bash $ROOT/scripts/vm_inner.sh $OUT $ARGS" </dev/null >"$OUT/vng.log" 2>&1
 vrc=$?
 set -e

@@ -113,3 +113,16 @@ def test_ctrl_c_or_sigterm_on_hil_is_a_smooth_stop(tmp_path, sig):
     assert s["interrupted"] and s["estop"] is None and s["guard"]["stopped"]
     assert s["slack_events"] == 0 and s["min_tension"] > 0
     assert set(s["node_states"].values()) == {"READY"}
+
+
+def test_the_end_of_duration_is_a_controlled_stop_without_slack():
+    """`--duration` ending a run mid-motion at half the feasible frequency (the paper's planar
+    centre line, A = 0.15 m, ω = 10.5 rad/s): the plan runs down to a stop, the cables stay taut."""
+    cfg = load_config(CONFIGS / "planar.toml")
+    mech = Mechanism.from_sections(cfg.mechanism, cfg.spring)
+    traj = Sinusoid(direction_vector(mech, "centre"), 0.15, 10.5, periods=20, ramp_periods=1)
+    s = run_hil(cfg, traj, max_cycles=4000).summary
+    assert s["estop"] is None and not s["completed"] and s["guard"]["stopped"]
+    assert s["slack_events"] == 0 and s["min_tension"] >= cfg.control.tension_margin - 0.5, s["min_tension"]
+    assert set(s["node_states"].values()) == {"READY"}
+    assert s["tracking_max"]["truth"] < 0.001  # the run-down is tracked like the plan
