@@ -141,6 +141,11 @@ class TapBus(can.BusABC):
         self._q.put(done)
         done.wait(timeout)
 
+    def log_summary(self, path: str | Path) -> dict[str, Any]:
+        """``{path, frames, error}`` of the log once everything queued so far is written."""
+        self.flush_log()
+        return {"path": str(path), "frames": self.logged, "error": self.log_error}
+
     def set_filters(self, filters: Any = None) -> None:
         self.inner.set_filters(filters)
 

@@ -29,7 +29,7 @@ from cableloop.controller.preflight import PreflightReport, preflight, require_f
 from cableloop.controller.session import run_session
 from cableloop.controller.summary import summarise
 from cableloop.controller.trajectory import Sinusoid, Trajectory
-from cableloop.firmware_iface.bus import BusChoice, open_link
+from cableloop.firmware_iface.bus import BusChoice, bus_kwargs, open_link
 from cableloop.firmware_iface.canlog import TapBus
 from cableloop.hil_sim.sim import Simulator
 
@@ -62,25 +62,27 @@ def run_hil(cfg: Config | compose.Rig, traj: Trajectory, *, force: bool = False,
     cfg = rig.cfg
     rep = preflight(rig.mech, cfg.control, traj)
     require_feasible(rep, force)
-    pick = choice or BusChoice()
-    iface = interface or pick.interface or cfg.can.interface or "virtual"
-    if iface == "virtual" and channel is None and pick.channel is None:
+    iface = bus_kwargs(cfg.can, interface, channel, choice=choice, use_python_can_config=False)["interface"]
+    if iface == "virtual" and channel is None and (choice is None or choice.channel is None):
         channel = f"cableloop-hil-{os.getpid()}-{next(_channels)}"  # private in-process channel
     # In-process by design: python-can's own configuration (~/.canrc) never sends a HIL run to a
     # real bus; only the command line's choice does.
-    sim_bus = open_link(cfg.can, interface, channel, choice=choice, use_python_can_config=False).bus
-    link = open_link(cfg.can, interface, channel, choice=choice, use_python_can_config=False)
-    raw = link.bus
-    # Pumped by the driver, in this thread: a slow cycle (GC, a VM stall) is not a dead controller.
-    sim = compose.simulator(rig, sim_bus, mode="lockstep", extra_faults=faults, wall_fallback=False, fd=link.fd)
-
-    def clock() -> float:
-        """The simulated clock every part of the rig shares (the CAN log's stamps too)."""
-        return sim.now
-
-    ctl_bus = TapBus(raw, can_log, clock=clock, max_bytes=can_log_max_bytes)
-    stack = contextlib.ExitStack()
+    stack = contextlib.ExitStack()  # closes, last opened first, whatever was opened
     try:
+        sim_bus = open_link(cfg.can, interface, channel, choice=choice, use_python_can_config=False).bus
+        stack.callback(sim_bus.shutdown)
+        link = open_link(cfg.can, interface, channel, choice=choice, use_python_can_config=False)
+        stack.callback(link.bus.shutdown)
+        # Pumped by the driver, in this thread: a slow cycle (GC, a VM stall) is not a dead controller.
+        sim = compose.simulator(rig, sim_bus, mode="lockstep", extra_faults=faults, wall_fallback=False,
+                                fd=link.fd)
+
+        def clock() -> float:
+            """The simulated clock every part of the rig shares (the CAN log's stamps too)."""
+            return sim.now
+
+        ctl_bus = TapBus(link.bus, can_log, clock=clock, max_bytes=can_log_max_bytes)
+        stack.callback(ctl_bus.shutdown)
         master = compose.master(rig, ctl_bus, link, clock)
         tel = compose.open_telemetry(rig, telemetry, "hil", stack)
         events = fan_out_events(on_event, tel, clock)
@@ -124,14 +126,10 @@ def run_hil(cfg: Config | compose.Rig, traj: Trajectory, *, force: bool = False,
         s["preflight"] = rep.as_dict()
         s["bus"] = {"interface": iface, "fd": link.fd}
         if can_log is not None:
-            ctl_bus.flush_log()
-            s["can_log"] = {"path": str(can_log), "frames": ctl_bus.logged, "error": ctl_bus.log_error}
+            s["can_log"] = ctl_bus.log_summary(can_log)
         if tel is not None:
             s["telemetry"] = {"published": tel.published, "dropped": tel.dropped, "robot": tel.robot}
         return HilResult(s, rep, ctrl, sim, truth)
     finally:
         stack.close()
-        ctl_bus.shutdown()
-        raw.shutdown()
-        sim_bus.shutdown()
 

@@ -91,8 +91,7 @@ def run_realtime(cfg: Config | compose.Rig, traj: Trajectory, *, force: bool = F
         s["preflight"] = rep.as_dict()
         s["bus"] = {"channel_info": str(getattr(raw, "channel_info", "")), "fd": link.fd}
         if can_log is not None:
-            bus.flush_log()
-            s["can_log"] = {"path": str(can_log), "frames": bus.logged, "error": bus.log_error}
+            s["can_log"] = bus.log_summary(can_log)
         if tel is not None:
             s["telemetry"] = {"published": tel.published, "dropped": tel.dropped, "robot": tel.robot}
         return s, ctrl
