@@ -28,6 +28,8 @@ __all__ = [
     "Config",
     "load_config",
     "parse_config",
+    "plant_config",
+    "read_toml",
 ]
 
 
@@ -149,7 +151,14 @@ class ControlSection:
     tracking_limit: float = _spec("float", default=0.02, check=positive,
                                   doc="m, |estimate - plan| beyond this for tracking_cycles cycles: e-stop")
     tracking_cycles: int = _spec("int", default=5, check=positive, doc="cycles beyond tracking_limit before e-stop")
+    innovation_gate: float = _spec("float", default=60.0, check=positive,
+                                   doc="chi-square (2 dof) bound on one node's [lm, δ] innovation: above it the "
+                                       "reading is not fused (60: p = 1e-13 under the model)")
+    innovation_cycles: int = _spec("int", default=5, check=positive,
+                                   doc="cycles in a row a node fails the innovation gate before e-stop")
     guard_decel: float = _spec("float", default=2.0, check=positive, doc="1/s, tension guard slow-down rate")
+    guard_ramp: float = _spec("float", default=0.05, check=positive,
+                              doc="s, the slow-down builds up and fades over this time (no step in acceleration)")
     enable_timeout: float = _spec("float", default=2.0, check=positive, doc="s, wait for nodes READY/ENABLED")
     hold_after: float = _spec("float", default=0.1, check=non_negative, doc="s, hold at the end before disable")
 
@@ -359,18 +368,77 @@ def _cross_checks(cfg: Config) -> None:
         )
 
 
+CONFIG_MAX_BYTES = 1 << 20
+"""a config or plant file larger than this is refused unread (no config is near it)"""
+
+
+def read_toml(path: str | Path, what: str = "config") -> dict[str, Any]:
+    """A TOML file as a dict; ConfigError (never a traceback) if it is missing, huge, binary,
+    not UTF-8 or not TOML."""
+    p = Path(path)
+    try:
+        if p.stat().st_size > CONFIG_MAX_BYTES:
+            raise ConfigError(f"{p}: {p.stat().st_size} bytes, larger than any {what} "
+                              f"(limit {CONFIG_MAX_BYTES} bytes)")
+        raw = p.read_bytes()
+    except OSError as e:
+        raise ConfigError(f"{p}: cannot read {what} ({e.strerror})") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"{p}: not UTF-8 text (byte {e.start}: {raw[e.start:e.start + 1]!r}); "
+                          f"a {what} is a UTF-8 TOML file") from None
+    if "\x00" in text:
+        raise ConfigError(f"{p}: binary data (NUL bytes); a {what} is a UTF-8 TOML file")
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{p}: invalid TOML ({e})") from None
+
+
 def load_config(path: str | Path) -> Config:
     """Read and validate a TOML config file; raises :class:`ConfigError`."""
     p = Path(path)
-    try:
-        text = p.read_text()
-    except OSError as e:
-        raise ConfigError(f"{p}: cannot read config ({e.strerror})") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError(f"{p}: invalid TOML ({e})") from None
+    data = read_toml(p)
     try:
         return parse_config(data, source=str(p))
     except ConfigError as e:
         raise ConfigError(f"{p}: {e}") from None
+
+
+PLANT_SECTIONS = ("mechanism", "spring", "sim")
+"""the sections a plant file may override (what the hardware is, not how it is controlled)"""
+
+
+def _toml_value(v: Any) -> Any:
+    return [_toml_value(x) for x in v] if isinstance(v, tuple) else v
+
+
+def plant_config(cfg: Config, path: str | Path) -> Config:
+    """``cfg`` with the ``[mechanism]``, ``[spring]`` and ``[sim]`` keys of the plant file at
+    ``path`` overriding its own: the simulated hardware, while the controller keeps ``cfg``.
+    Every key is validated as in a config; ConfigError names the file and the key."""
+    p = Path(path)
+    data = read_toml(p, "plant file")
+    other = sorted(set(data) - set(PLANT_SECTIONS))
+    if other:
+        raise ConfigError(f"{p}: [{other[0]}]: a plant file overrides only {', '.join(PLANT_SECTIONS)} "
+                          "(the controller's settings stay in the config)")
+    changes: dict[str, Any] = {}
+    for name in PLANT_SECTIONS:
+        if name not in data:
+            continue
+        cls = _SECTIONS[name][0]
+        base = {k: _toml_value(v) for k, v in dataclasses.asdict(getattr(cfg, name)).items() if v is not None}
+        if not isinstance(data[name], dict):
+            raise ConfigError(f"{p}: [{name}]: expected a table, got {type(data[name]).__name__}")
+        try:
+            changes[name] = _section(name, cls, {**base, **data[name]})
+        except ConfigError as e:
+            raise ConfigError(f"{p}: {e}") from None
+    plant = dataclasses.replace(cfg, source=f"{cfg.source} + plant {p}", **changes)
+    try:
+        _cross_checks(plant)
+    except ConfigError as e:
+        raise ConfigError(f"{p}: {e}") from None
+    return plant

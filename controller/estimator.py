@@ -62,7 +62,7 @@ def measure_elastic_kernel(A, B, la0, lb0, mp, mm, fo, k, p, pd, fm, kc):
 
 
 @njit(cache=True)
-def ekf_step_kernel(A, B, la0, lb0, mp, mm, fo, k, x, P, predict, dt, q, fm, z, valid, r, kc):
+def ekf_step_kernel(A, B, la0, lb0, mp, mm, fo, k, x, P, predict, dt, q, fm, z, valid, r, kc, gate, out):
     """One EKF cycle in place, in filterpy's ``ExtendedKalmanFilter`` order and forms:
 
     predict (if ``predict``): ``x = [p + ṗ dt + ½ a dt², ṗ + a dt]`` with ``a`` the rigid forward
@@ -72,7 +72,15 @@ def ekf_step_kernel(A, B, la0, lb0, mp, mm, fo, k, x, P, predict, dt, q, fm, z, 
     ``S = H P Hᵀ + R``, ``K = P Hᵀ S⁻¹``, ``x += K (z - h(x))``,
     ``P = (I - K H) P (I - K H)ᵀ + K R Kᵀ`` (Joseph form). ``h`` is the elastic
     sensor model when ``kc > 0`` (``measure_elastic_kernel``, with the same ``fm``), else
-    Eqs. 1-2; ``H = [∂z/∂p, 0]``. ``r``: the 2n measurement variances."""
+    Eqs. 1-2; ``H = [∂z/∂p, 0]``. ``r``: the 2n measurement variances.
+
+    Innovation gate: before the update, each valid node's pair ``y_i = [lm_i, δ_i] - h_i(x)``
+    is tested on its own, ``d²_i = y_iᵀ S_i⁻¹ y_i`` with ``S_i`` its 2×2 block of ``S``
+    (chi-square, 2 degrees of freedom under the model). A node with ``d²_i > gate`` is not
+    fused this cycle: one implausible frame moves nothing, and an encoder that disagrees with
+    its spring sensor (a frozen or jumping encoder, a slipping carriage, a broken cable) shows
+    as a node that keeps failing. ``out`` (n + 1): ``out[i] = d²_i`` (NaN: no feedback),
+    ``out[n]`` the normalised innovation ``yᵀ S⁻¹ y`` of the rows fused (0: none)."""
     d = x.shape[0] // 2
     n = la0.shape[0]
     m2 = 2 * d
@@ -92,8 +100,10 @@ def ekf_step_kernel(A, B, la0, lb0, mp, mm, fo, k, x, P, predict, dt, q, fm, z, 
             Q[d + j, j] = q * dt ** 3 / 2.0
             Q[d + j, d + j] = q * dt * dt
         P[:, :] = k_mat(k_mat(F, P), F.T) + Q
+    out[n] = 0.0
     rows = 0
     for i in range(n):
+        out[i] = np.nan
         if valid[i]:
             rows += 2
     if rows == 0:
@@ -102,14 +112,40 @@ def ekf_step_kernel(A, B, la0, lb0, mp, mm, fo, k, x, P, predict, dt, q, fm, z, 
     zf, Hp = k_measure(A, B, la0, lb0, p)
     if kc > 0.0:
         zf = measure_elastic_kernel(A, B, la0, lb0, mp, mm, fo, k, p, x[d:].copy(), fm, kc)
+    Pp = P[:d, :d]
+    use = np.zeros(n, dtype=np.bool_)
+    rows = 0
+    for i in range(n):  # the per-node gate on the 2×2 blocks of S = H P Hᵀ + R
+        if not valid[i]:
+            continue
+        hl = Hp[i]
+        hd = Hp[n + i]
+        s11 = r[i]
+        s22 = r[n + i]
+        s12 = 0.0
+        for a_ in range(d):
+            for b_ in range(d):
+                s11 += hl[a_] * Pp[a_, b_] * hl[b_]
+                s22 += hd[a_] * Pp[a_, b_] * hd[b_]
+                s12 += hl[a_] * Pp[a_, b_] * hd[b_]
+        y1 = z[i] - zf[i]
+        y2 = z[n + i] - zf[n + i]
+        det = s11 * s22 - s12 * s12
+        d2 = (s22 * y1 * y1 - 2.0 * s12 * y1 * y2 + s11 * y2 * y2) / det
+        out[i] = d2
+        if d2 <= gate:  # also False for NaN: a non-finite reading is never fused
+            use[i] = True
+            rows += 2
+    if rows == 0:
+        return
     idx = np.empty(rows, dtype=np.int64)
     c = 0
     for i in range(n):  # rows in z's order: the lm rows, then the δ rows
-        if valid[i]:
+        if use[i]:
             idx[c] = i
             c += 1
     for i in range(n):
-        if valid[i]:
+        if use[i]:
             idx[c] = n + i
             c += 1
     H = np.zeros((rows, m2))
@@ -123,7 +159,9 @@ def ekf_step_kernel(A, B, la0, lb0, mp, mm, fo, k, x, P, predict, dt, q, fm, z, 
         R[a_, a_] = r[q_]
     PHT = k_mat(P, H.T)
     S = k_mat(H, PHT) + R
-    K = k_mat(PHT, k_inv(S))
+    Si = k_inv(S)
+    K = k_mat(PHT, Si)
+    out[n] = np.dot(y, k_mv(Si, y))
     x[:] = x + k_mv(K, y)
     I_KH = np.eye(m2) - k_mat(K, H)
     P[:, :] = k_mat(k_mat(I_KH, P), I_KH.T) + k_mat(k_mat(K, R), K.T)
@@ -159,6 +197,10 @@ class EkfStep(NamedTuple):
     """(2n,) measurement variances"""
     kc: float
     """N/m, cable compliance of one segment (0: rigid)"""
+    gate: float
+    """chi-square bound (2 dof) of one node's innovation: above it the node is not fused"""
+    out: np.ndarray
+    """(n + 1,) written by the step: per-node d², then the normalised innovation fused"""
 
 
 class _EKF(ExtendedKalmanFilter):
@@ -186,7 +228,9 @@ class CableEKF:
 
     def __init__(self, mech: Mechanism, dt: float, sigma_lm: float, sigma_delta: float,
                  process_accel: float, model: PointModel | None = None, cable_stiffness: float = 0.0,
-                 backend: str = "compiled") -> None:
+                 backend: str = "compiled", gate: float = float("inf")) -> None:
+        """``gate``: the innovation gate, a chi-square bound with 2 degrees of freedom on each
+        node's ``[lm, δ]`` innovation (``inf``: every reading fused)."""
         if backend not in BACKENDS:
             raise ValueError(f"estimator backend {backend!r}: expected one of {BACKENDS}")
         self.backend = backend
@@ -208,10 +252,13 @@ class CableEKF:
         self._all = np.ones(n, dtype=bool)
         self._none = np.zeros(n, dtype=bool)
         self._z = np.zeros(2 * n)
+        self.gate = float(gate)
+        self.innovation = np.full(n + 1, np.nan)
+        """after each update: per node ``d²`` (NaN: no feedback), then ``yᵀ S⁻¹ y`` of the rows fused"""
         if backend == "compiled":  # compile (or load) the kernel now, not in the first control cycle
             ekf_step_kernel(*self.model.geometry, *self.model.params, np.concatenate([mech.p_ref, np.zeros(d)]),
                             np.eye(2 * d) * 1e-6, True, dt, self._q, self._u, np.zeros(2 * n), self._all,
-                            self._r.copy(), float(self.kc))
+                            self._r.copy(), float(self.kc), self.gate, np.zeros(n + 1))
 
     def reset(self, p: np.ndarray, v: np.ndarray | None = None, sigma_p: float = 1e-3,
               sigma_v: float = 1e-2) -> None:
@@ -246,8 +293,7 @@ class CableEKF:
         if self._pending:
             self._pending = False
             ekf_step_kernel(*self.model.geometry, *self.model.params, self.kf.x, self.kf.P, True, self._dt, self._q,
-                            self._u, self._z, self._none,
-                                self._r, self.kc)
+                            self._u, self._z, self._none, self._r, self.kc, self.gate, np.zeros(self.n + 1))
 
     def _set_dt(self, dt: float) -> None:
         """Constant-velocity Jacobian and white-noise-acceleration Q for a step of ``dt``
@@ -280,14 +326,35 @@ class CableEKF:
             ekf_step_kernel(*self.model.geometry, *self.model.params, *self.kernel_update(lm, delta, valid))
             return
         z = np.concatenate((lm, delta))
-        if valid is None or valid.all():
-            self.kf.update(z, self._jac, self._hx, R=self.kf.R)
+        use = self._gate(z, np.ones(self.n, dtype=bool) if valid is None else np.asarray(valid, dtype=bool))
+        if not use.any():
             return
-        if not valid.any():
-            return
-        rows = np.concatenate([valid, valid])
+        rows = np.concatenate([use, use])
         r = np.diag(self._r[rows])
         self.kf.update(z[rows], lambda x: self._jac(x)[rows], lambda x: self._hx(x)[rows], R=r)
+        self.innovation[self.n] = float(self.kf.y @ self.kf.SI @ self.kf.y)
+
+    def _gate(self, z: np.ndarray, valid: np.ndarray) -> np.ndarray:
+        """filterpy backend: the kernel's per-node gate in numpy (which nodes to fuse)."""
+        n, x, P = self.n, self.kf.x, self.kf.P
+        y = z - self._hx(x)
+        H = self._jac(x)
+        S = H @ P @ H.T + self.kf.R
+        use = np.zeros(n, dtype=bool)
+        self.innovation[:] = np.nan
+        self.innovation[n] = 0.0
+        for i in np.flatnonzero(valid):
+            k = [i, n + i]
+            d2 = float(y[k] @ np.linalg.solve(S[np.ix_(k, k)], y[k]))
+            self.innovation[i] = d2
+            use[i] = d2 <= self.gate
+        return use
+
+    @property
+    def gated(self) -> np.ndarray:
+        """(n,) bool: the nodes whose feedback arrived in the last update but was not fused."""
+        d2 = self.innovation[: self.n]
+        return ~np.isnan(d2) & ~(d2 <= self.gate)
 
     def kernel_update(self, lm: np.ndarray, delta: np.ndarray, valid: np.ndarray | None = None) -> EkfStep:
         """Compiled backend: the pending predict and this update as an :class:`EkfStep`, for a
@@ -299,7 +366,8 @@ class CableEKF:
         z[: self.n], z[self.n:] = lm, delta
         predict, self._pending = self._pending, False
         mask = self._all if valid is None else np.asarray(valid, dtype=bool)
-        return EkfStep(self.kf.x, self.kf.P, predict, self._dt, self._q, self._u, z, mask, self._r, self.kc)
+        return EkfStep(self.kf.x, self.kf.P, predict, self._dt, self._q, self._u, z, mask, self._r, self.kc,
+                       self.gate, self.innovation)
 
     def _hx(self, x: np.ndarray) -> np.ndarray:
         if self.kc > 0:

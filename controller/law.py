@@ -46,12 +46,12 @@ def control_law(model: PointModel, p_hat: np.ndarray, v_hat: np.ndarray, fm_now:
 
 
 @njit(cache=True)
-def _ekf_law(A, B, la0, lb0, mp, mm, fo, k, x, P, predict, dt, q, fm_prev, z, valid, r, kc, fm_now, T, r_p, r_v,
-             r_a, m_p, m_v, m_a, s, sdot, kp, kd):
+def _ekf_law(A, B, la0, lb0, mp, mm, fo, k, x, P, predict, dt, q, fm_prev, z, valid, r, kc, gate, out, fm_now, T,
+             r_p, r_v, r_a, m_p, m_v, m_a, s, sdot, kp, kd):
     """The cycle's two kernels in one call: the EKF step (``estimator.ekf_step_kernel``, in
     place on ``x``, ``P``), then :func:`_law` at the new estimate; also returns that
     estimate ``p̂, v̂`` (fresh arrays)."""
-    ekf_step_kernel(A, B, la0, lb0, mp, mm, fo, k, x, P, predict, dt, q, fm_prev, z, valid, r, kc)
+    ekf_step_kernel(A, B, la0, lb0, mp, mm, fo, k, x, P, predict, dt, q, fm_prev, z, valid, r, kc, gate, out)
     d = x.shape[0] // 2
     p_hat, v_hat = x[:d].copy(), x[d:].copy()
     fm, fa, fb = _law(A, B, la0, lb0, mp, mm, fo, k, p_hat, v_hat, fm_now, T, r_p, r_v, r_a, m_p, m_v, m_a, s,

@@ -134,6 +134,10 @@ class RunOutcome:
     """per node: the controller's frames it refused for E2E (its STATUS Rejects)"""
     rejects: dict[str, int]
     """frames the controller refused, per reason"""
+    gated: dict[int, int]
+    """per node: cycles whose readings the innovation gate refused (not fused)"""
+    innovation_max: dict[int, float]
+    """per node: the largest innovation d² (chi-square, 2 dof) seen in FORCE"""
 
 
 class Controller:
@@ -156,7 +160,7 @@ class Controller:
         sample2(traj, 0.0, 0.0)  # compile the plan's samplers now (numba), not in the first cycle
         sample1(traj, 0.0)
         self.ekf = CableEKF(self.mech, self.T, c.sigma_lm, c.sigma_delta, c.process_accel, self.model,
-                            c.cable_stiffness, backend=c.estimator)
+                            c.cable_stiffness, backend=c.estimator, gate=c.innovation_gate)
         if c.estimator == "compiled":  # and the fused cycle kernel (a first-call compile stalls for seconds)
             warm = CableEKF(self.mech, self.T, c.sigma_lm, c.sigma_delta, c.process_accel, self.model,
                             c.cable_stiffness)
@@ -191,7 +195,13 @@ class Controller:
         self.finished = False
         self.expect_enabled = False  # the session enabled every node: any other state is a fault
         self._off_plan = 0  # consecutive cycles with |p̂ - plan| > tracking_limit
+        self._gated_run = [0] * n  # per node: consecutive cycles its readings failed the innovation gate
+        self.gated = [0] * n  # per node: cycles its readings were not fused (the gate refused them)
+        self.innovation_max = [0.0] * n  # per node: the largest d² seen in FORCE
         self.estop: SafetyStop | None = None
+        self.stopping: SafetyStop | None = None  # a category-1 stop in progress (the plan runs down, then ESTOP)
+        self._stop_by: int | None = None  # the cycle by which that stop must have reached rest
+        self._excluded: list[int] = []  # node indices no longer fused (failed the innovation gate: a stop is under way)
         self._p_fk = np.array(self.mech.p_ref, dtype=float)
         self.lm = np.zeros(n)
         self.delta = np.zeros(n)
@@ -287,12 +297,12 @@ class Controller:
             self._e2e.add(self.cycles, e2e - self._e2e_seen)
             self._e2e_seen = e2e
         if self._e2e.count and self._e2e.expire(self.cycles) > c.e2e_error_limit:
-            raise SafetyStop(EstopReason.E2E_ERRORS, f"{self._e2e.count} frames failed E2E checks in the last "
+            self._stop(EstopReason.E2E_ERRORS, f"{self._e2e.count} frames failed E2E checks in the last "
                                                      f"{c.e2e_error_window} cycles (limit {c.e2e_error_limit}): "
                                                      f"controller {dict(m.rejects)}, nodes "
                                                      f"{ {i: v.node_rejects for i, v in m.nodes.items()} }")
         if self._misses.count and self._misses.expire(self.cycles) > c.deadline_miss_limit:
-            raise SafetyStop(EstopReason.DEADLINE_MISSES, f"{self._misses.count} cycles over {c.deadline_factor:g}·T "
+            self._stop(EstopReason.DEADLINE_MISSES, f"{self._misses.count} cycles over {c.deadline_factor:g}·T "
                                                           f"in the last {c.deadline_miss_window} "
                                                           f"(limit {c.deadline_miss_limit})")
         if max(self.missing.values()) >= c.feedback_timeout_cycles:
@@ -344,6 +354,12 @@ class Controller:
         if not all(answered):
             self.stats.late_feedback += 1
         self._health()
+        if self.stopping is not None:
+            for k in self._excluded:
+                valid[k] = False
+            if self._stop_by is not None and self.cycles > self._stop_by:
+                raise SafetyStop(self.stopping.reason, f"{self.stopping.detail}; the controlled stop did not reach "
+                                                       f"rest within {self._stop_time():.2f} s")
         for k, ok in enumerate(answered):
             if ok and abs(lm_list[k]) > c.stroke_limit:
                 raise SafetyStop(EstopReason.STROKE, f"actuator {self.node_ids[k]} at {lm_list[k]:.4f} m, "
@@ -364,6 +380,7 @@ class Controller:
             if self.mode is Mode.FORCE and self.ekf.backend == "compiled":
                 return self._force_cycle(t0, valid)  # EKF update + law in one kernel
             self.ekf.update(self.lm, self.delta, valid)
+            self._gate_check()
         p_hat, v_hat = self._estimate()
         if self.mode is not Mode.FORCE:
             zero = self._zero
@@ -375,6 +392,61 @@ class Controller:
         fm, fa, fb = control_law(self.model, p_hat, v_hat, self.fm_applied, self.T, plan[1], plan[2],
                                  self.guard.s, self.guard.sdot, c.kp, c.kd)
         self._apply_law(t0, plan, p_hat, v_hat, fm, fa, fb)
+
+    def _stop(self, reason: EstopReason, detail: str) -> None:
+        """A supervision check failed: a category-0 reason (or any outside FORCE) raises
+        SafetyStop (ESTOP now); a category-1 reason starts a controlled stop, once."""
+        stop = SafetyStop(reason, detail)
+        if stop.category == 0:
+            raise stop
+        if self.stopping is not None:
+            return  # the controlled stop under way already answers it
+        if self.mode is not Mode.FORCE:
+            raise stop  # nothing moving to run down
+        self.begin_controlled_stop(stop)
+
+    def _stop_time(self) -> float:
+        """s: the longest a controlled stop may take (the run-down at a tenth of ``guard_decel``
+        from full speed would take ten times 1/guard_decel; a stop still moving after twice the
+        nominal time plus 0.5 s is not under control)."""
+        return 2.0 / self.control.guard_decel + 0.5
+
+    def begin_controlled_stop(self, stop: SafetyStop) -> None:
+        """Category 1: run the plan down to rest (Eq. 10 checked every cycle, :meth:`_stopping_law`),
+        then the session sends the ESTOP with ``stop``'s reason."""
+        self.stopping = stop
+        self._stop_by = self.cycles + int(math.ceil(self._stop_time() / self.T))
+        self.guard.trip(self.tau)
+        self.on_event("controlled_stop", {"reason": stop.reason.name.lower(), "detail": stop.detail, "tau": self.tau})
+        log.error("controlled stop (%s): %s; running the plan down to rest", stop.reason.name.lower(), stop.detail)
+
+    def _gate_check(self) -> None:
+        """The innovation gate's verdict of this update (``CableEKF.innovation``): a node refused
+        ``innovation_cycles`` cycles in a row is a sensor or plant the model no longer explains
+        (frozen or jumping encoder, slipping carriage, broken cable): SafetyStop. One refused
+        reading is only counted (it was not fused)."""
+        d2 = self.ekf.innovation.tolist()
+        gate, limit = self.ekf.gate, self.control.innovation_cycles
+        force = self.mode is Mode.FORCE
+        for k in range(len(self.node_ids)):
+            v = d2[k]
+            if v != v:  # NaN: no feedback this cycle, nothing judged
+                continue
+            if force and v > self.innovation_max[k]:
+                self.innovation_max[k] = v
+            if v <= gate:
+                self._gated_run[k] = 0
+                continue
+            self.gated[k] += 1
+            self._gated_run[k] += 1
+            if self._gated_run[k] >= limit:
+                run, self._gated_run[k] = self._gated_run[k], 0
+                self._excluded.append(k)
+                self._stop(EstopReason.INNOVATION,
+                                 f"node {self.node_ids[k]}: encoder and spring readings (lm {self.lm[k]:.5f} m, "
+                                 f"δ {self.delta[k]:.5f} m) failed the innovation gate {run} cycles "
+                                 f"in a row (d² {v:.3g} > innovation_gate {gate:g}): the model no longer explains "
+                                 f"them (frozen or jumping encoder, slipping carriage, broken cable?)")
 
     def _estimate(self) -> tuple[np.ndarray, np.ndarray]:
         """``p̂, v̂`` (copies), or SafetyStop if the estimate is not credible."""
@@ -403,6 +475,7 @@ class Controller:
         args = self.ekf.kernel_update(self.lm, self.delta, valid)
         fm, fa, fb, p_hat, v_hat = ekf_and_law(self.model, args, self.fm_applied, self.T, plan[1], plan[2],
                                                self.guard.s, self.guard.sdot, c.kp, c.kd)
+        self._gate_check()
         self._credible(p_hat)  # refuses a non-credible estimate before its forces are used
         self._apply_law(t0, plan, p_hat, v_hat, fm, fa, fb)
 
@@ -419,12 +492,15 @@ class Controller:
         if float(e @ e) > c.tracking_limit * c.tracking_limit:
             self._off_plan += 1
             if self._off_plan >= c.tracking_cycles:
-                raise SafetyStop(EstopReason.TRACKING, f"estimate {np.round(p_hat, 4).tolist()} m is "
+                self._stop(EstopReason.TRACKING, f"estimate {np.round(p_hat, 4).tolist()} m is "
                                                        f"{float(np.sqrt(e @ e)) * 1e3:.1f} mm from the plan for "
                                                        f"{self._off_plan} cycles (tracking_limit "
                                                        f"{c.tracking_limit * 1e3:g} mm)")
         else:
             self._off_plan = 0
+        sdot_next = None
+        if g.tripped_at is not None and g.s > 0.0:
+            fm, fa, fb, sdot_next = self._stopping_law(plan, p_hat, v_hat, fm, fa, fb)
         fm_list = fm.tolist()
         tension = np.concatenate((fa, fb))
         t_list = tension.tolist()
@@ -433,7 +509,7 @@ class Controller:
             raise SafetyStop(EstopReason.ESTIMATE, f"control law gave non-finite forces at estimate "
                                                    f"{np.round(p_hat, 4).tolist()} m (singular geometry?)")
         was_tripped = g.tripped_at is not None
-        g.update(tmin, self.T, self.tau)
+        g.update(tmin, self.T, self.tau, sdot_next)
         if g.tripped_at is not None and not was_tripped:
             self.on_event("guard", {"tau": self.tau, "predicted_min_tension": tmin, "margin": g.margin})
             log.warning("tension guard: predicted %.3g N < margin %.3g N at plan t = %.3f s; slowing to a stop",
@@ -448,6 +524,42 @@ class Controller:
             self.finished = True
         self._record(tau_k, plan_k, p_hat, v_hat, tension)
         self._finish_compute(t0)
+
+    def _stopping_law(self, plan: tuple[np.ndarray, Triple, Triple], p_hat: np.ndarray, v_hat: np.ndarray,
+                      fm: np.ndarray, fa: np.ndarray, fb: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """The run-down's rate ``ṡ`` (1/s, < 0) for this cycle and the law's forces at it.
+
+        The plan's acceleration under the time scale is ``p''s² + p'ṡ``: Eq. 11's ``fm`` and
+        Eq. 10's ``fa, fb`` are affine in ``ṡ``. Evaluated at ``ṡ = 0`` and at the wanted
+        rate (``-guard_decel``, reached and left at a bounded ``s̈`` over ``guard_ramp``: a step
+        in the plan's acceleration excites the lightly damped cable mode, which slackens a
+        cable that Eq. 10 predicts taut), the steepest ``ṡ`` whose predicted cable forces all
+        stay ≥ ``tension_margin`` follows exactly; it is never less than a tenth of the wanted
+        rate (the stop always ends; the stop's deadline e-stops one that does not)."""
+        c, g = self.control, self.guard
+        jerk = c.guard_decel / c.guard_ramp  # 1/s²: the rate builds up and fades over guard_ramp
+        # ṡ from its last value at most jerk·T steeper, and no steeper than lets it fade to 0
+        # exactly as s reaches 0 (|ṡ| ≤ √(2·jerk·s)): the plan's acceleration has no steps.
+        want = -min(c.guard_decel, -g.sdot + jerk * self.T, math.sqrt(2.0 * jerk * g.s), g.s / self.T)
+        if want == 0.0:
+            want = -min(c.guard_decel, g.s / self.T, jerk * self.T)
+
+        def law(sdot: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            return control_law(self.model, p_hat, v_hat, self.fm_applied, self.T, plan[1], plan[2], g.s, sdot,
+                               c.kp, c.kd)
+
+        m0, a0, b0 = law(0.0)
+        mw, aw, bw = (fm, fa, fb) if g.sdot == want else law(want)
+        t0, tw = np.concatenate((a0, b0)), np.concatenate((aw, bw))
+        x = want
+        margin = c.tension_margin
+        for t0_i, tw_i in zip(t0.tolist(), tw.tolist()):
+            if tw_i < margin and tw_i < t0_i:  # this cable loses force as the stop steepens
+                x = max(x, want * (t0_i - margin) / (t0_i - tw_i))
+        x = min(max(x, want), 0.1 * want)
+        f = x / want
+        return m0 + f * (mw - m0), a0 + f * (aw - a0), b0 + f * (bw - b0), x
 
     def _record(self, tau: float, plan: np.ndarray, p_hat: np.ndarray, v_hat: np.ndarray,
                 tension: np.ndarray | None) -> None:
@@ -503,6 +615,10 @@ class Controller:
         self.on_event("force", {"p": self.ekf.p.tolist()})
 
     def do_estop(self, stop: SafetyStop) -> None:
+        """ESTOP frame (3×) with ``stop``'s reason; a stop that overtook a controlled one names both."""
+        if self.stopping is not None and stop is not self.stopping:
+            stop.detail += (f" (during the controlled stop for {self.stopping.reason.name.lower()}: "
+                            f"{self.stopping.detail})")
         self.estop = stop
         self.master.estop(int(stop.reason))
         self.on_event("estop", {"reason": stop.reason.name.lower(), "detail": stop.detail})
@@ -517,7 +633,8 @@ class Controller:
         return RunOutcome(self.mech, self.control, self.rec, self.stats, self.cycles, self.estop, g.tripped_at,
                           g.s, g.stopped, self.saturated, self.sync_echo_cycles, self.finished,
                           {i: v.state.name for i, v in m.nodes.items()}, {i: v.fault.name for i, v in m.nodes.items()},
-                          {i: v.node_rejects for i, v in m.nodes.items()}, m.rejects.as_dict())
+                          {i: v.node_rejects for i, v in m.nodes.items()}, m.rejects.as_dict(),
+                          dict(zip(self.node_ids, self.gated)), dict(zip(self.node_ids, self.innovation_max)))
 
     def fault_summary(self) -> dict[int, str]:
         return {i: v.fault.name for i, v in self.master.nodes.items() if v.fault is not Fault.NONE}

@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from cableloop.config import ControlSection
-from cableloop.controller.trajectory import Sinusoid, Trajectory, dominant_frequency
+from cableloop.controller.trajectory import MAX_PLAN_DURATION, Sinusoid, Trajectory, dominant_frequency
 from cableloop.errors import InfeasibleError, WorkspaceError
 from cableloop.mechanism.dynamics import actuator_force, dynamic_cable_forces
 from cableloop.mechanism.frequency import feasible_frequency
@@ -107,60 +107,109 @@ class PreflightReport:
         return d
 
 
+CHUNK = 65_536
+"""samples evaluated at once: the pre-flight of a day-long plan runs in bounded memory"""
+
+
+@dataclass
+class _Extremes:
+    """The running extremes of the sampled checks over the chunks: (value, time, detail)."""
+
+    nonfinite: float | None = None
+    outside_hull: tuple[float, list[float]] | None = None
+    outside_static: tuple[float, list[float]] | None = None
+    fmin: tuple[float, float, int, list[float]] = (math.inf, 0.0, 0, [])
+    fm_max: tuple[float, float] = (0.0, 0.0)
+    stroke: tuple[float, float] = (0.0, 0.0)
+    path: list[np.ndarray] = field(default_factory=list)
+    """static poses for section 6 (≤ 200 over the plan)"""
+
+
+def _scan(mech: Mechanism, traj: Trajectory, dt: float, count: int) -> _Extremes:
+    ex = _Extremes()
+    pick = set(np.unique(np.linspace(0, count - 1, min(count, 200)).astype(int)).tolist())
+    for i0 in range(0, count, CHUNK):
+        t = np.arange(i0, min(count, i0 + CHUNK)) * dt
+        s = traj.sample(t)
+        bad = ~(np.isfinite(s.p).all(axis=-1) & np.isfinite(s.v).all(axis=-1) & np.isfinite(s.a).all(axis=-1))
+        if bad.any():
+            ex.nonfinite = float(t[int(np.argmax(bad))])
+            return ex
+        inside = mech.contains(s.p, margin=-1e-9)
+        if not np.all(inside):
+            i = int(np.argmin(inside))
+            ex.outside_hull = (float(t[i]), np.round(s.p[i], 5).tolist())
+            return ex
+        static_ok = in_workspace(mech, s.p)
+        if ex.outside_static is None and not np.all(static_ok):
+            i = int(np.argmin(static_ok))
+            ex.outside_static = (float(t[i]), np.round(s.p[i], 5).tolist())
+        fa, fb = dynamic_cable_forces(mech, s.p, s.a)
+        f = np.concatenate([fa, fb], axis=-1)
+        k = int(np.argmin(f.min(axis=-1)))
+        j = int(np.argmin(f[k]))
+        if f[k, j] < ex.fmin[0]:
+            ex.fmin = (float(f[k, j]), float(t[k]), j, np.round(s.p[k], 5).tolist())
+        fm = np.max(np.abs(actuator_force(mech, s.p, s.v, s.a)), axis=-1)
+        i = int(np.argmax(fm))
+        if fm[i] > ex.fm_max[0]:
+            ex.fm_max = (float(fm[i]), float(t[i]))
+        _, lm = inverse(mech, s.p)
+        st = np.max(np.abs(lm), axis=-1)
+        i = int(np.argmax(st))
+        if st[i] > ex.stroke[0]:
+            ex.stroke = (float(st[i]), float(t[i]))
+        for g in sorted(pick.intersection(range(i0, i0 + len(t)))):
+            if static_ok[g - i0]:
+                ex.path.append(s.p[g - i0].copy())  # a copy: a view would keep the chunk alive
+    return ex
+
+
 def preflight(mech: Mechanism, ctl: ControlSection, traj: Trajectory, dt: float | None = None) -> PreflightReport:
-    """Check ``traj`` against the limits of ``[control]``; never raises for a limit."""
+    """Check ``traj`` against the limits of ``[control]``; never raises for a limit. The plan is
+    sampled every ``dt`` (default T) in chunks of :data:`CHUNK` samples (bounded memory)."""
     dt = ctl.period if dt is None else dt
-    t = np.arange(0.0, traj.duration + 0.5 * dt, dt)
-    s = traj.sample(t)
     problems: list[str] = []
     hard: list[str] = []
+    nan = float("nan")
 
     def refuse(msg: str) -> None:
         problems.append(msg)
         hard.append(msg)
 
-    bad = ~(np.isfinite(s.p).all(axis=-1) & np.isfinite(s.v).all(axis=-1) & np.isfinite(s.a).all(axis=-1))
-    if bad.any():
-        i = int(np.argmax(bad))
-        refuse(f"the plan is not finite (NaN or inf) at t = {t[i]:.4f} s")
-        return PreflightReport(len(t), traj.duration, float("nan"), float(t[i]), "", float("nan"), float("nan"),
-                               float("nan"), float("nan"), problems=problems, hard_problems=hard)
+    if not 0 <= traj.duration <= MAX_PLAN_DURATION:
+        refuse(f"the plan lasts {traj.duration:.6g} s, longer than a plan may be ({MAX_PLAN_DURATION:g} s)")
+        return PreflightReport(0, traj.duration, nan, 0.0, "", nan, nan, nan, nan, problems=problems,
+                               hard_problems=hard)
+    count = int(math.floor(traj.duration / dt + 0.5)) + 1  # np.arange(0, duration + dt/2, dt)
+    ex = _scan(mech, traj, dt, count)
+    if ex.nonfinite is not None:
+        refuse(f"the plan is not finite (NaN or inf) at t = {ex.nonfinite:.4f} s")
+        return PreflightReport(count, traj.duration, nan, ex.nonfinite, "", nan, nan, nan, nan,
+                               problems=problems, hard_problems=hard)
     warnings: list[str] = []
-    inside = mech.contains(s.p, margin=-1e-9)
-    if not np.all(inside):
-        i = int(np.argmin(inside))
-        refuse(f"leaves the pulleys' hull at t = {t[i]:.4f} s, p = {np.round(s.p[i], 5).tolist()} m")
-        return PreflightReport(len(t), traj.duration, float("nan"), float(t[i]), "", float("nan"), float("nan"),
-                               float("nan"), float("nan"), problems=problems, hard_problems=hard)
-    static_ok = in_workspace(mech, s.p)
-    if not np.all(static_ok):
-        i = int(np.argmin(static_ok))
-        refuse(f"leaves the static workspace at t = {t[i]:.4f} s, p = {np.round(s.p[i], 5).tolist()} m")
-    fa, fb = dynamic_cable_forces(mech, s.p, s.a)
-    f = np.concatenate([fa, fb], axis=-1)
-    k = int(np.argmin(f.min(axis=-1)))
-    j = int(np.argmin(f[k]))
+    if ex.outside_hull is not None:
+        refuse(f"leaves the pulleys' hull at t = {ex.outside_hull[0]:.4f} s, p = {ex.outside_hull[1]} m")
+        return PreflightReport(count, traj.duration, nan, ex.outside_hull[0], "", nan, nan, nan, nan,
+                               problems=problems, hard_problems=hard)
+    if ex.outside_static is not None:
+        refuse(f"leaves the static workspace at t = {ex.outside_static[0]:.4f} s, p = {ex.outside_static[1]} m")
+    fmin, t_fmin, j, p_fmin = ex.fmin
     n = mech.n
     cable = ("fa" if j < n else "fb") + str(j % n + 1)
-    fmin = float(f[k, j])
     if fmin < ctl.tension_margin:
         problems.append(f"cable {cable} force {fmin:.4g} N < tension_margin {ctl.tension_margin:g} N "
-                        f"(Eq. 10) at t = {t[k]:.4f} s, p = {np.round(s.p[k], 5).tolist()} m")
-    fm = actuator_force(mech, s.p, s.v, s.a)
-    fm_max = float(np.max(np.abs(fm)))
+                        f"(Eq. 10) at t = {t_fmin:.4f} s, p = {p_fmin} m")
+    fm_max = ex.fm_max[0]
     if fm_max > ctl.force_limit:
-        i = int(np.argmax(np.max(np.abs(fm), axis=-1)))
         refuse(f"actuator force {fm_max:.4g} N > force_limit {ctl.force_limit:g} N (Eq. 11) "
-                        f"at t = {t[i]:.4f} s")
-    _, lm = inverse(mech, s.p)
-    stroke = float(np.max(np.abs(lm)))
+               f"at t = {ex.fm_max[1]:.4f} s")
+    stroke = ex.stroke[0]
     if stroke > ctl.stroke_limit:
-        i = int(np.argmax(np.max(np.abs(lm), axis=-1)))
         refuse(f"actuator displacement {stroke:.4g} m > stroke_limit {ctl.stroke_limit:g} m "
-                        f"at t = {t[i]:.4f} s")
+               f"at t = {ex.stroke[1]:.4f} s")
     # Section 6 along the path (static poses only; outside, the problem above is reported).
-    idx = np.unique(np.linspace(0, len(t) - 1, min(len(t), 200)).astype(int))
-    pts = s.p[idx][static_ok[idx]]
+    pts = np.array(ex.path)
     w_nat = float("nan")
     if len(pts):
         g = -g_matrix(mech, pts) / mech.mp
@@ -182,7 +231,7 @@ def preflight(mech: Mechanism, ctl: ControlSection, traj: Trajectory, dt: float 
                         f"Nyquist frequency {ctl.rate / 2:g} Hz) with sigma_lm = {ctl.sigma_lm:g} m, "
                         f"process_accel = {ctl.process_accel:g} m/s^2 at {ctl.rate:g} Hz; sample timing jitter "
                         f"excites it: set sigma_lm to include jitter x speed, lower process_accel, or raise the rate")
-    rep = PreflightReport(len(t), traj.duration, fmin, float(t[k]), cable, fm_max, stroke, w_dom, w_nat,
+    rep = PreflightReport(count, traj.duration, fmin, t_fmin, cable, fm_max, stroke, w_dom, w_nat,
                           problems=problems, warnings=warnings, hard_problems=hard)
     if isinstance(traj, Sinusoid):
         try:

@@ -25,7 +25,19 @@ from dataclasses import dataclass, field
 
 from cableloop.firmware_iface.states import EstopReason
 
-__all__ = ["EstopReason", "TensionGuard", "SafetyStop", "WindowCount"]
+__all__ = ["EstopReason", "TensionGuard", "SafetyStop", "WindowCount", "CONTROLLED", "stop_category"]
+
+CONTROLLED = frozenset({EstopReason.TRACKING, EstopReason.INNOVATION, EstopReason.DEADLINE_MISSES,
+                        EstopReason.E2E_ERRORS, EstopReason.SESSION})
+"""Reasons that leave the controller in charge (IEC 60204-1 stop category 1: a controlled
+deceleration, then the safe state). Every other reason is category 0 (the ESTOP frame at
+once): the controller has lost a node, its feedback, the bus or a credible estimate, and
+the nodes' own safe state takes over."""
+
+
+def stop_category(reason: EstopReason) -> int:
+    """1: decelerate under control, then ESTOP; 0: ESTOP at once."""
+    return 1 if reason in CONTROLLED else 0
 
 
 class SafetyStop(Exception):
@@ -35,6 +47,9 @@ class SafetyStop(Exception):
         super().__init__(f"{reason.name.lower()}: {detail}")
         self.reason = reason
         self.detail = detail
+        self.category = stop_category(reason)
+        self.controlled = False
+        """the controller ran the plan down to rest before the ESTOP (category 1 carried out)"""
 
 
 @dataclass
@@ -50,17 +65,25 @@ class TensionGuard:
     tripped_at: float | None = None  # plan time τ when it first acted
     min_predicted: float = float("inf")
 
-    def update(self, predicted_min_tension: float, dt: float, tau: float) -> None:
+    def update(self, predicted_min_tension: float, dt: float, tau: float, sdot: float | None = None) -> None:
+        """One cycle: trip on ``persist`` short cycles; once tripped, ``s`` falls at ``sdot``
+        (1/s, ≤ 0: the rate the controller found Eq. 10 allows) or at ``decel``."""
         self.min_predicted = min(self.min_predicted, predicted_min_tension)
         self._below = self._below + 1 if predicted_min_tension < self.margin else 0
         if self._below >= self.persist and self.tripped_at is None:
             self.tripped_at = tau
         if self.tripped_at is not None:
-            s_new = max(0.0, self.s - self.decel * dt)
+            rate = self.decel if sdot is None else -sdot
+            s_new = max(0.0, self.s - rate * dt)
             self.sdot = (s_new - self.s) / dt
             self.s = s_new
         else:
             self.sdot = 0.0
+
+    def trip(self, tau: float) -> None:
+        """Start the run-down now (a stop request, the end of the run, a category-1 stop)."""
+        if self.tripped_at is None:
+            self.tripped_at = tau
 
     @property
     def stopped(self) -> bool:

@@ -17,7 +17,12 @@ Phases and their safe ends:
    of ``max_cycles`` (``--duration``) trip the guard, so the plan runs down
    smoothly to a stop;
 5. HOLD for ``hold_after``, NODE_CTRL disable → READY (safe state).
-Any :class:`SafetyStop` or bus fault → ESTOP frame → nodes FAULT/ESTOP (safe).
+
+Stops (IEC 60204-1 categories, :data:`controller.safety.CONTROLLED`): a category-1
+reason (tracking, innovation, deadline misses, E2E errors, an unexpected error in a
+cycle) runs the plan down to rest under Eq. 10, holds, then sends the ESTOP with the
+reason; any other :class:`SafetyStop` or a bus fault → ESTOP frame at once → nodes
+FAULT (their safe state, PROTOCOL.md).
 """
 
 from __future__ import annotations
@@ -89,6 +94,20 @@ def _cycle(ctrl: Controller, driver: Driver) -> None:
     ctrl.compute()
 
 
+def _force_cycle(ctrl: Controller, driver: Driver) -> None:
+    """A cycle of the plan: an unexpected error in it starts a controlled stop (category 1,
+    reason ``session``); a second one while stopping is an ESTOP at once."""
+    try:
+        _cycle(ctrl, driver)
+    except (SafetyStop, BusFault):
+        raise
+    except Exception as e:
+        if ctrl.stopping is not None:
+            raise
+        log.exception("unexpected error in a control cycle")
+        ctrl.begin_controlled_stop(SafetyStop(EstopReason.SESSION, f"{type(e).__name__}: {e}"))
+
+
 def run_session(ctrl: Controller, driver: Driver, stop_requested: Callable[[], int] = lambda: 0,
                 max_cycles: int | None = None) -> None:
     """Run every phase; returns normally after a clean stop or an e-stop (see ``ctrl.estop``).
@@ -140,27 +159,41 @@ def run_session(ctrl: Controller, driver: Driver, stop_requested: Callable[[], i
                 raise SafetyStop(EstopReason.INTERRUPTED, "second stop request")
             if stop_requested() and not interrupted:
                 interrupted = True
-                ctrl.guard.tripped_at = ctrl.tau
+                ctrl.guard.trip(ctrl.tau)
                 ctrl.on_event("interrupted", {"tau": ctrl.tau})
                 log.warning("stop requested: running the plan down to a stop")
-            _cycle(ctrl, driver)
+            _force_cycle(ctrl, driver)
             cycles += 1
             if max_cycles is not None and cycles >= max_cycles and not interrupted:
                 # The run's time is up: a controlled stop, like Ctrl-C (an abrupt HOLD at speed
                 # would leave the cables to catch the end-effector).
                 interrupted = True
-                ctrl.guard.tripped_at = ctrl.tau
+                ctrl.guard.trip(ctrl.tau)
                 ctrl.on_event("duration", {"tau": ctrl.tau})
                 log.info("run time reached: running the plan down to a stop")
         ctrl.mode = Mode.HOLD
         for _ in range(int(round(c.hold_after * c.rate))):
             _cycle(ctrl, driver)
+        if ctrl.stopping is not None:  # category 1 carried out: at rest, now the safe state
+            ctrl.stopping.controlled = True
+            raise ctrl.stopping
         ctrl.expect_enabled = False
         m.disable()
         ctrl.on_event("disable", {})
         driver.idle(ctrl, lambda: m.all_in(State.READY), c.enable_timeout)
     except SafetyStop as stop:
         ctrl.do_estop(stop)
+        driver.idle(ctrl, lambda: m.all_in(State.FAULT), 0.2)
+    except CableloopError:
+        # Refused before any motion (the approach move's pre-flight): the nodes go back to READY.
+        ctrl.expect_enabled = False
+        m.disable()
+        ctrl.on_event("disable", {})
+        driver.idle(ctrl, lambda: m.all_in(State.READY), c.enable_timeout)
+        raise
+    except Exception as e:  # a defect or an unforeseen condition: never a traceback with the nodes enabled
+        log.exception("unexpected error in the session")
+        ctrl.do_estop(SafetyStop(EstopReason.SESSION, f"{type(e).__name__}: {e}"))
         driver.idle(ctrl, lambda: m.all_in(State.FAULT), 0.2)
     except BusFault as e:
         ctrl.do_estop(SafetyStop(EstopReason.BUS_FAULT, str(e)))

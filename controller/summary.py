@@ -70,11 +70,15 @@ def summarise(run: RunOutcome, truth_p: np.ndarray | None = None, min_tension: f
     out["timing"] = timing
     out["bus_load"] = (bus_bits / (elapsed * bitrate)) if elapsed > 0 else None
     out["estop"] = None if run.estop is None else {"reason": run.estop.reason.name.lower(),
-                                                   "detail": run.estop.detail}
+                                                   "detail": run.estop.detail, "category": run.estop.category,
+                                                   "controlled": run.estop.controlled}
     out["frames_rejected"] = int(sum(run.rejects.values()) + sum(run.node_rejects.values()))
     out["rejects"] = {"controller": dict(run.rejects), "nodes": dict(run.node_rejects)}
     out["guard"] = {"tripped_at": run.guard_tripped_at, "time_scale": run.guard_time_scale,
                     "stopped": run.guard_stopped}
+    out["innovation"] = {"gated_cycles": {str(i): v for i, v in run.gated.items()},
+                         "d2_max": {str(i): v for i, v in run.innovation_max.items()},
+                         "gate": run.control.innovation_gate}
     out["force_saturations"] = run.force_saturations
     out["late_feedback_cycles"] = run.stats.late_feedback
     # how the plant's dt was timed: by the bus's echo of each SYNC, or the controller's clock

@@ -17,6 +17,7 @@
 from __future__ import annotations
 
 import csv
+import io
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -28,6 +29,11 @@ from numba import njit
 from scipy.interpolate import make_interp_spline
 
 from cableloop.errors import ConfigError
+
+MAX_PLAN_DURATION = 86_400.0
+"""s: the longest plan accepted (a day; the pre-flight samples it at the control rate)"""
+CSV_MAX_BYTES = 64 << 20
+"""the largest waypoint file read"""
 
 __all__ = ["Trajectory", "Sinusoid", "Quintic", "Waypoints", "Sequence", "Sample", "smoothstep5", "sample1",
            "load_waypoints", "dominant_frequency"]
@@ -139,10 +145,14 @@ class Sinusoid:
         e = np.asarray(self.direction, dtype=float)
         if not (self.omega > 0 and math.isfinite(self.omega)):
             raise ConfigError(f"--omega: expected a positive frequency (rad/s), got {self.omega}")
-        if not self.amplitude > 0:
+        if not (self.amplitude > 0 and math.isfinite(self.amplitude)):
             raise ConfigError(f"--amplitude: expected a positive amplitude (m), got {self.amplitude}")
-        if self.periods < 0 or self.ramp_periods < 1:
-            raise ConfigError("--periods must be >= 0 and --ramp-periods >= 1")
+        if not (0 <= self.periods < math.inf and 1 <= self.ramp_periods < math.inf):
+            raise ConfigError("--periods must be >= 0 and --ramp-periods >= 1 (finite)")
+        span = (2 * self.ramp_periods + self.periods) * 2 * math.pi / self.omega
+        if not span <= MAX_PLAN_DURATION:
+            raise ConfigError(f"--periods: {self.periods:g} periods at ω = {self.omega:g} rad/s last {span:.6g} s, "
+                              f"longer than a plan may be ({MAX_PLAN_DURATION:g} s)")
         object.__setattr__(self, "direction", e / np.linalg.norm(e))
         object.__setattr__(self, "dim", e.shape[0])
         T = 2 * math.pi / self.omega
@@ -194,8 +204,9 @@ class Quintic:
     dim: int = field(init=False)
 
     def __post_init__(self) -> None:
-        if not self.duration > 0:
-            raise ConfigError(f"--move-time: expected a positive duration (s), got {self.duration}")
+        if not 0 < self.duration <= MAX_PLAN_DURATION:
+            raise ConfigError(f"--move-time: expected a positive duration up to {MAX_PLAN_DURATION:g} s, "
+                              f"got {self.duration}")
         object.__setattr__(self, "start", np.asarray(self.start, dtype=float))
         object.__setattr__(self, "end", np.asarray(self.end, dtype=float))
         object.__setattr__(self, "dim", self.start.shape[0])
@@ -251,10 +262,21 @@ def load_waypoints(path: Path, dim: int) -> Waypoints:
     """CSV with a header ``t,x,y`` (planar) or ``t,x,y,z`` (spatial); SI units."""
     want = ["t", "x", "y", "z"][: dim + 1]
     try:
-        with open(path, newline="") as f:
-            rows = list(csv.reader(f))
+        size = Path(path).stat().st_size
+        if size > CSV_MAX_BYTES:
+            raise ConfigError(f"--csv {path}: {size} bytes, more than {CSV_MAX_BYTES} (about 1.5 million "
+                              "waypoints): split the plan")
+        raw = Path(path).read_bytes()
     except OSError as e:
-        raise ConfigError(f"--csv: cannot read {path}: {e}") from None
+        raise ConfigError(f"--csv: cannot read {path}: {e.strerror}") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"--csv {path}: not UTF-8 text (byte {e.start}); expected a CSV with the header "
+                          f"{','.join(want)}") from None
+    if "\x00" in text:
+        raise ConfigError(f"--csv {path}: binary data (NUL bytes); expected a CSV with the header {','.join(want)}")
+    rows = list(csv.reader(io.StringIO(text, newline="")))
     if not rows or [c.strip() for c in rows[0]] != want:
         raise ConfigError(f"--csv {path}: expected the header {','.join(want)}")
     data = []
@@ -269,6 +291,9 @@ def load_waypoints(path: Path, dim: int) -> Waypoints:
             raise ConfigError(f"--csv {path}: line {i}: expected {len(want)} finite numbers, got {r}")
         data.append(vals)
     arr = np.array(data, dtype=float).reshape(-1, len(want))
+    if arr.shape[0] and not arr[-1, 0] - arr[0, 0] <= MAX_PLAN_DURATION:
+        raise ConfigError(f"--csv {path}: the waypoints span {arr[-1, 0] - arr[0, 0]:.6g} s, longer than a plan may "
+                          f"be ({MAX_PLAN_DURATION:g} s): split it")
     return Waypoints(arr[:, 0], arr[:, 1:])
 
 
@@ -324,8 +349,9 @@ class Sequence:
 
 def dominant_frequency(traj: Trajectory, dt: float = 1e-3) -> float:
     """Peak of the acceleration's spectrum (rad/s), zero-padded 8×: the steady
-    sinusoid gives its ω; a rest-to-rest move gives ~1/duration."""
-    t = np.arange(0.0, traj.duration + dt / 2, dt)
+    sinusoid gives its ω; a rest-to-rest move gives ~1/duration. A long plan is judged on its
+    first 2¹⁷ samples (131 s at 1 kHz: bounded memory)."""
+    t = np.arange(0.0, min(traj.duration, ((1 << 17) - 1) * dt) + dt / 2, dt)
     a = traj.sample(t).a
     nfft = 8 * int(2 ** math.ceil(math.log2(max(t.shape[0], 2))))
     spec = np.sum(np.abs(np.fft.rfft(a, n=nfft, axis=0)) ** 2, axis=1)

@@ -46,6 +46,10 @@ class EstopReason(enum.IntEnum):
     """a node left ENABLED without being told to (rebooted, disabled by someone else)"""
     TRACKING = 11
     """the estimate stayed further from the plan than ``tracking_limit``"""
+    INNOVATION = 12
+    """a node's readings failed the estimator's innovation gate ``innovation_cycles`` cycles in a row"""
+    SESSION = 13
+    """an unexpected error inside the controller's session"""
 
 
 class Fault(enum.IntEnum):

@@ -11,7 +11,8 @@ Syntax, one string each (config ``sim.faults`` or ``--fault``):
 | silent   | node, at=0 (s)                           | node stops sending anything from ``at`` |
 | burst    | node, at, duration=0.02 (s)              | node holds back all it sends for ``duration``, then bursts |
 | freeze   | node, at=0, sensor=lm                    | that sensor reading stops changing |
-| jump     | node, at=0, size=0.001 (m), sensor=lm    | that sensor reading offset by ``size`` |
+| jump     | node, at=0, size=0.001 (m), sensor=lm,   | that sensor reading offset by ``size`` for ``duration`` |
+|          | duration=inf (s)                         | (0.001: one frame at 1 kHz) |
 | saturate | node, force (N)                          | the actuator's force limit drops to ``force`` |
 | break    | cable (e.g. a1, b2), at=0                | that cable segment breaks (carries no force) |
 | reboot   | node, at                                 | the node restarts at ``at`` (BOOT, then READY; counters reset) |
@@ -19,6 +20,7 @@ Syntax, one string each (config ``sim.faults`` or ``--fault``):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from cableloop.errors import ConfigError
@@ -26,6 +28,8 @@ from cableloop.errors import ConfigError
 __all__ = ["FaultSpec", "parse_fault", "parse_faults", "FAULT_KEYS", "FAULT_HELP", "CORRUPT_DIRS"]
 
 CORRUPT_DIRS = ("both", "to_nodes", "from_nodes")
+SIZE_MAX = 1.0
+"""m: the largest sensor jump a fault may inject (beyond every sensor's range)"""
 
 FAULT_KEYS: dict[str, dict[str, float | str | None]] = {
     "drop": {"rate": None},
@@ -34,7 +38,7 @@ FAULT_KEYS: dict[str, dict[str, float | str | None]] = {
     "silent": {"node": None, "at": 0.0},
     "burst": {"node": None, "at": None, "duration": 0.02},
     "freeze": {"node": None, "at": 0.0, "sensor": "lm"},
-    "jump": {"node": None, "at": 0.0, "size": 0.001, "sensor": "lm"},
+    "jump": {"node": None, "at": 0.0, "size": 0.001, "sensor": "lm", "duration": float("inf")},
     "saturate": {"node": None, "force": None},
     "break": {"cable": None, "at": 0.0},
     "reboot": {"node": None, "at": None},
@@ -96,8 +100,17 @@ def parse_fault(text: str) -> FaultSpec:
             raise ConfigError(f"sim.faults: {text!r}: cable expected a1..a3 or b1..b3")
     if "duration" in params and not float(params["duration"]) > 0:
         raise ConfigError(f"sim.faults: {text!r}: duration expected > 0 s")
-    if "at" in params and float(params["at"]) < 0:
-        raise ConfigError(f"sim.faults: {text!r}: at expected >= 0 s")
+    if "at" in params and not 0 <= float(params["at"]) < 1e6:
+        raise ConfigError(f"sim.faults: {text!r}: at expected in [0, 1e6) s")
+    for key, v in params.items():  # every magnitude finite (a persistent jump: duration=inf)
+        if isinstance(v, float) and not math.isfinite(v) and not (key == "duration" and name == "jump" and v > 0):
+            raise ConfigError(f"sim.faults: {text!r}: {key} expected a finite number, got {v}")
+    if "size" in params and not abs(float(params["size"])) <= SIZE_MAX:
+        raise ConfigError(f"sim.faults: {text!r}: size expected within ±{SIZE_MAX:g} m (the sensors' range)")
+    if "by" in params and not 0 < float(params["by"]) <= 1.0:
+        raise ConfigError(f"sim.faults: {text!r}: by expected in (0, 1] s")
+    if "force" in params and not 0 <= float(params["force"]) <= 1e4:
+        raise ConfigError(f"sim.faults: {text!r}: force expected in [0, 1e4] N")
     return FaultSpec(name, params)
 
 

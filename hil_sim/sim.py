@@ -117,7 +117,9 @@ class Simulator:
     def _active(self, name: str) -> list[FaultSpec]:
         if not self._timed:
             return []
-        return [f for f in self.faults if f.name == name and self.plant.t >= float(f.params.get("at", 0.0))]
+        t = self.plant.t
+        return [f for f in self.faults if f.name == name and float(f.params.get("at", 0.0)) <= t
+                and (name != "jump" or t < float(f.params.get("at", 0.0)) + float(f["duration"]))]
 
     def _put(self, msg: can.Message) -> None:
         """Onto the bus, counted (udp_multicast's loopback of our own frames is dropped by

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from cableloop.config import Config, load_config
+from cableloop.config import Config, load_config, plant_config
 from cableloop.errors import ConfigError
 from cableloop.hil_sim.faults import FaultSpec, parse_faults
 from cableloop.mechanism.geometry import Mechanism
@@ -47,10 +47,31 @@ class Rig:
     """Node id of actuator i (``[can] node_ids``, or 1..n)."""
     faults: tuple[FaultSpec, ...]
     """``[sim] faults``, parsed."""
+    plant: Config | None = None
+    """the simulated hardware where it differs from ``cfg`` (``--plant``); None: the plant is the model"""
+
+    @property
+    def plant_cfg(self) -> Config:
+        """The config the simulated plant is built from (``cfg`` unless a plant file overrides it)."""
+        return self.cfg if self.plant is None else self.plant
+
+    @property
+    def plant_mech(self) -> Mechanism:
+        """The simulated plant's mechanism (the controller's ``mech`` unless ``--plant``)."""
+        return self.mech if self.plant is None else _plant_mech(self.plant, self.mech)
 
 
-def build(cfg: Config) -> Rig:
-    """The rig of ``cfg``; ConfigError naming the key where sections disagree."""
+def _plant_mech(plant: Config, mech: Mechanism) -> Mechanism:
+    pm = Mechanism.from_sections(plant.mechanism, plant.spring)
+    if (pm.kind, pm.n) != (mech.kind, mech.n):
+        raise ConfigError(f"mechanism.kind: the plant is {pm.kind}, the controller's config {mech.kind}")
+    return pm
+
+
+def build(cfg: Config, plant: str | Path | None = None) -> Rig:
+    """The rig of ``cfg`` (and of the plant file ``plant``: the simulated hardware's
+    ``[mechanism]``, ``[spring]``, ``[sim]`` where they differ); ConfigError naming the key
+    where sections disagree."""
     mech = Mechanism.from_sections(cfg.mechanism, cfg.spring)
     n, d = mech.n, mech.d
     ids = cfg.can.node_ids
@@ -62,9 +83,19 @@ def build(cfg: Config) -> Rig:
     if cfg.sim.gravity is not None and len(cfg.sim.gravity) != d:
         raise ConfigError(f"sim.gravity: expected a {d}-vector for a {cfg.mechanism.kind} mechanism")
     _safety_bounds(cfg)
-    faults = parse_faults(cfg.sim.faults)
+    pcfg = None
+    if plant is not None:
+        pcfg = plant_config(cfg, plant)
+        try:
+            _plant_mech(pcfg, mech)
+        except ConfigError as e:
+            raise ConfigError(f"{plant}: {e}") from None
+        if pcfg.sim.gravity is not None and len(pcfg.sim.gravity) != d:
+            raise ConfigError(f"{plant}: sim.gravity: expected a {d}-vector for a {cfg.mechanism.kind} mechanism")
+    src = cfg.sim.faults if pcfg is None else pcfg.sim.faults
+    faults = parse_faults(src)
     check_faults(faults, n)
-    return Rig(cfg, mech, cfg.control.period, tuple(ids) if ids else tuple(range(1, n + 1)), faults)
+    return Rig(cfg, mech, cfg.control.period, tuple(ids) if ids else tuple(range(1, n + 1)), faults, pcfg)
 
 
 COMMAND_TIMEOUT_MAX = 0.2
@@ -112,11 +143,12 @@ def check_faults(faults: tuple[FaultSpec, ...], n: int) -> None:
                               f"{sorted(cables)}")
 
 
-def load(path: str | Path) -> Rig:
-    """Read, validate and build a config file; ConfigError (exit 2) names the file and key."""
+def load(path: str | Path, plant: str | Path | None = None) -> Rig:
+    """Read, validate and build a config file (and a plant file); ConfigError (exit 2) names the
+    file and key."""
     cfg = load_config(path)
     try:
-        return build(cfg)
+        return build(cfg, plant)
     except ConfigError as e:
         raise ConfigError(f"{path}: {e}") from None
 
@@ -137,7 +169,7 @@ def simulator(rig: Rig, bus: can.BusABC, *, extra_faults: tuple[str, ...] = (), 
     c = rig.cfg
     extra = parse_faults(extra_faults)
     check_faults(extra, rig.mech.n)
-    return Simulator(bus, mech=rig.mech, sim=c.sim, period=rig.period, node_ids=rig.node_ids,
+    return Simulator(bus, mech=rig.plant_mech, sim=rig.plant_cfg.sim, period=rig.period, node_ids=rig.node_ids,
                      faults=rig.faults + extra, command_timeout=c.can.command_timeout,
                      status_period=c.can.status_period, **kw)
 

@@ -65,6 +65,9 @@ def configure_hil(h: argparse.ArgumentParser) -> None:
     """``cableloop hil``."""
     _common(h)
     h.add_argument("--fault", action="append", default=[], metavar="NAME[:KEY=VALUE,...]", help=FAULT_HELP)
+    h.add_argument("--plant", metavar="TRUTH.toml", default=None,
+                   help="simulate hardware that differs from the config: a TOML whose [mechanism], [spring] "
+                        "and [sim] keys override the config's for the plant only (the controller keeps CONFIG)")
     h.add_argument("--stall", action="append", default=[], metavar="AT:DURATION",
                    help="the controller stalls at simulated time AT (s) for DURATION (s): no SYNC, the "
                         "nodes hold their command (a descheduled PC); repeatable")
@@ -121,6 +124,8 @@ def build_trajectory(rig: compose.Rig, args: argparse.Namespace):
         return Quintic(mech.p_ref, end, args.move_time)
     if args.csv:
         return load_waypoints(Path(args.csv), mech.d)
+    if args.amplitude is not None and not (math.isfinite(args.amplitude) and args.amplitude > 0):
+        raise ConfigError(f"--amplitude: expected a positive, finite amplitude (m), got {args.amplitude}")
     name = args.direction or "centre"
     e = direction_vector(mech, name)
     amp = args.amplitude if args.amplitude is not None else 0.5 * default_amplitude(mech, "centre")
@@ -250,7 +255,7 @@ def _hil(args: argparse.Namespace) -> int:
     from cableloop.app.hil import run_hil
     from cableloop.hil_sim.faults import parse_faults
 
-    rig = compose.load(args.config)
+    rig = compose.load(args.config, args.plant)
     cfg = rig.cfg
     parse_faults(args.fault)
     stalls = parse_stalls(args.stall)

@@ -22,6 +22,9 @@ def configure(p: argparse.ArgumentParser) -> None:
                         "with `cableloop run`, whose EKF integrates the measured period)")
     p.add_argument("--duration", type=float, default=None, help="s of wall clock (default: until SIGTERM)")
     p.add_argument("--fault", action="append", default=[], metavar="NAME[:KEY=VALUE,...]", help=FAULT_HELP)
+    p.add_argument("--plant", metavar="TRUTH.toml", default=None,
+                   help="simulate hardware that differs from the config: a TOML whose [mechanism], [spring] "
+                        "and [sim] keys override the config's for the plant only")
     p.add_argument("--json", action="store_true", help="print a summary object at exit")
     from cableloop.app.bus_args import add_bus_args
     from cableloop.app.zenoh_args import add_zenoh_args
@@ -36,7 +39,7 @@ def _sim(args: argparse.Namespace) -> int:
     from cableloop.firmware_iface.bus import open_link
     from cableloop.hil_sim.faults import parse_faults
 
-    rig = compose.load(args.config)
+    rig = compose.load(args.config, args.plant)
     cfg = rig.cfg
     parse_faults(args.fault)  # validated before anything opens
     choice = bus_choice(args)

@@ -36,9 +36,20 @@ def test_refused_trajectory_exits_3_with_the_limit(capsys):
 
 
 def test_guard_stop_exit_code_6(capsys):
+    """Just above ω_max (21.1 rad/s) with --force: the guard runs the plan down before any cable
+    goes slack, and the run ends disabled, exit 6."""
+    rc = main(["hil", str(CONFIGS / "planar.toml"), "--omega", "22.5", "--periods", "2", "--force", "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert rc == 6 and out["guard"]["stopped"] and out["estop"] is None and out["slack_events"] == 0
+
+
+def test_slack_cables_the_model_cannot_explain_end_in_a_named_controlled_stop(capsys):
+    """Far above ω_max the cables go slack before the guard can act; the readings then fail the
+    innovation gate: a category-1 stop named `innovation`, exit 5."""
     rc = main(["hil", str(CONFIGS / "planar.toml"), "--omega", "30", "--periods", "1", "--force", "--json"])
     out = json.loads(capsys.readouterr().out)
-    assert rc == 6 and out["guard"]["stopped"] and out["slack_events"] > 0
+    assert rc == 5 and out["slack_events"] > 0 and out["guard"]["stopped"]
+    assert out["estop"]["reason"] == "innovation" and out["estop"]["category"] == 1 and out["estop"]["controlled"]
 
 
 def test_estop_exit_code_5_names_the_reason(capsys):

@@ -140,8 +140,8 @@ def test_e2e_errors_above_the_limit_estop():
     assert _all_held(res)
 
 
-class _Killed(Exception):
-    pass
+class _Killed(BaseException):
+    """The process dying (not an error the session could handle: it never returns)."""
 
 
 def test_controller_killed_node_watchdogs_reach_safe_state_in_time():

@@ -55,8 +55,10 @@ def test_above_omega_max_with_force_goes_slack_and_the_guard_stops_it():
     assert s["slack_events"] > 0 and s["min_tension"] == 0.0  # the plant's cables went slack
     assert s["guard"]["tripped_at"] is not None and s["guard"]["stopped"]
     assert s["min_predicted_tension"] < cfg.control.tension_margin
-    assert not s["completed"] and s["estop"] is None
-    assert set(s["node_states"].values()) == {"READY"}
+    # slack cables are what the model cannot explain: the innovation gate names it, and the stop
+    # already under way (the guard's) is the controlled one; then the nodes' safe state
+    assert not s["completed"] and s["estop"]["reason"] == "innovation" and s["estop"]["controlled"]
+    assert set(s["node_states"].values()) == {"FAULT"}
 
 
 def test_point_to_point_from_the_reference():

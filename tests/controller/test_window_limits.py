@@ -57,7 +57,9 @@ def test_misses_bunched_up_estop():
     stalls = tuple((0.5 + 0.05 * i, 0.004) for i in range(20))
     s = run_hil(cfg, traj, stalls=stalls).summary
     assert s["estop"]["reason"] == "deadline_misses" and "in the last 1000" in s["estop"]["detail"]
-    assert s["deadline_misses"] == 6
+    assert s["estop"]["detail"].startswith("6 cycles over")  # acted on the first miss over the limit
+    # the controller is still in charge: a controlled stop (category 1), the cables taut
+    assert s["estop"]["category"] == 1 and s["estop"]["controlled"] and s["slack_events"] == 0
 
 
 def test_a_low_e2e_error_rate_is_ridden_through_for_any_length():
