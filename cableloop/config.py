@@ -105,6 +105,11 @@ class CanSection:
     command_timeout: float = _spec("float", default=0.050, check=positive,
                                    doc="s, node watchdog: no CMD for this long and a node goes to its safe state")
     status_period: float = _spec("float", default=0.050, check=positive, doc="s, node STATUS frame")
+    safe_decel: float = _spec("float", default=12.0, check=positive,
+                              doc="m/s^2, a node entering its safe state in motion brakes its carriage at this "
+                                  "rate to rest, then holds (PROTOCOL.md, Safe state)")
+    safe_ramp: float = _spec("float", default=0.05, check=positive,
+                             doc="s, the safe state builds its braking up over this time (no step in acceleration)")
 
 
 @dataclass(frozen=True)

@@ -9,8 +9,9 @@ collect (deterministic, faster than real time).
 Phases and their safe ends:
 1. all nodes READY with fresh heartbeats (``enable_timeout``) — else refuse
    (nothing was enabled);
-2. NODE_CTRL enable, then cycles in HOLD mode (the watchdog is fed from the
-   first cycle) until all nodes are ENABLED and the estimator is initialised;
+2. NODE_CTRL enable (again every 50 ms to the nodes still READY), then cycles in
+   HOLD mode (the watchdog is fed from the first cycle) until all nodes are ENABLED
+   and the estimator is initialised — else disable and refuse, exit 4 (nothing moved);
 3. if the estimate is more than 1 mm from the plan's start, a quintic approach
    move is prepended (and pre-flight checked);
 4. FORCE mode: the plan, with the tension guard; Ctrl-C / SIGTERM and the end
@@ -46,6 +47,10 @@ from cableloop.firmware_iface.states import Mode, State
 __all__ = ["Driver", "RealtimeDriver", "run_session", "NodesNotReady"]
 
 log = logging.getLogger(__name__)
+
+
+ENABLE_RETRY = 0.05
+"""s between enables to the nodes not yet ENABLED (within ``enable_timeout``)"""
 
 
 class NodesNotReady(CableloopError):
@@ -136,13 +141,21 @@ def run_session(ctrl: Controller, driver: Driver, stop_requested: Callable[[], i
         ctrl.on_event("enable", {})
         ctrl.mode = Mode.HOLD
         t_end = time.monotonic() + c.enable_timeout
+        retry = max(1, int(round(ENABLE_RETRY * c.rate)))
+        sent = 1
         while not (m.all_in(State.ENABLED) and ctrl.ekf.initialised):
             if time.monotonic() > t_end:
                 states = {i: v.state.name for i, v in m.nodes.items()}
-                raise SafetyStop(EstopReason.NODE_FAULT, f"nodes not ENABLED with feedback within "
-                                                         f"{c.enable_timeout:g} s: {states}")
+                raise NodesNotReady(f"nodes not ENABLED with feedback within enable_timeout {c.enable_timeout:g} s "
+                                    f"(enable sent {sent} times): {states}; nothing was moved, the nodes are "
+                                    "disabled again")
             _cycle(ctrl, driver)
             cycles += 1
+            if cycles % retry == 0:  # a lost or refused enable: again, to the nodes still READY
+                for i, v in m.nodes.items():
+                    if v.state is State.READY:
+                        m.enable(i)
+                        sent += 1
         start = ctrl.traj.sample(0.0).p
         gap = float(np.linalg.norm(ctrl.ekf.p - start))
         if gap > 1e-3:
@@ -185,7 +198,8 @@ def run_session(ctrl: Controller, driver: Driver, stop_requested: Callable[[], i
         ctrl.do_estop(stop)
         driver.idle(ctrl, lambda: m.all_in(State.FAULT), 0.2)
     except CableloopError:
-        # Refused before any motion (the approach move's pre-flight): the nodes go back to READY.
+        # Refused before any motion (nodes that would not enable, the approach move's pre-flight):
+        # the nodes go back to READY.
         ctrl.expect_enabled = False
         m.disable()
         ctrl.on_event("disable", {})

@@ -4,7 +4,9 @@
 timeout on every wait, checks E2E (CRC, counters) per node, and watches each
 node's heartbeat. Bus trouble is surfaced, never swallowed: error frames and
 failed sends (TX queue full, ``ENOBUFS``, bus-off) are counted and raise
-:class:`BusFault` once they pass ``bus_error_limit``.
+:class:`BusFault` when more than ``bus_error_limit`` of either kind fall within
+``bus_error_window`` seconds (a rate, like the controller's other limits: a long healthy
+run never adds harmless errors up to a stop; bus-off is a fault at once).
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from __future__ import annotations
 import errno
 import logging
 import time
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -87,7 +90,8 @@ class BusMaster:
     """Protocol master for nodes ``node_ids`` on ``bus`` (not owned: the caller closes it)."""
 
     def __init__(self, bus: can.BusABC, node_ids: Sequence[int], heartbeat_timeout: float = 0.25,
-                 clock: Callable[[], float] = time.monotonic, bus_error_limit: int = 10, *,
+                 clock: Callable[[], float] = time.monotonic, bus_error_limit: int = 10,
+                 bus_error_window: float = 1.0, *,
                  echoes: EchoSource | None = None, kernel_filters: bool = False, fd: bool = False) -> None:
         """``echoes``: where our own frames come back with their time stamps (SYNC timing);
         ``kernel_filters``: install id filters on ``bus`` (they reach the kernel, so error
@@ -98,6 +102,9 @@ class BusMaster:
         self.heartbeat_timeout = heartbeat_timeout
         self.clock = clock
         self.bus_error_limit = bus_error_limit
+        self.bus_error_window = bus_error_window
+        self._recent_errors: deque[float] = deque()  # clock() of the error frames within the window
+        self._recent_tx: deque[float] = deque()  # and of the failed sends
         self.rejects = RejectCounter()
         self.node_e2e = 0  # all nodes' node_rejects: frames of the controller's the nodes refused
         self.bus_errors = 0
@@ -124,6 +131,14 @@ class BusMaster:
         if kernel_filters:
             bus.set_filters([{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in ids])
 
+    def _over_rate(self, recent: deque[float]) -> bool:
+        """Add one event now; True if more than ``bus_error_limit`` lie within the window."""
+        now = self.clock()
+        recent.append(now)
+        while recent and recent[0] <= now - self.bus_error_window:
+            recent.popleft()
+        return len(recent) > self.bus_error_limit
+
     # ------------------------------------------------------------------ send
     def _send(self, msg: can.Message) -> None:
         if self.fd:
@@ -135,8 +150,9 @@ class BusMaster:
             code = getattr(e, "error_code", None)
             kind = "TX queue full (ENOBUFS)" if code == errno.ENOBUFS else str(e)
             log.warning("CAN send failed: %s", kind)
-            if self.tx_failures >= self.bus_error_limit:
-                raise BusFault(f"{self.tx_failures} failed sends, last: {kind}") from e
+            if self._over_rate(self._recent_tx):
+                raise BusFault(f"{len(self._recent_tx)} failed sends within {self.bus_error_window:g} s "
+                               f"(limit {self.bus_error_limit}), last: {kind}") from e
 
     def send_command(self, modes: Sequence[int], forces: Sequence[float]) -> None:
         """One CMD for all nodes (index = node id - 1): the cycle's SYNC."""
@@ -190,8 +206,9 @@ class BusMaster:
             if cls & CAN_ERR_CRTL and len(msg.data) > 1 and msg.data[1] & CAN_ERR_CRTL_PASSIVE:
                 self.error_passive = True
                 log.warning("CAN controller error-passive (data[1]=0x%02X)", msg.data[1])
-            if self.bus_errors >= self.bus_error_limit:
-                raise BusFault(f"{self.bus_errors} CAN error frames")
+            if self._over_rate(self._recent_errors):
+                raise BusFault(f"{len(self._recent_errors)} CAN error frames within {self.bus_error_window:g} s "
+                               f"(limit {self.bus_error_limit})")
             return
         if msg.arbitration_id in (CMD_ID, NODE_CTRL_ID, ESTOP_ID):
             return  # our own frames echoed (receive_own_messages, udp_multicast's loopback)
@@ -290,6 +307,26 @@ class BusMaster:
         """Handle whatever is already queued, without waiting."""
         while (msg := self.bus.recv(timeout=0.0)) is not None:
             self.handle(msg)
+
+    def ctrl_until(self, command: int, node: int, predicate: Callable[[], bool], timeout: float,
+                   every: float = 0.05) -> int:
+        """Send NODE_CTRL ``command`` to ``node`` (0: all) every ``every`` s until ``predicate()``
+        or ``timeout`` (s); returns how many were sent. A lost frame, or one a node refuses for
+        its counter (a node that heard another controller before: it takes a new sequence
+        after three refusals, PROTOCOL.md), is followed by the next; never more than
+        ``timeout / every + 1`` frames."""
+        end = self.clock() + timeout
+        sent = 0
+        while not predicate():
+            if self.clock() >= end:
+                break
+            self.send_ctrl(command, node)
+            sent += 1
+            try:
+                self.wait_for(predicate, min(every, max(0.0, end - self.clock())), "nodes")
+            except TimeoutError:
+                pass
+        return sent
 
     def wait_for(self, predicate: Callable[[], bool], timeout: float, what: str) -> None:
         """Receive until ``predicate()``; raises TimeoutError naming ``what``."""

@@ -47,6 +47,10 @@ class NodeLogic:
     node: int
     command_timeout: float = 0.050
     status_period: float = 0.050
+    safe_decel: float = 12.0
+    """m/s², the safe state's braking of the carriage from its motion at entry to rest"""
+    safe_ramp: float = 0.05
+    """s, the safe state builds its braking up over this time (no step in acceleration)"""
     state: State = State.BOOT
     fault: Fault = Fault.NONE
     mode: Mode = Mode.DISABLED
@@ -147,7 +151,9 @@ class NodeLogic:
     # ---------------------------------------------------------------- outputs
     @property
     def applies_force(self) -> bool:
-        """True when the actuator follows ``force_setpoint``; else it holds position (safe state)."""
+        """True when the actuator follows ``force_setpoint``; else the safe state: the carriage
+        brakes from its motion at that instant to rest at ``safe_decel``, built up over ``safe_ramp``,
+        then holds (PROTOCOL.md, Safe state)."""
         return self.state is State.ENABLED and self.mode is Mode.FORCE
 
     @property

@@ -3,7 +3,7 @@ simulator's virtual nodes and PROTOCOL.md all follow.
 
 States (``State`` signal of STATUSn): BOOT → READY ⇄ ENABLED, any → FAULT.
 Only ENABLED applies force commands; every other state holds the actuator in
-its safe state (position hold, brake engaged).
+its safe state (a braking profile to rest, then position hold: PROTOCOL.md, Safe state).
 """
 
 from __future__ import annotations
@@ -87,7 +87,7 @@ TRANSITIONS: dict[tuple[State, Event], State] = {
 }
 
 SAFE_STATES = frozenset({State.BOOT, State.READY, State.FAULT})
-"""States in which the actuator holds position with the brake engaged."""
+"""States in which the actuator is in its safe state (brakes to rest, then holds position)."""
 
 
 def next_state(state: State, event: Event) -> State:

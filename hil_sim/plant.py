@@ -18,7 +18,8 @@ damping, that carries no compression: ``T = max(0, kc·s + c·ṡ)`` for stretch
     mp p̈  = Σ Ta_i sa_i + Tb_i sb_i + f_ext + mp g
     mh ḧ_i = 2 Ta_i + 2 Tb_i - (fo + k h_i)           (pulleys + spring end, mass mh)
     mm ẍ_i = fm_i + Tb_i - Ta_i - friction - stroke stop   (force mode)
-           = brake: stiff PD to the held position      (safe state)
+           = stiff PD to the safe-state reference      (safe state: from the carriage's
+             position and velocity at entry, decelerating at the node's safe_decel to rest)
 
 Integrated with classical RK4 at a fixed step (numba-compiled): explicit but
 well inside its stability limit for these stiffnesses (checked at start-up).
@@ -116,8 +117,8 @@ def _deriv(y, dy, n, d, A, B, la0, lb0, mp, mm, mh, fo, ks, kc, cc, l0a, l0b, br
         xd = y[2 * d + n + i]
         h = y[2 * d + 2 * n + i]
         hd = y[2 * d + 3 * n + i]
-        if hold[i] != 0:
-            fa = -kh * (x - xhold[i]) - dh * xd
+        if hold[i] != 0:  # the servo follows the safe-state reference (xhold[0], xhold[1])
+            fa = -kh * (x - xhold[0, i]) - dh * (xd - xhold[1, i])
         else:
             fa = fm[i] - visc * xd
             if fric != 0.0:  # Coulomb friction, smoothed over 1 mm/s
@@ -130,6 +131,27 @@ def _deriv(y, dy, n, d, A, B, la0, lb0, mp, mm, mh, fo, ks, kc, cc, l0a, l0b, br
         dy[2 * d + n + i] = (fa + tb[i] - ta[i]) / mm
         dy[2 * d + 2 * n + i] = hd
         dy[2 * d + 3 * n + i] = (2.0 * ta[i] + 2.0 * tb[i] - (fo + ks * h)) / mh
+
+
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+def _safe_reference(xh, i, dt):
+    """One step of carriage ``i``'s safe-state reference ``xh[0..2, i]`` = (x, v, a): from the
+    carriage's position, velocity and acceleration at entry, the acceleration moves at most
+    ``xh[4, i]`` (jerk, m/s³) per second towards braking at ``xh[3, i]`` (m/s²), eased so that
+    ``v`` and ``a`` reach 0 together (``|a| ≤ √(2·jerk·|v|)``); then rest. No step in the
+    carriage's acceleration: that step is what rings the cable mode into slack."""
+    v, a, amax, jerk = xh[1, i], xh[2, i], xh[3, i], xh[4, i]
+    sgn = 1.0 if v > 0.0 else (-1.0 if v < 0.0 else (-1.0 if a > 0.0 else 1.0))
+    target = -sgn * min(amax, math.sqrt(2.0 * jerk * abs(v)))
+    da = target - a
+    step = jerk * dt
+    a_new = a + (step if da > step else (-step if da < -step else da))
+    v_new = v + 0.5 * (a + a_new) * dt
+    if v_new * v < 0.0 or (v == 0.0 and abs(a_new) <= step):  # at rest
+        v_new, a_new = 0.0, 0.0
+    xh[0, i] += 0.5 * (v + v_new) * dt
+    xh[1, i] = v_new
+    xh[2, i] = a_new
 
 
 @njit(cache=True, fastmath=True, error_model="numpy", inline="always")
@@ -181,6 +203,9 @@ def _advance(y, steps, dt, n, d, A, B, la0, lb0, mp, mm, mh, fo, ks, kc, cc, l0a
                kh, dh, fric, visc, stroke, kstop, fext, ta, tb, sa, sb)
         for q in range(m):
             y[q] += dt / 6.0 * (k1[q] + 2.0 * k2[q] + 2.0 * k3[q] + k4[q])
+        for i in range(n):
+            if hold[i] != 0 and (xhold[1, i] != 0.0 or xhold[2, i] != 0.0):
+                _safe_reference(xhold, i, dt)
     _tensions(y, n, d, A, B, la0, lb0, kc, cc, l0a, l0b, broken, ta, tb, sa, sb)
     _tension_stats(ta, tb, n, broken, taut, stats)
 
@@ -217,7 +242,9 @@ class Plant:
         self.fm = np.zeros(n)
         self.force_max = np.full(n, params.force_max)
         self.hold = np.ones(n, dtype=np.int64)
-        self.xhold = np.zeros(n)
+        self.xhold = np.zeros((5, n))
+        """per carriage in safe state: the reference position (m), velocity (m/s), acceleration
+        (m/s²), its braking deceleration (m/s², the node's ``safe_decel``) and jerk (m/s³)"""
         self.broken = np.zeros(2 * n, dtype=np.int64)
         self.f_ext = np.zeros(d) if gravity is None else mech.mp * np.asarray(gravity, dtype=float)
         self._gravity_force = self.f_ext.copy()
@@ -267,15 +294,34 @@ class Plant:
         return ta, tb
 
     # ---------------------------------------------------------------- inputs
-    def set_forces(self, fm: np.ndarray, hold: np.ndarray) -> None:
-        """Force setpoints (saturated) and per-carriage hold flags; a carriage that
-        enters hold keeps the position it has at that instant."""
+    def set_forces(self, fm: np.ndarray, hold: np.ndarray, decel: np.ndarray | float = math.inf,
+                   ramp: np.ndarray | float = 0.02) -> None:
+        """Force setpoints (saturated) and per-carriage hold flags. A carriage that enters hold
+        follows a reference that starts at its position, velocity and acceleration of that
+        instant and brakes at ``decel`` (m/s², per carriage; inf: held where it is at once),
+        built up over ``ramp`` (s), to rest (:func:`_safe_reference`)."""
+        entering = (np.asarray(hold, dtype=np.int64) == 1) & (self.hold == 0)
+        if entering.any():
+            acc = self._carriage_accel()  # under the inputs until now
+            dec = np.broadcast_to(np.asarray(decel, dtype=float), (self.n,))
+            finite = entering & np.isfinite(dec)
+            self.xhold[0, entering] = self.x[entering]
+            self.xhold[1:3, entering] = 0.0
+            self.xhold[1, finite] = self.xd[finite]
+            self.xhold[2, finite] = acc[finite]
+            self.xhold[3, finite] = dec[finite]
+            self.xhold[4, finite] = dec[finite] / np.broadcast_to(np.asarray(ramp, dtype=float), (self.n,))[finite]
         fm = np.asarray(fm, dtype=float)
         self.fm[:] = np.clip(fm, -self.force_max, self.force_max)
-        hold = np.asarray(hold, dtype=np.int64)
-        entering = (hold == 1) & (self.hold == 0)
-        self.xhold[entering] = self.x[entering]
-        self.hold[:] = hold
+        self.hold[:] = np.asarray(hold, dtype=np.int64)
+
+    def _carriage_accel(self) -> np.ndarray:
+        """ẍ of every carriage now (m/s²)."""
+        n, d = self.n, self.d
+        dy = np.empty_like(self.y)
+        a = self._kernel_args
+        _deriv(self.y, dy, n, d, *a[3:27], np.empty(n), np.empty(n), np.empty((n, d)), np.empty((n, d)))
+        return dy[2 * d + n: 2 * d + 2 * n].copy()
 
     def advance(self, duration: float) -> None:
         steps = max(0, int(round(duration / self.params.dt)))
@@ -295,7 +341,7 @@ class Plant:
         dy = np.empty_like(y)
         m, pr = self.mech, self.params
         _deriv(y, dy, n, d, m.a, m.b, m.la0, m.lb0, m.mp, m.mm, pr.pulley_mass, m.fo, m.k, self.kc, self.cc,
-               self.l0a, self.l0b, self.broken, z[2 * n:], np.zeros(n, dtype=np.int64), np.zeros(n), 0.0, 0.0,
+               self.l0a, self.l0b, self.broken, z[2 * n:], np.zeros(n, dtype=np.int64), np.zeros((5, n)), 0.0, 0.0,
                0.0, 0.0, pr.stroke, STOP_STIFFNESS, self.f_ext, np.empty(n), np.empty(n), np.empty((n, d)),
                np.empty((n, d)))
         return np.concatenate([dy[d:2 * d] * m.mp, dy[2 * d + n: 2 * d + 2 * n] * m.mm,
@@ -322,7 +368,8 @@ class Plant:
         self.y[:d] = p
         self.y[2 * d: 2 * d + n] = z[:n]
         self.y[2 * d + 2 * n: 2 * d + 3 * n] = z[n:2 * n]
-        self.xhold[:] = z[:n]
+        self.xhold[0] = z[:n]
+        self.xhold[1:] = 0.0
         self.hold[:] = 1
         self.fm[:] = z[2 * n:]
         self.taut[:] = 1

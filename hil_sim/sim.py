@@ -61,12 +61,14 @@ class Simulator:
 
     def __init__(self, bus: can.BusABC, *, mech: Mechanism, sim: SimSection, period: float,
                  node_ids: tuple[int, ...], faults: tuple[FaultSpec, ...] = (), command_timeout: float,
-                 status_period: float, mode: str = "lockstep", clock: Callable[[], float] = time.monotonic,
+                 status_period: float, safe_decel: float = 12.0, safe_ramp: float = 0.05, mode: str = "lockstep",
+                 clock: Callable[[], float] = time.monotonic,
                  on_truth: Callable[[Truth], None] | None = None, wall_fallback: bool = True,
                  truth_period: float = 0.0, fd: bool = False) -> None:
         """``period``: the control period T (s), one lockstep CMD's worth of physics;
         ``node_ids``: node id of actuator i; ``command_timeout``/``status_period``: the
-        nodes' watchdog and STATUS period (s, ``[can]``); ``fd``: the nodes send CAN FD frames."""
+        nodes' watchdog and STATUS period (s, ``[can]``); ``safe_decel``, ``safe_ramp``: their
+        safe state's braking (m/s²) and its build-up time (s, ``[can]``); ``fd``: the nodes send CAN FD frames."""
         self.fd = fd
         self.bus, self.mode, self.clock = bus, mode, clock
         self.sim_params, self.command_timeout = sim, command_timeout
@@ -81,8 +83,8 @@ class Simulator:
                            gravity=None if s.gravity is None else np.array(s.gravity))
         self.faults: tuple[FaultSpec, ...] = tuple(faults)
         self.node_ids = list(node_ids)
-        self.nodes = [NodeLogic(i, command_timeout=command_timeout, status_period=status_period)
-                      for i in self.node_ids]
+        self.nodes = [NodeLogic(i, command_timeout=command_timeout, status_period=status_period,
+                                safe_decel=safe_decel, safe_ramp=safe_ramp) for i in self.node_ids]
         for n in self.nodes:
             n.boot()
         self.period = period
@@ -184,7 +186,8 @@ class Simulator:
         fm = [n.force_setpoint for n in nodes]
         hold = [0 if n.applies_force else 1 for n in nodes]
         if fm != self._inputs[0] or hold != self._inputs[1]:
-            self.plant.set_forces(np.array(fm), np.array(hold))
+            self.plant.set_forces(np.array(fm), np.array(hold), np.array([n.safe_decel for n in nodes]),
+                                  np.array([n.safe_ramp for n in nodes]))
             self._inputs = (fm, hold)
         for f in self._active("break"):
             c = str(f["cable"])
@@ -199,7 +202,8 @@ class Simulator:
                 i = int(f["node"]) - 1
                 old = self.nodes[i]
                 self.nodes[i] = NodeLogic(old.node, command_timeout=old.command_timeout,
-                                          status_period=old.status_period)
+                                          status_period=old.status_period, safe_decel=old.safe_decel,
+                                          safe_ramp=old.safe_ramp)
                 self.nodes[i].boot()
                 log.info("node %d rebooted at %.4f s (fault)", old.node, self.plant.t)
 

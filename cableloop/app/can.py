@@ -17,7 +17,7 @@ from cableloop.app.compose import load
 from cableloop.errors import ConfigError
 from cableloop.firmware_iface.busload import cyclic_load
 from cableloop.firmware_iface.codec import DBC_PATH, FrameError
-from cableloop.firmware_iface.frames import CTRL_ENABLE, Command, NodeCtrl, parse
+from cableloop.firmware_iface.frames import CTRL_CLEAR_FAULT, CTRL_ENABLE, Command, NodeCtrl, parse
 from cableloop.firmware_iface.states import Mode
 from cableloop.jsonio import emit
 
@@ -30,7 +30,7 @@ C_DIR = DBC_PATH.with_name("c")
 
 
 def configure(p: argparse.ArgumentParser) -> None:
-    """``cableloop can busload | monitor | decode | replay | gen-c``."""
+    """``cableloop can busload | monitor | decode | replay | nodes | gen-c``."""
     csub = p.add_subparsers(dest="can_command", required=True, metavar="ACTION")
 
     b = csub.add_parser("busload", help="bus load of the cyclic traffic (worst-case stuffing)")
@@ -62,6 +62,18 @@ def configure(p: argparse.ArgumentParser) -> None:
                         "replayed open loop they would move a powered rig)")
     r.add_argument("--json", action="store_true")
     r.set_defaults(func=_replay)
+
+    nd = csub.add_parser("nodes", help="the nodes' states and faults from their STATUS frames; --clear "
+                                        "sends NODE_CTRL clear_fault to the nodes in FAULT (to READY)")
+    nd.add_argument("config")
+    add_bus_args(nd)
+    nd.add_argument("--wait", type=float, default=None,
+                    help="s to listen for STATUS frames (default: twice [can] heartbeat_timeout)")
+    nd.add_argument("--clear", action="store_true",
+                    help="confirm: clear the faults (the nodes go to READY; nothing moves until a new `run` "
+                         "enables them). Find and remove the cause first")
+    nd.add_argument("--json", action="store_true")
+    nd.set_defaults(func=_nodes)
 
     g = csub.add_parser("gen-c", help="regenerate firmware_iface/c/ from the DBC (cantools)")
     g.add_argument("--out", default=str(C_DIR))
@@ -119,6 +131,59 @@ def _monitor(args: argparse.Namespace) -> int:
             if msg is not None:
                 _print(_describe(msg), args.json)
     return 0
+
+
+def _nodes(args: argparse.Namespace) -> int:
+    """States and faults of the config's nodes; with ``--clear`` the documented way back from
+    FAULT (NODE_CTRL clear_fault, retried within ``enable_timeout``). Exit 4 if a node is
+    silent or stays in FAULT."""
+    from cableloop.errors import EXIT_NODES
+    from cableloop.firmware_iface.bus import open_link
+    from cableloop.firmware_iface.master import BusMaster
+    from cableloop.firmware_iface.states import State
+
+    rig = load(args.config)
+    cfg = rig.cfg
+    wait = 2 * cfg.can.heartbeat_timeout if args.wait is None else args.wait
+    if not (math.isfinite(wait) and 0 < wait <= 60):
+        raise ConfigError(f"--wait: expected a positive number of seconds up to 60, got {wait:g}")
+    link = open_link(cfg.can, choice=bus_choice(args))
+    with link.bus as bus:
+        m = BusMaster(bus, list(rig.node_ids), cfg.can.heartbeat_timeout, fd=link.fd)
+
+        def heard() -> bool:
+            return all(v.last_status is not None for v in m.nodes.values())
+
+        try:
+            m.wait_for(heard, wait, "STATUS")
+        except TimeoutError:
+            pass
+        before = {i: (v.state.name, v.fault.name) for i, v in m.nodes.items() if v.last_status is not None}
+        cleared: dict[int, int] = {}
+        if args.clear:
+            for i, v in m.nodes.items():
+                if v.last_status is not None and v.state is State.FAULT:
+                    cleared[i] = m.ctrl_until(CTRL_CLEAR_FAULT, i, lambda v=v: v.state is not State.FAULT,
+                                              cfg.control.enable_timeout)
+        now = m.clock()
+        nodes = {str(i): {"state": v.state.name if v.last_status is not None else None,
+                          "fault": v.fault.name if v.last_status is not None else None,
+                          "status_age": None if v.last_status is None else now - v.last_status,
+                          "rejects": v.node_rejects} for i, v in m.nodes.items()}
+    silent = [i for i, v in nodes.items() if v["state"] is None]
+    faulted = [i for i, v in nodes.items() if v["state"] == "FAULT"]
+    out = {"nodes": nodes, "silent": silent, "cleared": sorted(str(i) for i in cleared if str(i) not in faulted),
+           "bus": {"interface": link.interface, "channel": link.channel}}
+    lines = [f"node {i}: " + ("no STATUS within %.2f s" % wait if v["state"] is None else
+                              f"{v['state']}" + (f"/{v['fault']}" if v["fault"] != "NONE" else "")
+                              + (f" (was {'/'.join(before[int(i)])}, cleared)" if int(i) in cleared
+                                 and v["state"] != "FAULT" else ""))
+             for i, v in nodes.items()]
+    if faulted and not args.clear:
+        lines.append("nodes in FAULT: remove the cause, then `cableloop can nodes CONFIG --clear`; "
+                     "motion needs a new `cableloop run`")
+    emit(out, args.json, "\n".join(lines))
+    return EXIT_NODES if silent or (args.clear and faulted) else 0
 
 
 def _decode(args: argparse.Namespace) -> int:

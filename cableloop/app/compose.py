@@ -171,7 +171,8 @@ def simulator(rig: Rig, bus: can.BusABC, *, extra_faults: tuple[str, ...] = (), 
     check_faults(extra, rig.mech.n)
     return Simulator(bus, mech=rig.plant_mech, sim=rig.plant_cfg.sim, period=rig.period, node_ids=rig.node_ids,
                      faults=rig.faults + extra, command_timeout=c.can.command_timeout,
-                     status_period=c.can.status_period, **kw)
+                     status_period=c.can.status_period, safe_decel=c.can.safe_decel,
+                     safe_ramp=c.can.safe_ramp, **kw)
 
 
 def master(rig: Rig, bus: can.BusABC, link: Link, clock: Callable[[], float]) -> BusMaster:

@@ -126,3 +126,35 @@ def test_the_end_of_duration_is_a_controlled_stop_without_slack():
     assert s["slack_events"] == 0 and s["min_tension"] >= cfg.control.tension_margin - 0.5, s["min_tension"]
     assert set(s["node_states"].values()) == {"READY"}
     assert s["tracking_max"]["truth"] < 0.001  # the run-down is tracked like the plan
+
+
+def _lose_enables(monkeypatch, lost: int) -> list[int]:
+    """The first ``lost`` NODE_CTRL enables never reach the bus."""
+    from cableloop.firmware_iface.master import BusMaster
+
+    real, calls = BusMaster.enable, []
+
+    def lossy(self, node=0):
+        calls.append(node)
+        if len(calls) > lost:
+            real(self, node)
+
+    monkeypatch.setattr(BusMaster, "enable", lossy)
+    return calls
+
+
+def test_a_lost_enable_is_sent_again(monkeypatch):
+    calls = _lose_enables(monkeypatch, 1)
+    cfg = load_config(CONFIGS / "planar.toml")
+    s = run_hil(cfg, _paper_sinusoid(cfg, periods=1)).summary
+    assert s["completed"] and s["estop"] is None
+    assert calls[0] == 0 and set(calls[1:]) == {1, 2}  # to all, then to each node still READY
+
+
+def test_nodes_that_never_enable_are_exit_4_with_nothing_moved(monkeypatch, capsys):
+    from cableloop.cli import main
+
+    _lose_enables(monkeypatch, 10**9)
+    rc = main(["hil", str(CONFIGS / "planar.toml"), "--periods", "1"])
+    err = capsys.readouterr().err
+    assert rc == 4 and "not ENABLED" in err and "enable sent" in err and "Traceback" not in err

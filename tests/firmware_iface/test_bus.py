@@ -131,6 +131,42 @@ def test_error_frames_raise_bus_fault():
     bus.shutdown()
 
 
+def test_bus_error_and_tx_failure_limits_are_rates_not_lifetime_totals():
+    """10 harmless error frames spread over 2.25 s and two ENOBUFS bursts of 6, 2 s apart: within
+    a limit of 10 per second no fault; 11 within one second is one."""
+    now = [0.0]
+
+    class FlakyBus(can.BusABC):
+        def __init__(self):
+            super().__init__(channel="flaky")
+            self.full = False
+
+        def send(self, msg, timeout=None):
+            if self.full:
+                raise can.CanOperationError("Transmit buffer full", error_code=105)
+
+        def _recv_internal(self, timeout):
+            return None, False
+
+    bus = FlakyBus()
+    m = BusMaster(bus, [1], clock=lambda: now[0], bus_error_limit=10, bus_error_window=1.0)
+    for k in range(10):
+        now[0] = 0.25 * k
+        m.handle(can.Message(is_error_frame=True))
+    for burst_at in (3.0, 5.0):
+        now[0] = burst_at
+        bus.full = True
+        for _ in range(6):
+            m.send_command([1, 0, 0], [0, 0, 0])
+        bus.full = False
+    assert m.bus_errors == 10 and m.tx_failures == 12  # the totals are still reported
+    now[0] = 10.0
+    with pytest.raises(BusFault, match="11 CAN error frames within 1 s"):
+        for _ in range(11):
+            m.handle(can.Message(is_error_frame=True))
+    bus.shutdown()
+
+
 def test_can_log_roundtrip_and_decode(bus_factory, tmp_path):
     log = tmp_path / "run.log"
     other = bus_factory()

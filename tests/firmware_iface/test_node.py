@@ -58,10 +58,10 @@ def test_only_valid_commands_feed_the_watchdog(bad):
     n = enabled_node()
     n.on_frame(cmd(1), 0.001)
     t = 0.001
-    for _ in range(30):
+    for k in range(30):
         t += 0.001
         if bad == "crc":
-            m = cmd(2)
+            m = cmd((2 + k) & 0xF)  # fresh counters: only the CRC is wrong
             m.data[0] ^= 0xFF
         elif bad == "repeat":
             m = cmd(1)  # same counter again
@@ -75,6 +75,8 @@ def test_only_valid_commands_feed_the_watchdog(bad):
         n.tick(t)
     assert n.state is State.FAULT and n.fault is Fault.COMMAND_TIMEOUT
     assert n.force_setpoint == 0.0
+    if bad == "crc":
+        assert n.rejects["crc"] == 30
 
 
 def test_fault_needs_explicit_clear():
