@@ -8,7 +8,7 @@ import math
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -23,6 +23,8 @@ from cableloop.jsonio import emit
 
 if TYPE_CHECKING:
     import can
+
+    from cableloop.firmware_iface.master import NodeView
 
 __all__ = ["configure", "C_DIR", "generate_c"]
 
@@ -133,6 +135,12 @@ def _monitor(args: argparse.Namespace) -> int:
     return 0
 
 
+def _left_fault(view: NodeView) -> Callable[[], bool]:
+    from cableloop.firmware_iface.states import State
+
+    return lambda: view.state is not State.FAULT
+
+
 def _nodes(args: argparse.Namespace) -> int:
     """States and faults of the config's nodes; with ``--clear`` the documented way back from
     FAULT (NODE_CTRL clear_fault, retried within ``enable_timeout``). Exit 4 if a node is
@@ -163,8 +171,7 @@ def _nodes(args: argparse.Namespace) -> int:
         if args.clear:
             for i, v in m.nodes.items():
                 if v.last_status is not None and v.state is State.FAULT:
-                    cleared[i] = m.ctrl_until(CTRL_CLEAR_FAULT, i, lambda v=v: v.state is not State.FAULT,
-                                              cfg.control.enable_timeout)
+                    cleared[i] = m.ctrl_until(CTRL_CLEAR_FAULT, i, _left_fault(v), cfg.control.enable_timeout)
         now = m.clock()
         nodes = {str(i): {"state": v.state.name if v.last_status is not None else None,
                           "fault": v.fault.name if v.last_status is not None else None,
@@ -174,7 +181,7 @@ def _nodes(args: argparse.Namespace) -> int:
     faulted = [i for i, v in nodes.items() if v["state"] == "FAULT"]
     out = {"nodes": nodes, "silent": silent, "cleared": sorted(str(i) for i in cleared if str(i) not in faulted),
            "bus": {"interface": link.interface, "channel": link.channel}}
-    lines = [f"node {i}: " + ("no STATUS within %.2f s" % wait if v["state"] is None else
+    lines = [f"node {i}: " + (f"no STATUS within {wait:.2f} s" if v["state"] is None else
                               f"{v['state']}" + (f"/{v['fault']}" if v["fault"] != "NONE" else "")
                               + (f" (was {'/'.join(before[int(i)])}, cleared)" if int(i) in cleared
                                  and v["state"] != "FAULT" else ""))

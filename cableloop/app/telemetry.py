@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import signal
 import sys
 import threading
@@ -17,6 +18,8 @@ from cableloop.errors import ConfigError
 from cableloop.jsonio import emit
 
 __all__ = ["configure_echo", "configure_record", "configure_replay", "configure_router", "configure_dash"]
+
+log = logging.getLogger(__name__)
 
 
 def _section(args: argparse.Namespace) -> TelemetrySection:
@@ -127,15 +130,28 @@ def _record(args: argparse.Namespace) -> int:
     sec = _section(args)
     stop = _until_signal(args.duration)
     n = [0]
+    dropped = [0]
+    failure: list[str] = []
     lock = threading.Lock()
-    out = open(args.out, "w")
+    try:
+        out = open(args.out, "w", buffering=1)  # line-buffered: a full disk shows at the sample that hit it
+    except OSError as e:
+        raise ConfigError(f"{args.out}: cannot write the recording ({e.strerror})") from None
 
     def on(sample) -> None:
         line = json.dumps({"rx": time.time(), "key": str(sample.key_expr),
                            "payload": sample.payload.to_bytes().decode("utf-8", "replace")})
         with lock:
-            out.write(line + "\n")
-            n[0] += 1
+            if failure:
+                dropped[0] += 1
+                return
+            try:
+                out.write(line + "\n")
+                n[0] += 1
+            except OSError as e:  # disk full or gone: stop writing, say so, keep the session
+                failure.append(f"{args.out}: {e.strerror or e}")
+                dropped[0] += 1
+                log.warning("recording stopped: %s (the robots are not affected)", failure[0])
 
     try:
         with open_session(sec) as s:
@@ -143,8 +159,14 @@ def _record(args: argparse.Namespace) -> int:
             stop.wait()
             sub.undeclare()
     finally:
-        out.close()
-    emit({"recorded": n[0], "file": args.out}, args.json, f"recorded {n[0]} samples to {args.out}")
+        try:
+            out.close()
+        except OSError as e:
+            failure.append(f"{args.out}: {e.strerror or e}")
+    err = failure[0] if failure else None
+    emit({"recorded": n[0], "file": args.out, "dropped": dropped[0], "error": err}, args.json,
+         f"recorded {n[0]} samples to {args.out}" + (f"; stopped: {err}, {dropped[0]} samples not written" if err
+                                                      else ""))
     return 0
 
 

@@ -15,7 +15,6 @@ from cableloop.cli import main
 from cableloop.config import load_config
 from cableloop.firmware_iface.codec import CMD_ID, NODE_CTRL_ID
 from cableloop.firmware_iface.frames import CTRL_ENABLE, parse
-from cableloop.firmware_iface.leanbus import LeanVirtualBus
 from cableloop.firmware_iface.master import BusMaster
 from cableloop.firmware_iface.states import Fault, Mode, State
 from tests.conftest import CONFIGS

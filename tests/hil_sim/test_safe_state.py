@@ -83,3 +83,20 @@ def test_an_instant_brake_is_what_slackens_the_cables():
     cfg = dataclasses.replace(cfg, can=dataclasses.replace(cfg.can, safe_decel=1e6, safe_ramp=1e-6))
     slack = [_run(cfg, k, f"ss-abrupt-{k}")["slack"] for k in KILLS[:4]]
     assert sum(s > 0 for s in slack) >= 3, slack
+
+
+@pytest.mark.parametrize("config", ["planar.toml", "spatial.toml"])
+@pytest.mark.parametrize("fault, reason", [("silent:node=2,at=2.5", "feedback_timeout"),
+                                           ("reboot:node=2,at=2.5", "node_state")])
+def test_an_immediate_estop_at_speed_leaves_the_cables_taut(config, fault, reason):
+    """Category 0 (ESTOP at once) at half the feasible frequency: the nodes' braking keeps every
+    cable taut (with an instant brake the same stops slacken them 4-18 times); the end-effector
+    comes to rest inside the workspace."""
+    from cableloop.app.hil import run_hil
+
+    cfg = load_config(CONFIGS / config)
+    res = run_hil(cfg, _paper_sinusoid(cfg), faults=(fault,))
+    s = res.summary
+    assert s["estop"]["reason"] == reason and s["estop"]["category"] == 0
+    assert s["slack_events"] == 0 and s["min_tension"] > 1.0
+    assert in_workspace(res.controller.mech, res.simulator.truth().p)

@@ -142,3 +142,26 @@ def _http_ok(url: str) -> bool:
         return urllib.request.urlopen(url, timeout=1).status == 200
     except OSError:
         return False
+
+
+def test_a_recording_on_a_full_disk_stops_writing_and_the_robot_runs_on(tmp_path):
+    """`record` to /dev/full (every write fails with ENOSPC) while a robot publishes to it: the
+    recorder stops writing and says so, exit 0; the run completes untouched."""
+    if not Path("/dev/full").exists():
+        pytest.skip("no /dev/full")
+    port = free_port()
+    rec = _popen("record", "/dev/full", "--keyexpr", "cableloop/**", "--zenoh-listen", endpoint(port),
+                 "--duration", "20", "--json")
+    try:
+        time.sleep(1.5)
+        robot = subprocess.run([BIN, "hil", str(CONFIGS / "planar.toml"), "--periods", "2", "--zenoh-connect",
+                                endpoint(port), "--json"], capture_output=True, text=True, timeout=120)
+        time.sleep(0.5)
+    finally:
+        ro, re_ = _stop(rec)
+    assert robot.returncode == 0, robot.stderr
+    assert json.loads(robot.stdout)["completed"]
+    assert rec.returncode == 0, re_
+    out = json.loads(ro)
+    assert out["recorded"] == 0 and out["dropped"] > 10 and "No space" in out["error"]
+    assert "Traceback" not in re_
