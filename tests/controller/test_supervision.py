@@ -158,3 +158,38 @@ def test_nodes_that_never_enable_are_exit_4_with_nothing_moved(monkeypatch, caps
     rc = main(["hil", str(CONFIGS / "planar.toml"), "--periods", "1"])
     err = capsys.readouterr().err
     assert rc == 4 and "not ENABLED" in err and "enable sent" in err and "Traceback" not in err
+
+
+def test_a_valid_disable_from_another_sender_is_named(monkeypatch):
+    """Another sender's NODE_CTRL disable (valid CRC, its own counter) mid-run: the node goes
+    READY; the controller names it within 20 ms and stops."""
+    from cableloop.firmware_iface.master import BusMaster
+
+    cfg = load_config(CONFIGS / "planar.toml")
+    box: dict = {}
+
+    def on_cycle(ctrl, tr):
+        if ctrl.clock() >= FAULT_AT and "sent" not in box:
+            box["sent"] = ctrl.clock()
+            foreign = BusMaster(ctrl.master.bus, [1, 2])
+            foreign._ctrl_counter = 5  # a fresh counter for the node: one valid frame
+            foreign.disable(2)
+
+    events: list[tuple[str, float]] = []
+    res = run_hil(cfg, _paper_sinusoid(cfg), on_cycle=lambda c, tr: (box.setdefault("c", c), on_cycle(c, tr)),
+                  on_event=lambda k, i: events.append((k, box["c"].clock() if "c" in box else 0.0)))
+    s = res.summary
+    assert s["estop"]["reason"] == "node_state" and "node 2" in s["estop"]["detail"]
+    assert 0 <= _estop_time(events) - box["sent"] <= 0.020
+    assert s["slack_events"] == 0
+
+
+def test_the_in_flight_stroke_limit_stops_a_runaway_carriage():
+    """A broken cable frees its carriage; the controller's own stroke_limit (here 0.2 m, inside
+    the nodes' 0.45 m) e-stops before the node's end stop would."""
+    import dataclasses
+
+    cfg = load_config(CONFIGS / "planar.toml")
+    cfg = dataclasses.replace(cfg, control=dataclasses.replace(cfg.control, stroke_limit=0.2))
+    s = run_hil(cfg, _paper_sinusoid(cfg), faults=(f"break:cable=a1,at={FAULT_AT}",)).summary
+    assert s["estop"]["reason"] == "stroke" and "beyond stroke_limit 0.2 m" in s["estop"]["detail"], s["estop"]
