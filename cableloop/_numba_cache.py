@@ -1,0 +1,94 @@
+"""Compiled kernels are cached on disk under a key of the whole package's source.
+
+numba's own cache checks only the source file of the kernel it loads: a kernel that calls a
+kernel in another module is not recompiled when only the callee changed, so an update could
+run the old model unnoticed. Here every cached artefact lives in a directory named after a
+hash of all of cableloop's Python sources (and numba's version): any change anywhere is a
+fresh directory and a full recompile. Set before numba reads its configuration (the package's
+``__init__``); a ``NUMBA_CACHE_DIR`` already set is used as the parent of the keyed directory.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import sys
+from importlib import metadata
+from pathlib import Path
+
+__all__ = ["source_key", "configure"]
+
+KEEP = 3
+"""keyed directories kept (the newest): an older checkout switched back to recompiles"""
+
+
+def _package_roots() -> list[Path]:
+    """The directories the ``cableloop`` package's modules load from (package-dir mapping: the
+    design's folders are sub-packages of ``cableloop`` in any layout)."""
+    import cableloop
+
+    roots = {Path(p).resolve() for p in cableloop.__path__}
+    here = Path(__file__).resolve().parent
+    for name in ("mechanism", "controller", "hil_sim", "firmware_iface", "telemetry"):
+        for cand in (here / name, here.parent / name):
+            if (cand / "__init__.py").is_file():
+                roots.add(cand.resolve())
+                break
+    return sorted(roots)
+
+
+def source_key() -> str:
+    """Hash of every ``.py`` file of the package (path and content) and numba's version."""
+    h = hashlib.sha256()
+    try:
+        h.update(metadata.version("numba").encode())
+    except metadata.PackageNotFoundError:
+        pass
+    for root in _package_roots():
+        for f in sorted(root.rglob("*.py")):
+            if "__pycache__" in f.parts:
+                continue
+            h.update(str(f.relative_to(root.parent)).encode())
+            h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _is_key(name: str) -> bool:
+    return len(name) == 16 and all(c in "0123456789abcdef" for c in name)
+
+
+def configure() -> Path | None:
+    """Point numba's cache at ``<parent>/<source key>`` and prune older keys; None if the
+    parent cannot be written (numba then caches beside the sources, as it would anyway).
+    A ``NUMBA_CACHE_DIR`` that is a keyed directory already (a parent process set it) is
+    taken as the parent's: the key is recomputed, never nested."""
+    key = source_key()
+    given = os.environ.get("NUMBA_CACHE_DIR")
+    if given:
+        parent = Path(given).parent if _is_key(Path(given).name) else Path(given)
+    else:
+        parent = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "cableloop" / "numba"
+    target = parent / key
+    try:
+        target.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return None
+    os.environ["NUMBA_CACHE_DIR"] = str(target)
+    if "numba" in sys.modules:  # imported before us: its configuration is read already
+        from numba.core import config
+
+        config.CACHE_DIR = str(target)
+    _prune(parent, target)
+    return target
+
+
+def _prune(parent: Path, keep: Path) -> None:
+    """Remove all but the ``KEEP`` newest keyed directories (16 hex digits) under ``parent``."""
+    try:
+        dirs = [d for d in parent.iterdir() if d.is_dir() and _is_key(d.name) and d != keep]
+        dirs.sort(key=lambda d: d.stat().st_mtime, reverse=True)
+        for d in dirs[KEEP - 1:]:
+            shutil.rmtree(d, ignore_errors=True)
+    except OSError:
+        pass
