@@ -78,7 +78,7 @@ def configure() -> Path | None:
     if "numba" in sys.modules:  # imported before us: its configuration is read already
         from numba.core import config
 
-        config.CACHE_DIR = str(target)
+        config.CACHE_DIR = str(target)  # type: ignore[attr-defined]
     _prune(parent, target)
     return target
 
