@@ -26,10 +26,8 @@ KEEP = 3
 def _package_roots() -> list[Path]:
     """The directories the ``cableloop`` package's modules load from (package-dir mapping: the
     design's folders are sub-packages of ``cableloop`` in any layout)."""
-    import cableloop
-
-    roots = {Path(p).resolve() for p in cableloop.__path__}
     here = Path(__file__).resolve().parent
+    roots = {here}
     for name in ("mechanism", "controller", "hil_sim", "firmware_iface", "telemetry"):
         for cand in (here / name, here.parent / name):
             if (cand / "__init__.py").is_file():

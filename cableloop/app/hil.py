@@ -47,6 +47,24 @@ class HilResult:
     truth_p: np.ndarray
 
 
+SETTLE_MAX = 1.0
+"""s (simulated): how long the plant may take to come to rest after the session"""
+
+
+def _settle(sim: Any, driver: LockstepDriver) -> float:
+    """After the session the plant runs on (the nodes' safe state braking it, or holding it)
+    until it is at rest, so that the summary's slack events and minimum tension cover the
+    stop itself; returns the simulated time it took (s, at most ``SETTLE_MAX``)."""
+    t0 = sim.now
+    while sim.now - t0 < SETTLE_MAX:
+        sim.idle_step(1e-3)
+        tr = sim.truth()
+        driver.min_tension = min(driver.min_tension, tr.min_tension)
+        if float(np.linalg.norm(tr.v)) < 1e-4 and all(not n.applies_force for n in sim.nodes):
+            break
+    return sim.now - t0
+
+
 def run_hil(cfg: Config | compose.Rig, traj: Trajectory, *, force: bool = False, faults: tuple[str, ...] = (),
             interface: str | None = None, channel: str | None = None, can_log: str | Path | None = None,
             max_cycles: int | None = None, on_event: Callable[[str, dict], None] | None = None,
@@ -111,11 +129,13 @@ def run_hil(cfg: Config | compose.Rig, traj: Trajectory, *, force: bool = False,
             for sg, h in old.items():
                 signal.signal(sg, h)
         elapsed = sim.now - t0
+        settle = _settle(sim, driver)
         wall = time.perf_counter() - wall0
         truth = np.asarray(driver.truth_p)
         s = summarise(ctrl.outcome(), truth, driver.min_tension, sim.truth().slack_events, ctl_bus.bits, elapsed,
                       cfg.can.bitrate, amplitude=traj.amplitude if isinstance(traj, Sinusoid) else None)
         s["mode"] = "lockstep"
+        s["settle_s"] = settle
         s["interrupted"] = bool(stop)
         s["simulated_s"] = elapsed
         s["wall_s"] = wall

@@ -74,6 +74,8 @@ class LockstepDriver:
         """Simulated time passes in 1 ms steps (``timeout`` in simulated s) until ``until()``."""
         for _ in range(int(round(timeout / 1e-3))):
             self.sim.idle_step(1e-3)
+            # the plant after the last cycle (a stop's braking) counts in the run's minimum too
+            self.min_tension = min(self.min_tension, self.sim.truth().min_tension)
             ctrl.master.drain()
             if until():
                 return True
