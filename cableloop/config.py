@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from cableloop.errors import ConfigError
+from cableloop.textio import read_text
 
 __all__ = [
     "ConfigError",
@@ -381,20 +382,7 @@ def read_toml(path: str | Path, what: str = "config") -> dict[str, Any]:
     """A TOML file as a dict; ConfigError (never a traceback) if it is missing, huge, binary,
     not UTF-8 or not TOML."""
     p = Path(path)
-    try:
-        if p.stat().st_size > CONFIG_MAX_BYTES:
-            raise ConfigError(f"{p}: {p.stat().st_size} bytes, larger than any {what} "
-                              f"(limit {CONFIG_MAX_BYTES} bytes)")
-        raw = p.read_bytes()
-    except OSError as e:
-        raise ConfigError(f"{p}: cannot read {what} ({e.strerror})") from None
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as e:
-        raise ConfigError(f"{p}: not UTF-8 text (byte {e.start}: {raw[e.start:e.start + 1]!r}); "
-                          f"a {what} is a UTF-8 TOML file") from None
-    if "\x00" in text:
-        raise ConfigError(f"{p}: binary data (NUL bytes); a {what} is a UTF-8 TOML file")
+    text = read_text(p, label=str(p), kind=what, form="a UTF-8 TOML file", limit=CONFIG_MAX_BYTES)
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:

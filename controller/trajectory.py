@@ -29,6 +29,7 @@ from numba import njit
 from scipy.interpolate import make_interp_spline
 
 from cableloop.errors import ConfigError
+from cableloop.textio import read_text
 
 MAX_PLAN_DURATION = 86_400.0
 """s: the longest plan accepted (a day; the pre-flight samples it at the control rate)"""
@@ -261,21 +262,8 @@ class Waypoints:
 def load_waypoints(path: Path, dim: int) -> Waypoints:
     """CSV with a header ``t,x,y`` (planar) or ``t,x,y,z`` (spatial); SI units."""
     want = ["t", "x", "y", "z"][: dim + 1]
-    try:
-        size = Path(path).stat().st_size
-        if size > CSV_MAX_BYTES:
-            raise ConfigError(f"--csv {path}: {size} bytes, more than {CSV_MAX_BYTES} (about 1.5 million "
-                              "waypoints): split the plan")
-        raw = Path(path).read_bytes()
-    except OSError as e:
-        raise ConfigError(f"--csv: cannot read {path}: {e.strerror}") from None
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as e:
-        raise ConfigError(f"--csv {path}: not UTF-8 text (byte {e.start}); expected a CSV with the header "
-                          f"{','.join(want)}") from None
-    if "\x00" in text:
-        raise ConfigError(f"--csv {path}: binary data (NUL bytes); expected a CSV with the header {','.join(want)}")
+    text = read_text(path, label=f"--csv {path}", kind="waypoint file",
+                     form=f"a UTF-8 CSV with the header {','.join(want)}", limit=CSV_MAX_BYTES)
     rows = list(csv.reader(io.StringIO(text, newline="")))
     if not rows or [c.strip() for c in rows[0]] != want:
         raise ConfigError(f"--csv {path}: expected the header {','.join(want)}")

@@ -68,7 +68,7 @@ def test_dry_run_prints_the_preflight(capsys):
     (["--to", "0.1"], "--to: expected 2 coordinates"),
     (["--to", "0.1,0", "--csv", "x.csv"], "give one of"),
     (["--omega", "-3"], "--omega"),
-    (["--csv", "/nonexistent.csv"], "--csv: cannot read"),
+    (["--csv", "/nonexistent.csv"], "--csv /nonexistent.csv: cannot read"),
     (["--duration", "-1"], "--duration"),
     (["--fault", "melt:node=1"], "melt"),
     (["--fault", "corrupt:rate=0.1,dir=sideways"], "dir expected one of both, to_nodes, from_nodes"),
