@@ -359,7 +359,7 @@ class Controller:
                 valid[k] = False
             if self._stop_by is not None and self.cycles > self._stop_by:
                 raise SafetyStop(self.stopping.reason, f"{self.stopping.detail}; the controlled stop did not reach "
-                                                       f"rest within {self._stop_time():.2f} s")
+                                                       f"rest within {self._stop_time():.2f} s", category=0)
         for k, ok in enumerate(answered):
             if ok and abs(lm_list[k]) > c.stroke_limit:
                 raise SafetyStop(EstopReason.STROKE, f"actuator {self.node_ids[k]} at {lm_list[k]:.4f} m, "
@@ -441,7 +441,12 @@ class Controller:
             self._gated_run[k] += 1
             if self._gated_run[k] >= limit:
                 run, self._gated_run[k] = self._gated_run[k], 0
-                self._excluded.append(k)
+                if k not in self._excluded:
+                    self._excluded.append(k)
+                if len(self._excluded) == len(self.node_ids):  # no reading left to steer by: blind
+                    raise SafetyStop(EstopReason.INNOVATION, f"the readings of every node failed the innovation "
+                                                             f"gate (the last: node {self.node_ids[k]}, d² {v:.3g}): "
+                                                             "the estimate has nothing left to go by", category=0)
                 self._stop(EstopReason.INNOVATION,
                                  f"node {self.node_ids[k]}: encoder and spring readings (lm {self.lm[k]:.5f} m, "
                                  f"δ {self.delta[k]:.5f} m) failed the innovation gate {run} cycles "

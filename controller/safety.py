@@ -43,11 +43,13 @@ def stop_category(reason: EstopReason) -> int:
 class SafetyStop(Exception):
     """Raised inside a cycle when the loop must e-stop; carries the reason."""
 
-    def __init__(self, reason: EstopReason, detail: str) -> None:
+    def __init__(self, reason: EstopReason, detail: str, category: int | None = None) -> None:
+        """``category``: the reason's own (:func:`stop_category`) unless the controller knows it
+        cannot drive the stop (0)."""
         super().__init__(f"{reason.name.lower()}: {detail}")
         self.reason = reason
         self.detail = detail
-        self.category = stop_category(reason)
+        self.category = stop_category(reason) if category is None else category
         self.controlled = False
         """the controller ran the plan down to rest before the ESTOP (category 1 carried out)"""
 

@@ -207,7 +207,7 @@ def run_session(ctrl: Controller, driver: Driver, stop_requested: Callable[[], i
         raise
     except Exception as e:  # a defect or an unforeseen condition: never a traceback with the nodes enabled
         log.exception("unexpected error in the session")
-        ctrl.do_estop(SafetyStop(EstopReason.SESSION, f"{type(e).__name__}: {e}"))
+        ctrl.do_estop(SafetyStop(EstopReason.SESSION, f"{type(e).__name__}: {e}", category=0))
         driver.idle(ctrl, lambda: m.all_in(State.FAULT), 0.2)
     except BusFault as e:
         ctrl.do_estop(SafetyStop(EstopReason.BUS_FAULT, str(e)))

@@ -103,5 +103,5 @@ def test_an_error_that_keeps_happening_is_an_estop_at_once(monkeypatch):
     cfg = load_config(CONFIGS / "planar.toml")
     _raise_once_at(monkeypatch, 3000, times=1000)
     s = run_hil(cfg, _centre(cfg, periods=8)).summary
-    assert s["estop"]["reason"] == "session" and not s["estop"]["controlled"]
+    assert s["estop"]["reason"] == "session" and s["estop"]["category"] == 0 and not s["estop"]["controlled"]
     assert set(s["node_states"].values()) == {"FAULT"}

@@ -153,3 +153,13 @@ def test_the_plant_file_reaches_the_simulator_only(tmp_path, capsys):
     rig = compose.load(CONFIGS / "planar.toml", truth)
     assert rig.mech.mp == 0.25 and rig.plant_mech.mp == 0.3  # the controller keeps its config
     assert Path(rig.plant_cfg.source).name != "planar.toml"
+
+
+def test_when_every_node_fails_the_gate_the_stop_is_immediate():
+    """Both nodes' encoders jump at once: no reading is left to run a controlled stop on, so
+    it is category 0 (the ESTOP at once, the nodes' braking), named innovation."""
+    cfg = load_config(CONFIGS / "planar.toml")
+    res, _ = _run(cfg, (f"jump:node=1,at={FAULT_AT},size=0.005", f"jump:node=2,at={FAULT_AT},size=0.005"))
+    s = res.summary
+    assert s["estop"]["reason"] == "innovation" and "every node" in s["estop"]["detail"], s["estop"]
+    assert s["estop"]["category"] == 0 and not s["estop"]["controlled"] and s["slack_events"] == 0
