@@ -157,9 +157,10 @@ class ControlSection:
     tracking_limit: float = _spec("float", default=0.02, check=positive,
                                   doc="m, |estimate - plan| beyond this for tracking_cycles cycles: e-stop")
     tracking_cycles: int = _spec("int", default=5, check=positive, doc="cycles beyond tracking_limit before e-stop")
-    innovation_gate: float = _spec("float", default=60.0, check=positive,
+    innovation_gate: float = _spec("float", default=150.0, check=positive,
                                    doc="chi-square (2 dof) bound on one node's [lm, δ] innovation: above it the "
-                                       "reading is not fused (60: p = 1e-13 under the model)")
+                                       "reading is not fused (a fault bound, not a noise one: sample-timing "
+                                       "jitter on a loaded host reaches d² 75; the faults it catches, 175-10⁶)")
     innovation_cycles: int = _spec("int", default=5, check=positive,
                                    doc="cycles in a row a node fails the innovation gate before e-stop")
     guard_decel: float = _spec("float", default=2.0, check=positive, doc="1/s, tension guard slow-down rate")

@@ -44,12 +44,14 @@ def test_guard_stop_exit_code_6(capsys):
 
 
 def test_slack_cables_the_model_cannot_explain_end_in_a_named_controlled_stop(capsys):
-    """Far above ω_max the cables go slack before the guard can act; the readings then fail the
-    innovation gate: a category-1 stop named `innovation`, exit 5."""
+    """Far above ω_max the cables go slack before the guard can act; the readings of every node
+    then fail the innovation gate: nothing left to steer by, an ESTOP at once named `innovation`,
+    exit 5."""
     rc = main(["hil", str(CONFIGS / "planar.toml"), "--omega", "30", "--periods", "1", "--force", "--json"])
     out = json.loads(capsys.readouterr().out)
-    assert rc == 5 and out["slack_events"] > 0 and out["guard"]["stopped"]
-    assert out["estop"]["reason"] == "innovation" and out["estop"]["category"] == 1 and out["estop"]["controlled"]
+    assert rc == 5 and out["slack_events"] > 0 and out["guard"]["tripped_at"] is not None
+    assert out["estop"]["reason"] == "innovation" and "every node" in out["estop"]["detail"]
+    assert out["estop"]["category"] == 0
 
 
 def test_estop_exit_code_5_names_the_reason(capsys):

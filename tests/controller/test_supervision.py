@@ -81,7 +81,7 @@ def test_a_broken_cable_ends_in_a_named_stop_not_completed(config):
     s = run_hil(cfg, _paper_sinusoid(cfg), faults=(f"break:cable=a1,at={FAULT_AT}",)).summary
     assert not s["completed"]
     assert s["estop"] is not None, s
-    assert s["estop"]["reason"] in ("tracking", "estimate", "stroke", "node_fault"), s["estop"]
+    assert s["estop"]["reason"] in ("innovation", "tracking", "estimate", "stroke", "node_fault"), s["estop"]
 
 
 def test_nominal_runs_stay_well_inside_the_tracking_limit():
