@@ -261,6 +261,7 @@ class Plant:
         # Compile the kernel now (numba, ~seconds; much longer under emulation), not on the first
         # control cycle where the delay would look like a dead controller to the node watchdogs.
         _advance(self.y.copy(), 0, *self._kernel_args)
+        self._carriage_accel()  # and the entry into the safe state (a compile there stalls a real-time plant)
         self.tensions()
         self.stats[:] = (np.inf, 0.0)
         self.taut[:] = 1
