@@ -547,8 +547,6 @@ class Controller:
         # ṡ from its last value at most jerk·T steeper, and no steeper than lets it fade to 0
         # exactly as s reaches 0 (|ṡ| ≤ √(2·jerk·s)): the plan's acceleration has no steps.
         want = -min(c.guard_decel, -g.sdot + jerk * self.T, math.sqrt(2.0 * jerk * g.s), g.s / self.T)
-        if want == 0.0:
-            want = -min(c.guard_decel, g.s / self.T, jerk * self.T)
 
         def law(sdot: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             return control_law(self.model, p_hat, v_hat, self.fm_applied, self.T, plan[1], plan[2], g.s, sdot,
