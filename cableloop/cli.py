@@ -40,6 +40,8 @@ COMMANDS: tuple[Command, ...] = (
             "cableloop.app.control:configure_run"),
     Command("hil", "controller + simulator together (in-process virtual CAN, lockstep)",
             "cableloop.app.control:configure_hil"),
+    Command("plan", "the fastest timing of a path that keeps every cable taut (TOPP-RA)",
+            "cableloop.app.plan:configure"),
     Command("echo", "print decoded telemetry for a key expression", "cableloop.app.telemetry:configure_echo"),
     Command("record", "store telemetry (JSON lines) for replay and the dashboard",
             "cableloop.app.telemetry:configure_record"),

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from cableloop.errors import ConfigError
 
-__all__ = ["read_text"]
+__all__ = ["read_text", "read_csv_numbers"]
 
 
 def read_text(path: str | Path, *, label: str, kind: str, form: str, limit: int) -> str:
@@ -34,3 +34,31 @@ def read_text(path: str | Path, *, label: str, kind: str, form: str, limit: int)
     if "\x00" in text:
         raise ConfigError(f"{label}: binary data (NUL bytes); a {kind} is {form}")
     return text
+
+
+def read_csv_numbers(path: str | Path, *, label: str, kind: str, headers: list[list[str]], limit: int
+                     ) -> tuple[list[str], list[list[float]]]:
+    """A CSV of finite numbers under one of ``headers``: the header found and the rows (blank lines
+    skipped). ConfigError starting with ``label`` naming the header or the line that is wrong."""
+    import csv
+    import io
+    import math
+
+    want = " or ".join(",".join(h) for h in headers)
+    text = read_text(path, label=label, kind=kind, form=f"a UTF-8 CSV with the header {want}", limit=limit)
+    rows = list(csv.reader(io.StringIO(text, newline="")))
+    head = [c.strip() for c in rows[0]] if rows else []
+    if head not in headers:
+        raise ConfigError(f"{label}: expected the header {want}")
+    data = []
+    for i, r in enumerate(rows[1:], start=2):
+        if not r or all(not c.strip() for c in r):
+            continue
+        try:
+            vals = [float(c) for c in r]
+        except ValueError:
+            raise ConfigError(f"{label}: line {i}: expected {len(head)} numbers, got {r}") from None
+        if len(vals) != len(head) or not all(math.isfinite(v) for v in vals):
+            raise ConfigError(f"{label}: line {i}: expected {len(head)} finite numbers, got {r}")
+        data.append(vals)
+    return head, data

@@ -91,6 +91,8 @@ class PreflightReport:
     dominant_omega: float  # rad/s
     min_natural_omega: float  # rad/s, section 6, along the path
     omega_max: float | None = None  # rad/s, section 5 (sinusoids only)
+    min_move_time: float | None = None  # s, shortest feasible duration of a refused quintic move
+    optimal_move_time: float | None = None  # s, the time-optimal duration of that move (cableloop plan)
     problems: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
     hard_problems: list[str] = field(default_factory=list)

@@ -16,8 +16,6 @@
 
 from __future__ import annotations
 
-import csv
-import io
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -29,7 +27,7 @@ from numba import njit
 from scipy.interpolate import make_interp_spline
 
 from cableloop.errors import ConfigError
-from cableloop.textio import read_text
+from cableloop.textio import read_csv_numbers
 
 MAX_PLAN_DURATION = 86_400.0
 """s: the longest plan accepted (a day; the pre-flight samples it at the control rate)"""
@@ -262,22 +260,8 @@ class Waypoints:
 def load_waypoints(path: Path, dim: int) -> Waypoints:
     """CSV with a header ``t,x,y`` (planar) or ``t,x,y,z`` (spatial); SI units."""
     want = ["t", "x", "y", "z"][: dim + 1]
-    text = read_text(path, label=f"--csv {path}", kind="waypoint file",
-                     form=f"a UTF-8 CSV with the header {','.join(want)}", limit=CSV_MAX_BYTES)
-    rows = list(csv.reader(io.StringIO(text, newline="")))
-    if not rows or [c.strip() for c in rows[0]] != want:
-        raise ConfigError(f"--csv {path}: expected the header {','.join(want)}")
-    data = []
-    for i, r in enumerate(rows[1:], start=2):
-        if not r or all(not c.strip() for c in r):
-            continue
-        try:
-            vals = [float(c) for c in r]
-        except ValueError:
-            raise ConfigError(f"--csv {path}: line {i}: expected {len(want)} numbers, got {r}") from None
-        if len(vals) != len(want) or not all(math.isfinite(v) for v in vals):
-            raise ConfigError(f"--csv {path}: line {i}: expected {len(want)} finite numbers, got {r}")
-        data.append(vals)
+    _, data = read_csv_numbers(path, label=f"--csv {path}", kind="waypoint file", headers=[want],
+                               limit=CSV_MAX_BYTES)
     arr = np.array(data, dtype=float).reshape(-1, len(want))
     if arr.shape[0] and not arr[-1, 0] - arr[0, 0] <= MAX_PLAN_DURATION:
         raise ConfigError(f"--csv {path}: the waypoints span {arr[-1, 0] - arr[0, 0]:.6g} s, longer than a plan may "

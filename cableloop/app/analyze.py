@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -95,11 +96,37 @@ def _modes(args: argparse.Namespace) -> int:
     return 0
 
 
+MAP_GRID = 21
+"""points per axis of the move-time map at most (one TOPP-RA solve per point)"""
+
+
+def _move_time_map(rig: Any, out: Path, grid: int) -> dict[str, Any]:
+    """The shortest straight move time from the reference over the workspace, added to the report."""
+    from tqdm import tqdm
+
+    from cableloop.controller.plan_limits import HEADROOM, PlanLimits
+    from cableloop.controller.plan_plot import plot_move_time_map
+
+    n = max(5, min(grid, MAP_GRID))
+    lim = PlanLimits.from_control(rig.cfg.control, margin=rig.cfg.control.tension_margin + HEADROOM)
+    with tqdm(total=n * n, desc="move-time map", unit="point", leave=False) as bar:
+        res = plot_move_time_map(rig.mech, lim, out, n=n, progress=bar.update)
+    md = out / "report.md"
+    md.write_text(md.read_text() + "\n## Shortest move time\n\nThe rigid time-optimal duration (TOPP-RA, "
+                  f"`cableloop plan`) of a straight move from the reference, cable forces ≥ {lim.margin:g} N, "
+                  f"|fm| ≤ {lim.force_limit:g} N; a plan adds its smoothing window ({lim.smooth:g} s). "
+                  f"{res['points']} points, {res['min_s']:.3g}-{res['max_s']:.3g} s.\n\n"
+                  f"![{res['figure']}]({res['figure']})\n")
+    return res
+
+
 def _report(args: argparse.Namespace) -> int:
     from cableloop.mechanism.report import write_report
 
     rig = load(args.config)
     summary = write_report(rig.mech, Path(args.out), grid=args.grid, source=rig.cfg.source)
+    summary["move_time_map"] = _move_time_map(rig, Path(args.out), args.grid)
+    summary["figures"].append(summary["move_time_map"]["figure"])
     emit(summary, args.json, f"report written to {args.out}/report.md "
          f"({len(summary['figures'])} figures)")
     return 0

@@ -193,9 +193,10 @@ def _exit_code(s: dict[str, Any]) -> int:
 
 
 def _preflight_only(rig: compose.Rig, traj, args: argparse.Namespace) -> int:
-    from cableloop.controller.preflight import preflight, require_feasible
+    from cableloop.app.checks import checked_preflight
+    from cableloop.controller.preflight import require_feasible
 
-    rep = preflight(rig.mech, rig.cfg.control, traj)
+    rep = checked_preflight(rig.mech, rig.cfg.control, traj)
     text = "\n".join([f"pre-flight: {'ok' if rep.ok else 'REFUSED'}; min cable force {rep.min_cable_force:.3f} N "
                       f"({rep.min_cable}), max |fm| {rep.max_actuator_force:.2f} N, max |lm| {rep.max_stroke:.4f} m, "
                       f"dominant ω {rep.dominant_omega:.3g} rad/s vs smallest natural ω {rep.min_natural_omega:.3g}"

@@ -22,10 +22,11 @@ from typing import Any
 import numpy as np
 
 from cableloop.app import compose
+from cableloop.app.checks import checked_preflight
 from cableloop.app.lockstep import LockstepDriver, fan_out_events
 from cableloop.config import Config, TelemetrySection
 from cableloop.controller.loop import Controller
-from cableloop.controller.preflight import PreflightReport, preflight, require_feasible
+from cableloop.controller.preflight import PreflightReport, require_feasible
 from cableloop.controller.session import run_session
 from cableloop.controller.summary import summarise
 from cableloop.controller.trajectory import Sinusoid, Trajectory
@@ -78,7 +79,7 @@ def run_hil(cfg: Config | compose.Rig, traj: Trajectory, *, force: bool = False,
     ``(at, delay)`` preemptions between a cycle's wake-up and its SYNC (``LockstepDriver``)."""
     rig = cfg if isinstance(cfg, compose.Rig) else compose.build(cfg)
     cfg = rig.cfg
-    rep = preflight(rig.mech, cfg.control, traj)
+    rep = checked_preflight(rig.mech, cfg.control, traj)
     require_feasible(rep, force)
     iface = bus_kwargs(cfg.can, interface, channel, choice=choice, use_python_can_config=False)["interface"]
     if iface == "virtual" and channel is None and (choice is None or choice.channel is None):

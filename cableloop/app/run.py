@@ -11,10 +11,11 @@ from pathlib import Path
 from typing import Any
 
 from cableloop.app import compose
+from cableloop.app.checks import checked_preflight
 from cableloop.app.lockstep import fan_out_events
 from cableloop.config import Config, TelemetrySection
 from cableloop.controller.loop import Controller
-from cableloop.controller.preflight import preflight, require_feasible
+from cableloop.controller.preflight import require_feasible
 from cableloop.controller.session import RealtimeDriver, run_session
 from cableloop.controller.summary import summarise
 from cableloop.controller.timing import Pacer, apply_realtime, check_rt_config, hold_cpu_latency, normal_priority_wait
@@ -38,7 +39,7 @@ def run_realtime(cfg: Config | compose.Rig, traj: Trajectory, *, force: bool = F
     frozen and disabled during the loop (collected between phases)."""
     rig = cfg if isinstance(cfg, compose.Rig) else compose.build(cfg)
     cfg = rig.cfg
-    rep = preflight(rig.mech, cfg.control, traj)
+    rep = checked_preflight(rig.mech, cfg.control, traj)
     require_feasible(rep, force)
     c = cfg.control
     T = rig.period

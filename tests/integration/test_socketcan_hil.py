@@ -85,9 +85,9 @@ def test_sim_and_run_processes_over_vcan(vcan, tmp_path):
     assert r["completed"] and r["cycles"] == s["cmds"]
     assert set(s["node_states"].values()) == {"READY"}
     # FB fused, not lost: under TCG the simulator process answers after the 0.6·T collect deadline
-    # in a share of the cycles that varies with the host's speed (20-55 % seen); the tracking bound
-    # below is what says the answers were fused.
-    assert r["late_feedback_cycles"] < 0.8 * r["cycles"], r["late_feedback_cycles"]
+    # in a share of the cycles that varies with the host's speed and load (20-81 % seen); the
+    # tracking bound below is what says the answers were fused, this one that some came in time.
+    assert r["late_feedback_cycles"] < 0.95 * r["cycles"], r["late_feedback_cycles"]
     assert r["tracking_rms_rel"]["estimate"] < 0.10
     # SocketCAN's receive_own_messages: the SYNCs timed by the kernel's stamps of their echoes.
     # Under TCG about 90 % of the cycles are (a cycle falls back to the clock when its echo or
