@@ -52,9 +52,11 @@ def test_sim_and_run_processes_over_vcan(vcan, tmp_path):
     Physics at 4 kHz (still inside RK4's stability limit for these cables, checked at start):
     under TCG the plant runs at 1.2x real time at 10 kHz and 3.1x at 4 kHz (measured in the
     VM). At 10 kHz a node's FB came after the 0.6·T collect deadline every cycle: the emulated
-    physics could not keep up, not the bus. kd = 20 1/s: the 1 kHz gain (40) at 50 Hz is
-    kd·T = 0.8, beyond the pre-flight's limit (controller/preflight.py: a force oscillation
-    at the Nyquist frequency grows), and
+    physics could not keep up, not the bus. kp = 100 1/s², kd = 10 1/s: the 1 kHz gains
+    (400, 40) at 50 Hz give kd·T = 0.8, beyond the pre-flight's limit (controller/preflight.py:
+    a force oscillation at the Nyquist frequency grows), and under TCG most FB frames come after
+    the collect deadline and are fused a cycle late (20-81 % seen): with that delay kp = 400
+    rang up into a tracking stop once, a 10 rad/s loop keeps its phase margin; and
     sigma_lm = 50 µm: the sample timing jitter times the speed, so the estimator does not ring
     at 50 Hz (the pre-flight's estimator warning)."""
     cfg = tmp_path / "slow.toml"
@@ -64,9 +66,9 @@ def test_sim_and_run_processes_over_vcan(vcan, tmp_path):
     # Emulated CPUs stall for tens of ms at a time: the longest watchdog and heartbeat accepted.
     text = text.replace("[can]", "[can]\ncommand_timeout = 0.2\nheartbeat_timeout = 1.0")
     # No spinning: under TCG a spinning controller can starve the simulator process of the CPU.
-    assert "\nkd =" not in text  # the default kd (40) applies in planar.toml: override it
+    assert "\nkd =" not in text and "\nkp =" not in text  # planar.toml has the defaults: override them
     text = text.replace("[control]", '[control]\ntiming = "sleep"\nfeedback_timeout_cycles = 100\n'
-                        "deadline_miss_limit = 100000\nkd = 20.0\nsigma_lm = 5e-5\nsigma_delta = 2e-4")
+                        "deadline_miss_limit = 100000\nkp = 100.0\nkd = 10.0\nsigma_lm = 5e-5\nsigma_delta = 2e-4")
     cfg.write_text(text)
     sim = subprocess.Popen([str(BIN), "sim", str(cfg), "--interface", "socketcan", "--channel", vcan,
                             "--mode", "realtime", "--json"], stdout=subprocess.PIPE, text=True)
