@@ -28,6 +28,7 @@ __all__ = [
     "SimSection",
     "Config",
     "load_config",
+    "apply_plant",
     "parse_config",
     "plant_config",
     "read_toml",
@@ -413,7 +414,13 @@ def plant_config(cfg: Config, path: str | Path) -> Config:
     ``path`` overriding its own: the simulated hardware, while the controller keeps ``cfg``.
     Every key is validated as in a config; ConfigError names the file and the key."""
     p = Path(path)
-    data = read_toml(p, "plant file")
+    return apply_plant(cfg, read_toml(p, "plant file"), str(p))
+
+
+def apply_plant(cfg: Config, data: dict[str, Any], label: str) -> Config:
+    """``cfg`` with the plant tables ``data`` (as a plant file holds them) overriding its own; errors
+    start with ``label`` (the file, or what drew the values)."""
+    p = label
     other = sorted(set(data) - set(PLANT_SECTIONS))
     if other:
         raise ConfigError(f"{p}: [{other[0]}]: a plant file overrides only {', '.join(PLANT_SECTIONS)} "

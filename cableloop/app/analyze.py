@@ -31,9 +31,12 @@ def configure(p: argparse.ArgumentParser) -> None:
     lim.add_argument("--json", action="store_true", help="one JSON object on stdout")
     lim.set_defaults(func=_limits)
 
-    mod = asub.add_parser("modes", help="section 6: natural frequencies and mode shapes at a pose")
+    mod = asub.add_parser("modes", help="natural frequencies and mode shapes at a pose (force mode and section 6)")
     mod.add_argument("config")
     mod.add_argument("--at", required=True, help="position X,Y[,Z] in m")
+    mod.add_argument("--model", choices=("force", "paper"), default="force",
+                     help="what `omega`/`shapes` describe: force (the actuators force-controlled, carriages moving "
+                          "with the end-effector: what the prototype shows) or paper (section 6); both are printed")
     mod.add_argument("--json", action="store_true")
     mod.set_defaults(func=_modes)
 
@@ -85,13 +88,20 @@ def _limits(args: argparse.Namespace) -> int:
 
 
 def _modes(args: argparse.Namespace) -> int:
+    from cableloop.mechanism.modes import rigid_modes
+
     mech = load(args.config).mech
     p = parse_position(args.at, mech.d)
-    m = natural_modes(mech, p)
-    out = {"position": list(m.position), "omega": list(m.omega), "shapes": [list(s) for s in m.shapes]}
-    lines = [f"natural frequencies at p = {list(m.position)} m (section 6):"]
-    lines += [f"  ω{i + 1} = {w:.6g} rad/s ({w / (2 * np.pi):.4g} Hz), shape {np.round(s, 4).tolist()}"
-              for i, (w, s) in enumerate(zip(m.omega, m.shapes))]
+    paper, force = natural_modes(mech, p), rigid_modes(mech, p)
+    m = force if args.model == "force" else paper
+    out = {"position": list(m.position), "model": args.model, "omega": list(m.omega),
+           "shapes": [list(s) for s in m.shapes], "omega_force": list(force.omega), "omega_paper": list(paper.omega)}
+    lines = [f"natural frequencies at p = {list(m.position)} m"]
+    for title, mm in (("force mode (the carriages move with the end-effector: mp E + mm Jlᵀ Jl)", force),
+                      ("the paper's section 6 (cable forces held, end-effector mass only)", paper)):
+        lines.append(f" {title}:")
+        lines += [f"  ω{i + 1} = {w:.6g} rad/s ({w / (2 * np.pi):.4g} Hz), shape {np.round(v, 4).tolist()}"
+                  for i, (w, v) in enumerate(zip(mm.omega, mm.shapes))]
     emit(out, args.json, "\n".join(lines))
     return 0
 

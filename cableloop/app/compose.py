@@ -31,8 +31,8 @@ if TYPE_CHECKING:
     from cableloop.hil_sim.sim import Simulator
     from cableloop.telemetry.publisher import Telemetry
 
-__all__ = ["Rig", "build", "load", "controller", "simulator", "master", "telemetry", "open_telemetry", "observe",
-           "config_dict"]
+__all__ = ["Rig", "build", "with_plant", "load", "controller", "simulator", "master", "telemetry", "open_telemetry",
+           "observe", "config_dict"]
 
 
 @dataclass(frozen=True)
@@ -83,19 +83,25 @@ def build(cfg: Config, plant: str | Path | None = None) -> Rig:
     if cfg.sim.gravity is not None and len(cfg.sim.gravity) != d:
         raise ConfigError(f"sim.gravity: expected a {d}-vector for a {cfg.mechanism.kind} mechanism")
     _safety_bounds(cfg)
-    pcfg = None
-    if plant is not None:
-        pcfg = plant_config(cfg, plant)
-        try:
-            _plant_mech(pcfg, mech)
-        except ConfigError as e:
-            raise ConfigError(f"{plant}: {e}") from None
-        if pcfg.sim.gravity is not None and len(pcfg.sim.gravity) != d:
-            raise ConfigError(f"{plant}: sim.gravity: expected a {d}-vector for a {cfg.mechanism.kind} mechanism")
-    src = cfg.sim.faults if pcfg is None else pcfg.sim.faults
-    faults = parse_faults(src)
+    faults = parse_faults(cfg.sim.faults)
     check_faults(faults, n)
-    return Rig(cfg, mech, cfg.control.period, tuple(ids) if ids else tuple(range(1, n + 1)), faults, pcfg)
+    rig = Rig(cfg, mech, cfg.control.period, tuple(ids) if ids else tuple(range(1, n + 1)), faults)
+    return rig if plant is None else with_plant(rig, plant_config(cfg, plant), str(plant))
+
+
+def with_plant(rig: Rig, plant: Config, label: str) -> Rig:
+    """``rig`` driving the simulated hardware ``plant`` (a config from :func:`plant_config` or
+    :func:`apply_plant`); ConfigError starting with ``label`` where it cannot be that robot."""
+    d = rig.mech.d
+    try:
+        _plant_mech(plant, rig.mech)
+    except ConfigError as e:
+        raise ConfigError(f"{label}: {e}") from None
+    if plant.sim.gravity is not None and len(plant.sim.gravity) != d:
+        raise ConfigError(f"{label}: sim.gravity: expected a {d}-vector for a {rig.cfg.mechanism.kind} mechanism")
+    faults = parse_faults(plant.sim.faults)
+    check_faults(faults, rig.mech.n)
+    return dataclasses.replace(rig, faults=faults, plant=plant)
 
 
 COMMAND_TIMEOUT_MAX = 0.2

@@ -22,17 +22,24 @@ def _sinusoid(cfg, direction: str, factor: float, periods: int = 3, margin: floa
     return Sinusoid(e, amp, factor * lim.omega_max, periods=periods, ramp_periods=2), lim
 
 
+TIGHT = {"planar": 1e-4, "spatial": 2e-4}
+"""tracking RMS bounds, fractions of A: a few times what the loop achieves with the configs' sensor
+noise (planar 0.0025 %, spatial 0.0066-0.0076 %, lockstep, deterministic), far below what a wrong
+model term costs (a spring stiffness the controller ignores: 0.05 %; Eq. 11's ``Kl ṗ`` with its
+sign flipped: ~1 %)"""
+
+
 @pytest.mark.parametrize("name", ["planar", "spatial"])
 @pytest.mark.parametrize("direction", ["centre", "diagonal"])
-def test_papers_sinusoid_at_half_omega_max_tracks_within_1_percent(name, direction):
+def test_papers_sinusoid_at_half_omega_max_tracks_tightly(name, direction):
     cfg = load_config(CONFIGS / f"{name}.toml")
     assert cfg.sim.noise_lm > 0 and cfg.sim.noise_delta > 0  # sensor noise on
     traj, _ = _sinusoid(cfg, direction, 0.5)
     s = run_hil(cfg, traj).summary
     assert s["estop"] is None and s["completed"]
     assert s["slack_events"] == 0 and s["min_tension"] > 0
-    assert s["tracking_rms"]["truth"] < 0.01 * traj.amplitude
-    assert s["tracking_rms"]["estimate"] < 0.01 * traj.amplitude
+    assert s["tracking_rms"]["truth"] < TIGHT[name] * traj.amplitude, s["tracking_rms_rel"]
+    assert s["tracking_rms"]["estimate"] < TIGHT[name] * traj.amplitude, s["tracking_rms_rel"]
     # The EKF must beat plain forward kinematics of the same readings (truth from the plant).
     assert s["estimator_rms"] < s["fk_rms"]
     assert s["frames_rejected"] == 0 and s["deadline_misses"] == 0
@@ -67,3 +74,24 @@ def test_point_to_point_from_the_reference():
     res = run_hil(cfg, traj)
     assert res.summary["completed"]
     np.testing.assert_allclose(res.truth_p[-1], traj.end, atol=2e-4)
+
+
+@pytest.mark.parametrize("name", ["planar", "spatial"])
+def test_spring_stiffness_runs_in_closed_loop(name, tmp_path):
+    """Eq. 4 with k ≠ 0 (the shipped configs have constant-force springs, k = 0): a controller that
+    knows k = 50 N/m tracks as tightly as with k = 0; one that assumes k = 0 on that plant does not."""
+    text = (CONFIGS / f"{name}.toml").read_text()
+    assert "stiffness = 0.0" in text
+    springy = tmp_path / "k.toml"
+    springy.write_text(text.replace("stiffness = 0.0", "stiffness = 50.0"))
+    truth = tmp_path / "truth.toml"
+    truth.write_text("[spring]\nstiffness = 50.0\n")
+    cfg = load_config(springy)
+    traj, _ = _sinusoid(cfg, "centre", 0.5)
+    s = run_hil(cfg, traj).summary
+    assert s["completed"] and s["tracking_rms"]["truth"] < TIGHT[name] * traj.amplitude, s["tracking_rms_rel"]
+    from cableloop.app import compose
+
+    unaware = run_hil(compose.load(CONFIGS / f"{name}.toml", truth), traj).summary
+    assert unaware["tracking_rms"]["truth"] > 5 * s["tracking_rms"]["truth"]
+    assert unaware["tracking_rms"]["truth"] > TIGHT[name] * traj.amplitude

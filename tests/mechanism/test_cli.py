@@ -45,10 +45,25 @@ def test_limits_amplitude_outside_workspace(capsys):
 
 
 def test_modes_json(capsys):
-    rc, out = run_json(capsys, "analyze", "modes", str(CONFIGS / "paper/fig6_planar.toml"), "--at", "0,0", "--json")
+    rc, out = run_json(capsys, "analyze", "modes", str(CONFIGS / "paper/fig6_planar.toml"), "--at", "0,0",
+                       "--model", "paper", "--json")
     assert rc == 0
-    assert out["omega"] == pytest.approx([(1 / (2 * 2**0.5)) ** 0.5] * 2)
+    assert out["omega"] == pytest.approx([(1 / (2 * 2**0.5)) ** 0.5] * 2) == out["omega_paper"]
     assert len(out["shapes"]) == 2 and all(len(s) == 2 for s in out["shapes"])
+
+
+@pytest.mark.parametrize("name", ["planar", "spatial", "paper/fig6_planar"])
+def test_modes_force_model_is_the_default(capsys, name):
+    """At the reference Jlᵀ Jl = E for both mechanisms (the loops' unit vectors are orthonormal
+    there), so the force-mode mass is (mp + mm) E and ω_force = ω_paper·√(mp / (mp + mm))."""
+    from cableloop.config import load_config
+
+    m = load_config(CONFIGS / f"{name}.toml").mechanism
+    at = "0,0" if m.kind == "planar" else "0,0,0"
+    rc, out = run_json(capsys, "analyze", "modes", str(CONFIGS / f"{name}.toml"), "--at", at, "--json")
+    assert rc == 0 and out["model"] == "force" and out["omega"] == out["omega_force"]
+    ratio = (m.end_effector_mass / (m.end_effector_mass + m.actuator_mass)) ** 0.5
+    assert out["omega_force"] == pytest.approx([w * ratio for w in out["omega_paper"]], rel=1e-5)
 
 
 @pytest.mark.parametrize("at", ["5,5", "0.1", "a,b"])
