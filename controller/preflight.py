@@ -6,8 +6,13 @@ Sampled at the control rate, with the paper's rigid model:
   tension_margin``;
 - every actuator force of Eq. 11 within ``force_limit``, every actuator
   displacement (Eqs. 1-2) within ``stroke_limit``;
-- the trajectory's dominant frequency below the smallest section-6 natural
-  frequency along the path (a warning: flagged, not refused);
+- resonance (a warning: flagged, not refused): the trajectory's dominant
+  frequency near a lightly damped mode of the closed loop the controller runs
+  (its gains at its rate, :mod:`controller.resonance`). The open-loop
+  natural frequencies along the path, force mode (carriages moving with the
+  end-effector, what a force-controlled prototype shows) and section 6, are
+  reported; a trajectory above the lowest force-mode one gets a note (the
+  feedback holds that mode);
 - the derivative gain against the control period: ``kd·T ≤ KD_T_MAX``
   (refused). The EKF's velocity channel has a lightly damped mode at the
   Nyquist frequency when the rate is low (at 50 Hz with the default noise
@@ -40,13 +45,14 @@ from typing import Any
 import numpy as np
 
 from cableloop.config import ControlSection
+from cableloop.controller.resonance import ZETA_LIGHT, loop_modes, near
 from cableloop.controller.trajectory import MAX_PLAN_DURATION, Sinusoid, Trajectory, dominant_frequency
 from cableloop.errors import InfeasibleError, WorkspaceError
 from cableloop.mechanism.dynamics import actuator_force, dynamic_cable_forces
 from cableloop.mechanism.frequency import feasible_frequency
 from cableloop.mechanism.geometry import Mechanism
 from cableloop.mechanism.kinematics import inverse
-from cableloop.mechanism.modes import g_matrix
+from cableloop.mechanism.modes import g_matrix, rigid_modes
 from cableloop.mechanism.statics import in_workspace
 
 __all__ = ["PreflightReport", "preflight", "require_feasible", "KD_T_MAX", "NYQUIST_POLE_MIN", "estimator_gain",
@@ -93,6 +99,11 @@ class PreflightReport:
     omega_max: float | None = None  # rad/s, section 5 (sinusoids only)
     min_move_time: float | None = None  # s, shortest feasible duration of a refused quintic move
     optimal_move_time: float | None = None  # s, the time-optimal duration of that move (cableloop plan)
+    min_force_omega: float | None = None  # rad/s, force mode (rigid_modes) along the path
+    loop_modes: list[dict[str, Any]] = field(default_factory=list)
+    """the closed loop's modes (controller.resonance): name, omega (rad/s), zeta, pole"""
+    notes: list[str] = field(default_factory=list)
+    """information that needs no action"""
     problems: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
     hard_problems: list[str] = field(default_factory=list)
@@ -167,6 +178,20 @@ def _scan(mech: Mechanism, traj: Trajectory, dt: float, count: int) -> _Extremes
     return ex
 
 
+FORCE_MODE_POSES = 25
+"""static poses of the path where the force-mode frequencies are evaluated (each is 2d
+forward-dynamics calls)"""
+
+
+def _min_force_omega(mech: Mechanism, pts: np.ndarray) -> float | None:
+    """The smallest force-mode natural frequency (rad/s) over up to :data:`FORCE_MODE_POSES`
+    of the path's static poses ``pts``; None without any."""
+    if not len(pts):
+        return None
+    pick = np.unique(np.linspace(0, len(pts) - 1, min(len(pts), FORCE_MODE_POSES)).astype(int))
+    return float(min(min(rigid_modes(mech, pts[i]).omega) for i in pick))
+
+
 def preflight(mech: Mechanism, ctl: ControlSection, traj: Trajectory, dt: float | None = None) -> PreflightReport:
     """Check ``traj`` against the limits of ``[control]``; never raises for a limit. The plan is
     sampled every ``dt`` (default T) in chunks of :data:`CHUNK` samples (bounded memory)."""
@@ -216,10 +241,21 @@ def preflight(mech: Mechanism, ctl: ControlSection, traj: Trajectory, dt: float 
     if len(pts):
         g = -g_matrix(mech, pts) / mech.mp
         w_nat = float(np.sqrt(max(np.min(np.linalg.eigvalsh(0.5 * (g + np.swapaxes(g, -1, -2)))), 0.0)))
+    w_force = _min_force_omega(mech, pts)
     w_dom = dominant_frequency(traj, dt)
-    if math.isfinite(w_nat) and w_dom >= w_nat:
-        warnings.append(f"dominant frequency {w_dom:.4g} rad/s is at or above the smallest natural frequency "
-                        f"{w_nat:.4g} rad/s along the path (section 6): expect resonance")
+    modes = loop_modes(ctl.kp, ctl.kd, ctl.period)
+    notes: list[str] = []
+    for m in modes:
+        if m.zeta < ZETA_LIGHT and near(w_dom, m):
+            warnings.append(f"dominant frequency {w_dom:.4g} rad/s is near the closed-loop {m.name} mode at "
+                            f"{m.omega:.4g} rad/s with damping {m.zeta:.3g} (kp = {ctl.kp:g} 1/s^2, kd = {ctl.kd:g} "
+                            f"1/s at {ctl.rate:g} Hz): expect resonance; kd near 2*sqrt(kp) = "
+                            f"{2 * math.sqrt(ctl.kp):.4g} 1/s damps it")
+    if w_force is not None and w_dom >= w_force:
+        loop = ", ".join(f"{m.omega:.3g} rad/s (damping {m.zeta:.2g})" for m in modes)
+        notes.append(f"dominant frequency {w_dom:.4g} rad/s is above the lowest open-loop natural frequency "
+                     f"along the path, {w_force:.4g} rad/s in force mode ({w_nat:.4g} rad/s in section 6): "
+                     f"the feedback holds that mode (closed loop: {loop})")
     if ctl.kd / ctl.rate > KD_T_MAX:
         problems.append(f"control.kd = {ctl.kd:g} 1/s at control.rate = {ctl.rate:g} Hz gives kd·T = "
                         f"{ctl.kd / ctl.rate:.3g} > {KD_T_MAX:g}: the derivative feedback would drive the "
@@ -234,6 +270,7 @@ def preflight(mech: Mechanism, ctl: ControlSection, traj: Trajectory, dt: float 
                         f"process_accel = {ctl.process_accel:g} m/s^2 at {ctl.rate:g} Hz; sample timing jitter "
                         f"excites it: set sigma_lm to include jitter x speed, lower process_accel, or raise the rate")
     rep = PreflightReport(count, traj.duration, fmin, t_fmin, cable, fm_max, stroke, w_dom, w_nat,
+                          min_force_omega=w_force, loop_modes=[m.as_dict() for m in modes], notes=notes,
                           problems=problems, warnings=warnings, hard_problems=hard)
     if isinstance(traj, Sinusoid):
         try:

@@ -199,9 +199,12 @@ def _preflight_only(rig: compose.Rig, traj, args: argparse.Namespace) -> int:
     rep = checked_preflight(rig.mech, rig.cfg.control, traj)
     text = "\n".join([f"pre-flight: {'ok' if rep.ok else 'REFUSED'}; min cable force {rep.min_cable_force:.3f} N "
                       f"({rep.min_cable}), max |fm| {rep.max_actuator_force:.2f} N, max |lm| {rep.max_stroke:.4f} m, "
-                      f"dominant ω {rep.dominant_omega:.3g} rad/s vs smallest natural ω {rep.min_natural_omega:.3g}"
+                      f"dominant ω {rep.dominant_omega:.3g} rad/s vs smallest natural ω "
+                      + (f"{rep.min_force_omega:.3g} (force mode), " if rep.min_force_omega is not None else "")
+                      + f"{rep.min_natural_omega:.3g} (section 6)"
                       + (f", ω_max {rep.omega_max:.4g} rad/s" if rep.omega_max else "")]
-                     + [f"  problem: {p}" for p in rep.problems] + [f"  warning: {w}" for w in rep.warnings])
+                     + [f"  problem: {p}" for p in rep.problems] + [f"  warning: {w}" for w in rep.warnings]
+                     + [f"  note: {n}" for n in rep.notes])
     from cableloop.errors import CableloopError
 
     try:

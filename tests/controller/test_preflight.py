@@ -10,6 +10,7 @@ from cableloop.app.compose import build
 from cableloop.config import load_config
 from cableloop.controller.preflight import preflight
 from cableloop.controller.trajectory import Quintic, Sinusoid
+from cableloop.mechanism.closed_forms import natural_frequency_reference_paper
 from cableloop.mechanism.dynamics import dynamic_cable_forces
 from cableloop.mechanism.frequency import direction_vector, feasible_frequency
 from cableloop.mechanism.geometry import Mechanism
@@ -54,14 +55,77 @@ def test_force_and_stroke_limits_and_workspace():
     assert not out.ok and "hull" in out.problems[0]
 
 
-def test_resonance_is_flagged_not_refused():
+def _gains(kp: float, kd: float):
     cfg = load_config(CONFIGS / "planar.toml")
-    mech = Mechanism.from_sections(cfg.mechanism, cfg.spring)
-    rep0 = preflight(mech, cfg.control, Sinusoid(np.array([1.0, 0.0]), 0.001, 5.0, periods=2))
-    w_nat = rep0.min_natural_omega
-    rep = preflight(mech, cfg.control, Sinusoid(np.array([1.0, 0.0]), 0.001, 1.2 * w_nat, periods=4))
-    assert rep.warnings and "natural frequency" in rep.warnings[0]
-    assert not rep0.warnings
+    return Mechanism.from_sections(cfg.mechanism, cfg.spring), dataclasses.replace(cfg.control, kp=kp, kd=kd)
+
+
+def test_resonance_is_judged_on_the_closed_loop():
+    """A lightly damped loop (kp = 2500 1/s², kd = 10 1/s: ζ = 0.1 near 50 rad/s) is flagged for a
+    sinusoid near its mode, not refused; the default gains (ζ = 1) flag nothing there, nor on the
+    README demo's default path (above the open-loop modes, which the feedback holds)."""
+    mech, light = _gains(2500.0, 10.0)
+    traj = Sinusoid(np.array([1.0, 0.0]), 0.001, 45.0, periods=4)
+    rep = preflight(mech, light, traj)
+    assert rep.ok and len(rep.warnings) == 1, rep.warnings
+    w = rep.warnings[0]
+    assert "expect resonance" in w and "damping 0.0" in w and "50.12 rad/s" in w, w
+    assert not preflight(mech, light, Sinusoid(np.array([1.0, 0.0]), 0.001, 5.0, periods=4)).warnings
+    _, nominal = _gains(400.0, 40.0)
+    assert not preflight(mech, nominal, traj).warnings
+    demo = preflight(mech, nominal, Sinusoid(direction_vector(mech, "centre"), 0.15, 10.1, periods=5, ramp_periods=2))
+    assert demo.ok and not demo.warnings, demo.warnings
+
+
+def test_a_sinusoid_between_force_mode_and_section6_gets_a_note():
+    """At the reference the force-mode frequency is the paper's closed form √(fo/(2√2 mp r))
+    (section 6) times √(mp/(mp + mm)) (Jlᵀ Jl = E there); a small sinusoid between the two
+    is noted with both numbers, one below both is not."""
+    mech, ctl = _gains(400.0, 40.0)
+    w6 = math.sqrt(natural_frequency_reference_paper(mech))  # printed as ω² (docs/paper.md)
+    wf = w6 * math.sqrt(mech.mp / (mech.mp + mech.mm))
+    e = direction_vector(mech, "centre")
+    between = preflight(mech, ctl, Sinusoid(e, 1e-4, 0.5 * (wf + w6), periods=4))
+    assert between.min_force_omega == pytest.approx(wf, rel=1e-3)
+    assert between.min_natural_omega == pytest.approx(w6, rel=1e-3)
+    assert len(between.notes) == 1 and f"{wf:.4g} rad/s in force mode" in between.notes[0], between.notes
+    assert f"{w6:.4g} rad/s in section 6" in between.notes[0] and not between.warnings
+    assert not preflight(mech, ctl, Sinusoid(e, 1e-4, 0.8 * wf, periods=4)).notes
+
+
+@pytest.mark.parametrize(("kp", "kd", "rate"), [(2500.0, 10.0, 1000.0), (100.0, 10.0, 50.0), (400.0, 12.0, 200.0)])
+def test_loop_modes_match_a_sampled_loop_run(kp, kd, rate):
+    """The modes from the recurrence's eigenvalues against a time run of the same loop: a
+    double integrator under a zero-order-held command computed from the state predicted one
+    period ahead, integrated exactly over 100 substeps a period; frequency and damping read off
+    the run's successive peaks. And at T → 0 the continuous roots of s² + kd s + kp."""
+    from cableloop.controller.resonance import loop_modes
+
+    T = 1.0 / rate
+    (m,) = loop_modes(kp, kd, T)
+    x, v, u, h = 1.0, 0.0, 0.0, T / 100
+    ts, xs = [], []
+    for k in range(int(6.0 / T)):
+        p1, v1 = x + v * T + 0.5 * u * T * T, v + u * T
+        u_next = -kp * p1 - kd * v1
+        for j in range(100):
+            ts.append(k * T + j * h)
+            xs.append(x)
+            x, v = x + v * h + 0.5 * u * h * h, v + u * h
+        u = u_next
+    xs_a = np.array(xs)
+    peaks = [i for i in range(1, len(xs_a) - 1) if xs_a[i] > xs_a[i - 1] and xs_a[i] >= xs_a[i + 1]
+             and xs_a[i] > 1e-9]
+    assert len(peaks) >= 3
+    period = (ts[peaks[2]] - ts[peaks[0]]) / 2
+    decrement = math.log(xs_a[peaks[0]] / xs_a[peaks[1]])
+    zeta = decrement / math.sqrt(4 * math.pi ** 2 + decrement ** 2)
+    wd = 2 * math.pi / period
+    assert m.zeta == pytest.approx(zeta, abs=0.01)
+    assert m.omega * math.sqrt(1 - m.zeta ** 2) == pytest.approx(wd, rel=0.01)
+    (c,) = loop_modes(kp, kd, 1e-6)
+    r = np.roots([1.0, kd, kp])[0]
+    assert c.omega == pytest.approx(abs(r), rel=1e-3) and c.zeta == pytest.approx(-r.real / abs(r), abs=1e-3)
 
 
 def _low_rate(kd: float, rate: float = 50.0):
