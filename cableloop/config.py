@@ -124,8 +124,8 @@ class ControlSection:
     spin_window: float = _spec("float", default=0.0015, check=non_negative, doc="s")
     grid_phase: float = _spec("float", default=0.5, check=unit_interval,
                               doc="SYNCs at (k + grid_phase)·T of CLOCK_MONOTONIC: away from the kernel's tick")
-    kp: float = _spec("float", default=400.0, check=non_negative, doc="1/s^2, position gain")
-    kd: float = _spec("float", default=40.0, check=non_negative, doc="1/s, velocity gain")
+    kp: float = _spec("float", default=1600.0, check=non_negative, doc="1/s^2, position gain")
+    kd: float = _spec("float", default=80.0, check=non_negative, doc="1/s, velocity gain")
     tension_margin: float = _spec("float", default=0.5, check=non_negative, doc="N, min cable force")
     force_limit: float = _spec("float", default=150.0, check=positive, doc="N, |fm| max")
     stroke_limit: float = _spec("float", default=0.45, check=positive, doc="m, |lm| max")
@@ -154,6 +154,10 @@ class ControlSection:
             "0: idle CPUs poll instead of halting (docs/realtime.md)")
     cable_stiffness: float = _spec("float", default=0.0, check=non_negative,
                                    doc="N/m, EA/L of one cable segment for the estimator (0: rigid)")
+    disturbance_bandwidth: float = _spec("float", default=30.0, check=non_negative,
+                                         doc="rad/s, bandwidth of the estimator's disturbance estimate (the "
+                                             "acceleration the model leaves unexplained, cancelled by the law; "
+                                             "0: off)")
     guard_cycles: int = _spec("int", default=3, check=positive, doc="cycles below the margin before the guard acts")
     tracking_limit: float = _spec("float", default=0.02, check=positive,
                                   doc="m, |estimate - plan| beyond this for tracking_cycles cycles: e-stop")

@@ -61,8 +61,16 @@ def measure_elastic_kernel(A, B, la0, lb0, mp, mm, fo, k, p, pd, fm, kc):
     return z
 
 
+BIAS_FILTER = 4.0
+"""the disturbance estimate's output filter, in multiples of its bandwidth ω_b: with the
+integrator it makes a critically damped second-order estimate (natural frequency 2 ω_b), rolling
+off at -40 dB/decade above it, so the lightly damped cable mode (600 rad/s on the shipped
+configs) is not fed back"""
+
+
 @njit(cache=True)
-def ekf_step_kernel(A, B, la0, lb0, mp, mm, fo, k, x, P, predict, dt, q, fm, z, valid, r, kc, gate, out):
+def ekf_step_kernel(A, B, la0, lb0, mp, mm, fo, k, x, P, predict, dt, q, fm, z, valid, r, kc, gate, out, bias,
+                    bias_gain):
     """One EKF cycle in place, in filterpy's ``ExtendedKalmanFilter`` order and forms:
 
     predict (if ``predict``): ``x = [p + ṗ dt + ½ a dt², ṗ + a dt]`` with ``a`` the rigid forward
@@ -80,17 +88,25 @@ def ekf_step_kernel(A, B, la0, lb0, mp, mm, fo, k, x, P, predict, dt, q, fm, z, 
     fused this cycle: one implausible frame moves nothing, and an encoder that disagrees with
     its spring sensor (a frozen or jumping encoder, a slipping carriage, a broken cable) shows
     as a node that keeps failing. ``out`` (n + 1): ``out[i] = d²_i`` (NaN: no feedback),
-    ``out[n]`` the normalised innovation ``yᵀ S⁻¹ y`` of the rows fused (0: none)."""
+    ``out[n]`` the normalised innovation ``yᵀ S⁻¹ y`` of the rows fused (0: none).
+
+    Disturbance estimate ``bias`` (d, m/s², in place): an acceleration the model does not
+    explain (mass, preload, friction of the prototype against the config), added to the
+    predicted acceleration; after an update that followed a predict it integrates the velocity
+    correction, ``b += bias_gain · (v⁺ - v⁻)/dt`` (``bias_gain`` = ω_b·dt: a first-order
+    estimate of bandwidth ω_b; 0: frozen)."""
     d = x.shape[0] // 2
     n = la0.shape[0]
     m2 = 2 * d
     if predict:
         p = x[:d].copy()
         v = x[d:].copy()
-        a = k_forward_accel(A, B, la0, lb0, mp, mm, fo, k, p, v, fm, np.zeros(d))
+        a1 = k_forward_accel(A, B, la0, lb0, mp, mm, fo, k, p, v, fm, np.zeros(d)) + bias[:d]
+        a2 = k_forward_accel(A, B, la0, lb0, mp, mm, fo, k, p + v * dt + 0.5 * a1 * dt * dt, v + a1 * dt, fm,
+                             np.zeros(d)) + bias[:d]
         for j in range(d):
-            x[j] = p[j] + v[j] * dt + 0.5 * a[j] * dt * dt
-            x[d + j] = v[j] + a[j] * dt
+            x[j] = p[j] + v[j] * dt + (2.0 * a1[j] + a2[j]) * dt * dt / 6.0
+            x[d + j] = v[j] + 0.5 * (a1[j] + a2[j]) * dt
         F = np.eye(m2)
         Q = np.zeros((m2, m2))
         for j in range(d):
@@ -162,7 +178,14 @@ def ekf_step_kernel(A, B, la0, lb0, mp, mm, fo, k, x, P, predict, dt, q, fm, z, 
     Si = k_inv(S)
     K = k_mat(PHT, Si)
     out[n] = np.dot(y, k_mv(Si, y))
-    x[:] = x + k_mv(K, y)
+    dx = k_mv(K, y)
+    x[:] = x + dx
+    if predict and bias_gain > 0.0:
+        for j in range(d):
+            step = dx[d + j] / dt
+            bias[d + j] += bias_gain * 0.5 * (step + bias[2 * d + j])
+            bias[2 * d + j] = step
+            bias[j] += BIAS_FILTER * bias_gain * (bias[d + j] - bias[j])
     I_KH = np.eye(m2) - k_mat(K, H)
     P[:, :] = k_mat(k_mat(I_KH, P), I_KH.T) + k_mat(k_mat(K, R), K.T)
 
@@ -201,6 +224,10 @@ class EkfStep(NamedTuple):
     """chi-square bound (2 dof) of one node's innovation: above it the node is not fused"""
     out: np.ndarray
     """(n + 1,) written by the step: per-node d², then the normalised innovation fused"""
+    bias: np.ndarray
+    """(d,) m/s², the disturbance estimate (in the predict; updated in place)"""
+    bias_gain: float
+    """ω_b·dt of the disturbance estimate (0: frozen)"""
 
 
 class _EKF(ExtendedKalmanFilter):
@@ -211,13 +238,16 @@ class _EKF(ExtendedKalmanFilter):
     def __init__(self, dim_x: int, dim_z: int, model: PointModel, dt: float) -> None:
         super().__init__(dim_x, dim_z)
         self.model, self.dt = model, dt
+        self.bias = np.zeros(3 * (dim_x // 2))
 
     def predict_x(self, u: np.ndarray | int = 0) -> None:
         d = self.dim_x // 2
         p, v = self.x[:d], self.x[d:]
         fm = np.zeros(d) if isinstance(u, int) else u
-        a = self.model.forward_accel(p, v, fm)
-        self.x = np.concatenate([p + v * self.dt + 0.5 * a * self.dt ** 2, v + a * self.dt])
+        dt, b = self.dt, self.bias[:d]
+        a1 = self.model.forward_accel(p, v, fm) + b
+        a2 = self.model.forward_accel(p + v * dt + 0.5 * a1 * dt ** 2, v + a1 * dt, fm) + b
+        self.x = np.concatenate([p + v * dt + (2 * a1 + a2) * dt ** 2 / 6, v + 0.5 * (a1 + a2) * dt])
 
 
 BACKENDS = ("compiled", "filterpy")
@@ -255,10 +285,16 @@ class CableEKF:
         self.gate = float(gate)
         self.innovation = np.full(n + 1, np.nan)
         """after each update: per node ``d²`` (NaN: no feedback), then ``yᵀ S⁻¹ y`` of the rows fused"""
+        self._bias = self.kf.bias
+        self.bias = self._bias[:d]
+        """(d,) m/s², the disturbance estimate (see :func:`ekf_step_kernel`)"""
+        self.bias_bandwidth = 0.0
+        """rad/s, ω_b of the disturbance estimate (0: frozen)"""
+        self._predicted = False
         if backend == "compiled":  # compile (or load) the kernel now, not in the first control cycle
             ekf_step_kernel(*self.model.geometry, *self.model.params, np.concatenate([mech.p_ref, np.zeros(d)]),
                             np.eye(2 * d) * 1e-6, True, dt, self._q, self._u, np.zeros(2 * n), self._all,
-                            self._r.copy(), float(self.kc), self.gate, np.zeros(n + 1))
+                            self._r.copy(), float(self.kc), self.gate, np.zeros(n + 1), np.zeros(3 * d), 0.0)
 
     def reset(self, p: np.ndarray, v: np.ndarray | None = None, sigma_p: float = 1e-3,
               sigma_v: float = 1e-2) -> None:
@@ -266,7 +302,12 @@ class CableEKF:
         self._pending = False
         self.kf.x = np.concatenate([np.asarray(p, float), np.zeros(d) if v is None else np.asarray(v, float)])
         self.kf.P = np.diag(np.concatenate([np.full(d, sigma_p ** 2), np.full(d, sigma_v ** 2)]))
+        self._bias[:] = 0.0
         self.initialised = True
+
+    def reset_bias(self) -> None:
+        """Forget the disturbance estimate."""
+        self._bias[:] = 0.0
 
     @property
     def x(self) -> np.ndarray:
@@ -293,7 +334,8 @@ class CableEKF:
         if self._pending:
             self._pending = False
             ekf_step_kernel(*self.model.geometry, *self.model.params, self.kf.x, self.kf.P, True, self._dt, self._q,
-                            self._u, self._z, self._none, self._r, self.kc, self.gate, np.zeros(self.n + 1))
+                            self._u, self._z, self._none, self._r, self.kc, self.gate, np.zeros(self.n + 1),
+                            self._bias, 0.0)
 
     def _set_dt(self, dt: float) -> None:
         """Constant-velocity Jacobian and white-noise-acceleration Q for a step of ``dt``
@@ -319,20 +361,29 @@ class CableEKF:
             self._pending = True  # done with the update, in one kernel call
             return
         self.kf.predict(u=self._u)
+        self._predicted = True
 
     def update(self, lm: np.ndarray, delta: np.ndarray, valid: np.ndarray | None = None) -> None:
         """Fuse ``lm``, ``δ`` (m, per node); ``valid`` masks nodes whose feedback arrived."""
         if self.backend == "compiled":
             ekf_step_kernel(*self.model.geometry, *self.model.params, *self.kernel_update(lm, delta, valid))
             return
+        predicted, self._predicted = self._predicted, False
         z = np.concatenate((lm, delta))
         use = self._gate(z, np.ones(self.n, dtype=bool) if valid is None else np.asarray(valid, dtype=bool))
         if not use.any():
             return
         rows = np.concatenate([use, use])
         r = np.diag(self._r[rows])
+        v_prior = self.kf.x[self.d:].copy()
         self.kf.update(z[rows], lambda x: self._jac(x)[rows], lambda x: self._hx(x)[rows], R=r)
         self.innovation[self.n] = float(self.kf.y @ self.kf.SI @ self.kf.y)
+        if predicted and self.bias_bandwidth > 0:
+            d, g, b = self.d, self.bias_bandwidth * self._dt, self._bias
+            step = (self.kf.x[d:] - v_prior) / self._dt
+            b[d:2 * d] += g * 0.5 * (step + b[2 * d:])
+            b[2 * d:] = step
+            b[:d] += BIAS_FILTER * g * (b[d:2 * d] - b[:d])
 
     def _gate(self, z: np.ndarray, valid: np.ndarray) -> np.ndarray:
         """filterpy backend: the kernel's per-node gate in numpy (which nodes to fuse)."""
@@ -367,7 +418,7 @@ class CableEKF:
         predict, self._pending = self._pending, False
         mask = self._all if valid is None else np.asarray(valid, dtype=bool)
         return EkfStep(self.kf.x, self.kf.P, predict, self._dt, self._q, self._u, z, mask, self._r, self.kc,
-                       self.gate, self.innovation)
+                       self.gate, self.innovation, self._bias, self.bias_bandwidth * self._dt)
 
     def _hx(self, x: np.ndarray) -> np.ndarray:
         if self.kc > 0:

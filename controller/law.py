@@ -1,10 +1,12 @@
 """The control law of one cycle, compiled (numba): Eq. 11 feedforward + feedback.
 
-    p1, v1 = state predicted at the next SYNC under the forces applied now
-    a_cmd  = p̈_d + kp (p_d - p1) + kd (ṗ_d - v1)
+    p1, v1 = state predicted at the next SYNC under the forces applied now (+ b̂)
+    a_cmd  = p̈_d + kp (p_d - p1) + kd (ṗ_d - v1) - b̂
     fm     = fm_ff(plan, mid-interval) + Bm (kp e + kd ė)      (Eq. 11; Bm = ∂fm/∂p̈)
     fa, fb = Eq. 10 at (p1, a_cmd): the tensions this command is predicted to produce
 
+``b̂`` is the estimator's disturbance estimate (m/s², :func:`controller.estimator.ekf_step_kernel`):
+the acceleration the model leaves unexplained, cancelled through ``Bm`` like the error terms.
 The plan enters time-scaled by the tension guard (``τ̇ = s``): ṗ = p'(τ) s,
 p̈ = p''(τ) s² + p'(τ) ṡ. Same arithmetic as the reference functions of
 :mod:`mechanism.dynamics`; ``tests/controller/test_law.py`` checks it there.
@@ -23,13 +25,13 @@ __all__ = ["control_law", "ekf_and_law"]
 
 @njit(cache=True)
 def _law(A, B, la0, lb0, mp, mm, fo, k, p_hat, v_hat, fm_now, T, r_p, r_v, r_a, m_p, m_v, m_a, s, sdot,
-         kp, kd):
-    a_now = k_forward_accel(A, B, la0, lb0, mp, mm, fo, k, p_hat, v_hat, fm_now, np.zeros(p_hat.shape[0]))
+         kp, kd, bias):
+    a_now = k_forward_accel(A, B, la0, lb0, mp, mm, fo, k, p_hat, v_hat, fm_now, np.zeros(p_hat.shape[0])) + bias
     p1 = p_hat + v_hat * T + 0.5 * a_now * T * T
     v1 = v_hat + a_now * T
     v_d = r_v * s
     a_d = r_a * s * s + r_v * sdot
-    corr = kp * (r_p - p1) + kd * (v_d - v1)
+    corr = kp * (r_p - p1) + kd * (v_d - v1) - bias
     fm_ff, _, _, Bm, _, _, _ = k_terms(A, B, la0, lb0, mp, mm, fo, k, m_p, m_v * s, m_a * s * s + m_v * sdot)
     fm = fm_ff + k_mv(Bm, corr)
     _, fa, fb, _, _, _, _ = k_terms(A, B, la0, lb0, mp, mm, fo, k, p1, v1, a_d + corr)
@@ -38,24 +40,28 @@ def _law(A, B, la0, lb0, mp, mm, fo, k, p_hat, v_hat, fm_now, T, r_p, r_v, r_a, 
 
 def control_law(model: PointModel, p_hat: np.ndarray, v_hat: np.ndarray, fm_now: np.ndarray, T: float,
                 ref: tuple[np.ndarray, np.ndarray, np.ndarray], mid: tuple[np.ndarray, np.ndarray, np.ndarray],
-                s: float, sdot: float, kp: float, kd: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                s: float, sdot: float, kp: float, kd: float, bias: np.ndarray | None = None
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(fm, fa, fb) for this cycle; ``ref`` = plan (p, p', p'') at the next SYNC, ``mid`` at
-    the middle of the period the force will be held (zero-order hold)."""
+    the middle of the period the force will be held (zero-order hold); ``bias``: b̂ (m/s²,
+    default none)."""
+    b = np.zeros(p_hat.shape[0]) if bias is None else np.asarray(bias, dtype=float)
     return _law(*model.geometry, *model.params, p_hat, v_hat, fm_now, float(T), ref[0], ref[1], ref[2], mid[0], mid[1],
-                mid[2], float(s), float(sdot), float(kp), float(kd))
+                mid[2], float(s), float(sdot), float(kp), float(kd), b)
 
 
 @njit(cache=True)
-def _ekf_law(A, B, la0, lb0, mp, mm, fo, k, x, P, predict, dt, q, fm_prev, z, valid, r, kc, gate, out, fm_now, T,
-             r_p, r_v, r_a, m_p, m_v, m_a, s, sdot, kp, kd):
+def _ekf_law(A, B, la0, lb0, mp, mm, fo, k, x, P, predict, dt, q, fm_prev, z, valid, r, kc, gate, out, bias,
+             bias_gain, fm_now, T, r_p, r_v, r_a, m_p, m_v, m_a, s, sdot, kp, kd):
     """The cycle's two kernels in one call: the EKF step (``estimator.ekf_step_kernel``, in
     place on ``x``, ``P``), then :func:`_law` at the new estimate; also returns that
-    estimate ``p̂, v̂`` (fresh arrays)."""
-    ekf_step_kernel(A, B, la0, lb0, mp, mm, fo, k, x, P, predict, dt, q, fm_prev, z, valid, r, kc, gate, out)
+    estimate ``p̂, v̂`` (fresh arrays); the law uses the updated disturbance estimate."""
+    ekf_step_kernel(A, B, la0, lb0, mp, mm, fo, k, x, P, predict, dt, q, fm_prev, z, valid, r, kc, gate, out, bias,
+                    bias_gain)
     d = x.shape[0] // 2
     p_hat, v_hat = x[:d].copy(), x[d:].copy()
     fm, fa, fb = _law(A, B, la0, lb0, mp, mm, fo, k, p_hat, v_hat, fm_now, T, r_p, r_v, r_a, m_p, m_v, m_a, s,
-                      sdot, kp, kd)
+                      sdot, kp, kd, bias[:d])
     return fm, fa, fb, p_hat, v_hat
 
 

@@ -390,7 +390,7 @@ class Controller:
             return
         plan = self._plan()
         fm, fa, fb = control_law(self.model, p_hat, v_hat, self.fm_applied, self.T, plan[1], plan[2],
-                                 self.guard.s, self.guard.sdot, c.kp, c.kd)
+                                 self.guard.s, self.guard.sdot, c.kp, c.kd, self.ekf.bias)
         self._apply_law(t0, plan, p_hat, v_hat, fm, fa, fb)
 
     def _stop(self, reason: EstopReason, detail: str) -> None:
@@ -550,7 +550,7 @@ class Controller:
 
         def law(sdot: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             return control_law(self.model, p_hat, v_hat, self.fm_applied, self.T, plan[1], plan[2], g.s, sdot,
-                               c.kp, c.kd)
+                               c.kp, c.kd, self.ekf.bias)
 
         m0, a0, b0 = law(0.0)
         mw, aw, bw = (fm, fa, fb) if g.sdot == want else law(want)
@@ -611,6 +611,8 @@ class Controller:
     def start_force(self) -> None:
         """Switch from HOLD to FORCE at the estimated pose (first forces: Eq. 11 at rest there)."""
         self.mode = Mode.FORCE
+        self.ekf.reset_bias()  # the disturbance estimate starts in FORCE, from none
+        self.ekf.bias_bandwidth = self.control.disturbance_bandwidth
         self.tau = 0.0
         self._plan_next = None
         p = sample1(self.traj, 0.0)[0]

@@ -22,6 +22,8 @@ Sampled at the control rate, with the paper's rigid model:
   at the Nyquist frequency grows for kd·T ≥ 0.6 and stays bounded for
   kd·T ≤ 0.5 (``tests/controller/test_preflight.py``). The 1 kHz defaults
   give 0.04.
+- the disturbance estimate's bandwidth against the period, ``ω_b·T ≤
+  DOB_T_MAX`` (refused, a soft limit);
 - the estimator's Nyquist pole (a warning): the steady state of the EKF's
   per-axis model (white-noise acceleration ``process_accel``, position noise
   ``sigma_lm``, period T) is an α-β filter; its pole on the negative real
@@ -55,9 +57,13 @@ from cableloop.mechanism.kinematics import inverse
 from cableloop.mechanism.modes import g_matrix, rigid_modes
 from cableloop.mechanism.statics import in_workspace
 
-__all__ = ["PreflightReport", "preflight", "require_feasible", "KD_T_MAX", "NYQUIST_POLE_MIN", "estimator_gain",
-           "estimator_poles"]
+__all__ = ["PreflightReport", "preflight", "require_feasible", "KD_T_MAX", "DOB_T_MAX", "NYQUIST_POLE_MIN",
+           "estimator_gain", "estimator_poles"]
 
+DOB_T_MAX = 0.05
+"""largest ω_b·T of the disturbance estimate (``[control] disturbance_bandwidth`` × the period): an
+estimate that moves more than 5 % of its error a cycle is no longer slow against the sampling
+(at 1 kHz: 50 rad/s; the shipped 30 rad/s is 0.03)"""
 KD_T_MAX = 0.5  # largest kd·T (derivative gain × control period) found stable; see the module docstring
 NYQUIST_POLE_MIN = -0.9  # estimator poles below this (towards -1) are flagged
 
@@ -262,6 +268,11 @@ def preflight(mech: Mechanism, ctl: ControlSection, traj: Trajectory, dt: float 
                         f"estimator's velocity mode at the Nyquist frequency (a growing force oscillation); "
                         f"use kd <= {KD_T_MAX * ctl.rate:g} 1/s or raise the rate")
     T = ctl.period
+    if ctl.disturbance_bandwidth * T > DOB_T_MAX:
+        problems.append(f"control.disturbance_bandwidth = {ctl.disturbance_bandwidth:g} rad/s at control.rate = "
+                        f"{ctl.rate:g} Hz gives ω_b·T = {ctl.disturbance_bandwidth * T:.3g} > {DOB_T_MAX:g}: the "
+                        f"disturbance estimate would not be slow against the sampling; use disturbance_bandwidth "
+                        f"<= {DOB_T_MAX * ctl.rate:g} rad/s (0: off) or raise the rate")
     poles = estimator_poles(T, ctl.process_accel, ctl.sigma_lm)
     worst = float(min(poles.real[np.abs(poles.imag) < 1e-12], default=0.0))
     if worst < NYQUIST_POLE_MIN:

@@ -68,6 +68,17 @@ def configure_hil(h: argparse.ArgumentParser) -> None:
     h.add_argument("--plant", metavar="TRUTH.toml", default=None,
                    help="simulate hardware that differs from the config: a TOML whose [mechanism], [spring] "
                         "and [sim] keys override the config's for the plant only (the controller keeps CONFIG)")
+    m = h.add_argument_group("Monte Carlo robustness (trials on plants drawn around the config)")
+    m.add_argument("--plant-spread", action="append", default=[], metavar="SPEC",
+                   help="KEY=P%% (uniform ±P %% about the value) or KEY=LO:HI (uniform, the key's unit), "
+                        "comma-separated or repeated; KEY one of end_effector_mass, actuator_mass, preload, "
+                        "stiffness, cable_ea, cable_damping, pulley_mass, carriage_friction, carriage_viscous; "
+                        "or the preset 'lab' (masses ±20 %%, preload ±15 %%, friction 0:2 N). Around --plant "
+                        "if given. Exit 5 if any trial e-stopped, 6 if any did not complete")
+    m.add_argument("--trials", type=int, default=20, help="number of trials (default 20)")
+    m.add_argument("--spread-seed", type=int, default=0, help="seed of the draws (trial i depends on it and i only)")
+    m.add_argument("--spread-out", default=None, metavar="DIR",
+                   help="write each trial's plant as DIR/trial_NNNN.toml (rerun one with --plant)")
     h.add_argument("--stall", action="append", default=[], metavar="AT:DURATION",
                    help="the controller stalls at simulated time AT (s) for DURATION (s): no SYNC, the "
                         "nodes hold their command (a descheduled PC); repeatable")
@@ -264,6 +275,16 @@ def _hil(args: argparse.Namespace) -> int:
     parse_faults(args.fault)
     stalls = parse_stalls(args.stall)
     late_syncs = parse_stalls(args.late_sync, "--late-sync")
+    spread = None
+    if args.plant_spread:
+        from cableloop.app.spread import MAX_TRIALS, check_spread, parse_spread
+
+        spread = parse_spread(args.plant_spread)
+        check_spread(rig, spread)
+        if not 1 <= args.trials <= MAX_TRIALS:
+            raise ConfigError(f"--trials: expected 1 to {MAX_TRIALS}, got {args.trials}")
+        if args.can_log:
+            raise ConfigError("--can-log: one log is one run; not with --plant-spread")
     traj = build_trajectory(rig, args)
     if args.dry_run:
         return _preflight_only(rig, traj, args)
@@ -271,6 +292,8 @@ def _hil(args: argparse.Namespace) -> int:
     from cableloop.app.zenoh_args import apply_overrides
 
     tel = apply_overrides(cfg.telemetry, args)
+    if spread is not None:
+        return _spread(rig, traj, spread, args, choice, tel, stalls, late_syncs)
     res = run_hil(rig, traj, force=args.force, faults=tuple(args.fault), choice=choice,
                   can_log_max_bytes=args.can_log_max_bytes,
                   can_log=args.can_log, max_cycles=_max_cycles(rig, args), telemetry=tel, stalls=stalls,
@@ -284,3 +307,27 @@ def _hil(args: argparse.Namespace) -> int:
     if s["estop"]:
         print(f"cableloop hil: e-stop: {s['estop']['reason']}: {s['estop']['detail']}", file=sys.stderr)
     return _exit_code(s)
+
+
+def _spread(rig: compose.Rig, traj: Any, spread: Any, args: argparse.Namespace, choice: Any, tel: Any,
+            stalls: Any, late_syncs: Any) -> int:
+    """``hil --plant-spread``: the trials, their distribution, the worst exit code of a trial."""
+    from cableloop.app.hil import run_hil
+    from cableloop.app.spread import run_spread, stderr_progress, text
+
+    def one(trial_rig: compose.Rig) -> dict[str, Any]:
+        return run_hil(trial_rig, traj, force=args.force, faults=tuple(args.fault), choice=choice,
+                       max_cycles=_max_cycles(rig, args), telemetry=tel, stalls=stalls,
+                       late_syncs=late_syncs).summary
+
+    out = run_spread(rig, spread, args.trials, args.spread_seed, one,
+                     out_dir=Path(args.spread_out) if args.spread_out else None, progress=stderr_progress)
+    if args.plot:
+        from cableloop.app.spread_plot import plot_spread
+
+        c = rig.cfg.control
+        plot_spread(out, Path(args.plot), f"{rig.cfg.mechanism.kind} ({rig.cfg.source}), {out['trials']} trials, "
+                                          f"{c.rate:g} Hz, kp {c.kp:g}, kd {c.kd:g}: plants drawn from "
+                                          f"{spread.text}")
+    emit(out, args.json, text(out))
+    return int(out["exit_code"])

@@ -67,14 +67,16 @@ def test_missing_node_rows_are_skipped_not_zeroed():
 
 
 @pytest.mark.parametrize("name", ["planar", "spatial"])
-@pytest.mark.parametrize("kc", [0.0, 2.0e4])
-def test_compiled_backend_is_filterpys_filter(name, kc):
+@pytest.mark.parametrize(("kc", "bw"), [(0.0, 0.0), (2.0e4, 0.0), (2.0e4, 30.0)])
+def test_compiled_backend_is_filterpys_filter(name, kc, bw):
     """The compiled kernel against filterpy's ExtendedKalmanFilter on the same inputs:
-    varying period, nodes missing, elastic and rigid sensor models."""
+    varying period, nodes missing, elastic and rigid sensor models, the disturbance estimate
+    on and off."""
     mech = MECHS[name]
     rng = np.random.default_rng(7)
     f = CableEKF(mech, 1e-3, 2e-6, 2e-5, 5.0, cable_stiffness=kc, backend="filterpy")
     c = CableEKF(mech, 1e-3, 2e-6, 2e-5, 5.0, cable_stiffness=kc, backend="compiled")
+    f.bias_bandwidth = c.bias_bandwidth = bw
     p0 = 0.01 * rng.standard_normal(mech.d)
     f.reset(p0)
     c.reset(p0)
@@ -90,6 +92,8 @@ def test_compiled_backend_is_filterpys_filter(name, kc):
             e.update(z_lm, z_d, valid)
         np.testing.assert_allclose(c.x, f.x, rtol=0, atol=1e-12 + 1e-9 * np.max(np.abs(f.x)))
         np.testing.assert_allclose(c.P, f.P, rtol=1e-7, atol=1e-7 * np.max(np.abs(f.P)))
+        np.testing.assert_allclose(c.bias, f.bias, rtol=0, atol=1e-9 * (1 + np.max(np.abs(f.bias))))
+    assert (np.abs(c.bias).max() > 0) == (bw > 0)
     # a predict read before its update runs on its own: the same prior as filterpy's
     for e in (f, c):
         e.predict(fm, 1e-3)
@@ -143,3 +147,43 @@ def test_elastic_measurement_against_composed_reference(mech):
         delta, lm = inverse(mech, p)
         want = np.concatenate([lm + (fa - fb) / (2 * kc), delta - (fa + fb - mech.fo / 2) / (4 * kc)])
         np.testing.assert_allclose(measure_elastic(pm, p, pd, fm, kc), want, atol=1e-12)
+
+
+def _run_bias(mech, disturbance: np.ndarray, bandwidth: float, n: int = 800):
+    """The EKF with its disturbance estimate on a rigid plant (RK45) that adds ``disturbance``
+    (m/s²) to the model's acceleration, under Eq. 11 forces for a sinusoid; returns the bias
+    estimates per step."""
+    T, d = 1e-3, mech.d
+    e = np.ones(d) / np.sqrt(d)
+    x = np.concatenate([np.zeros(d), 0.4 * e])
+    ekf = CableEKF(mech, T, 2e-6, 2e-5, process_accel=5.0)
+    ekf.reset(x[:d], x[d:], sigma_p=1e-6, sigma_v=1e-4)
+    ekf.bias_bandwidth = bandwidth
+    out = []
+    for k in range(n):
+        t = k * T
+        fm = actuator_force(mech, 0.05 * np.sin(8 * t) * e, 0.4 * np.cos(8 * t) * e, -3.2 * np.sin(8 * t) * e)
+        sol = solve_ivp(lambda _, y: np.concatenate([y[d:], forward_dynamics(mech, y[:d], y[d:], fm) + disturbance]),
+                        (0, T), x, rtol=1e-10, atol=1e-12)
+        x = sol.y[:, -1]
+        delta, lm = inverse(mech, x[:d])
+        ekf.predict(fm, T)
+        ekf.update(lm, delta)
+        out.append(ekf.bias.copy())
+    return np.array(out)
+
+
+@pytest.mark.parametrize("name", ["planar", "spatial"])
+def test_disturbance_estimate_finds_an_unmodelled_acceleration(name):
+    """A constant acceleration the model lacks (what a wrong mass or a friction force is, to the
+    estimator) is found to 1 % within 0.3 s at ω_b = 30 rad/s (second order, natural 60 rad/s);
+    on the exact model the estimate stays at the integration error of the second-order predict
+    (6-11 µm/s²; a first-order predict shows a false 4 mm/s² here, 0.02 m/s² on the HIL's
+    sinusoid, and the law would cancel it as if it were real)."""
+    mech = MECHS[name]
+    dist = np.array([0.8, -0.5, 0.3][: mech.d])
+    b = _run_bias(mech, dist, 30.0)
+    np.testing.assert_allclose(b[300:], np.broadcast_to(dist, b[300:].shape), atol=0.01 * np.linalg.norm(dist))
+    assert np.abs(b[:20]).max() < 0.5 * np.abs(dist).max()  # it is an estimate, not a copy
+    clean = _run_bias(mech, np.zeros(mech.d), 30.0)
+    assert np.abs(clean).max() < 1e-4, np.abs(clean).max()

@@ -22,11 +22,11 @@ def _sinusoid(cfg, direction: str, factor: float, periods: int = 3, margin: floa
     return Sinusoid(e, amp, factor * lim.omega_max, periods=periods, ramp_periods=2), lim
 
 
-TIGHT = {"planar": 1e-4, "spatial": 2e-4}
-"""tracking RMS bounds, fractions of A: a few times what the loop achieves with the configs' sensor
-noise (planar 0.0025 %, spatial 0.0066-0.0076 %, lockstep, deterministic), far below what a wrong
-model term costs (a spring stiffness the controller ignores: 0.05 %; Eq. 11's ``Kl ṗ`` with its
-sign flipped: ~1 %)"""
+TIGHT = {"planar": 4e-5, "spatial": 6e-5}
+"""tracking RMS bounds, fractions of A: about three times what the loop achieves with the configs'
+sensor noise and the shipped gains (lockstep, deterministic; estimate vs plan planar 0.0012-0.0013 %,
+spatial 0.0018-0.0022 %; truth 0.0007-0.0014 %), far below what a wrong model term costs (a
+spring stiffness the controller ignores: 0.05 %; Eq. 11's ``Kl ṗ`` with its sign flipped: ~1 %)"""
 
 
 @pytest.mark.parametrize("name", ["planar", "spatial"])
@@ -83,7 +83,11 @@ def test_spring_stiffness_runs_in_closed_loop(name, tmp_path):
     text = (CONFIGS / f"{name}.toml").read_text()
     assert "stiffness = 0.0" in text
     springy = tmp_path / "k.toml"
-    springy.write_text(text.replace("stiffness = 0.0", "stiffness = 50.0"))
+    # the model's own k term, with the disturbance estimate (which would absorb a wrong k) off
+    model_only = "[control]\ndisturbance_bandwidth = 0.0"
+    springy.write_text(text.replace("stiffness = 0.0", "stiffness = 50.0").replace("[control]", model_only))
+    plain = tmp_path / "plain.toml"
+    plain.write_text(text.replace("[control]", model_only))
     truth = tmp_path / "truth.toml"
     truth.write_text("[spring]\nstiffness = 50.0\n")
     cfg = load_config(springy)
@@ -92,6 +96,6 @@ def test_spring_stiffness_runs_in_closed_loop(name, tmp_path):
     assert s["completed"] and s["tracking_rms"]["truth"] < TIGHT[name] * traj.amplitude, s["tracking_rms_rel"]
     from cableloop.app import compose
 
-    unaware = run_hil(compose.load(CONFIGS / f"{name}.toml", truth), traj).summary
+    unaware = run_hil(compose.load(plain, truth), traj).summary
     assert unaware["tracking_rms"]["truth"] > 5 * s["tracking_rms"]["truth"]
     assert unaware["tracking_rms"]["truth"] > TIGHT[name] * traj.amplitude

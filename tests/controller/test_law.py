@@ -1,6 +1,7 @@
 """The compiled control law against the vectorised reference model (mechanism.dynamics)."""
 
 import numpy as np
+import pytest
 
 from cableloop.controller.law import control_law
 from cableloop.mechanism.dynamics import actuator_force, dynamic_cable_forces, forward_dynamics
@@ -9,21 +10,25 @@ from cableloop.mechanism.fast import k_inv as _inv
 from tests.mechanism.helpers import workspace_points
 
 
-def test_law_is_eq11_plus_feedback_through_the_reference(mech):
+@pytest.mark.parametrize("with_bias", [False, True])
+def test_law_is_eq11_plus_feedback_through_the_reference(mech, with_bias):
+    """And the disturbance estimate b̂: in the prediction of the next state, and cancelled in the
+    commanded acceleration (corr - b̂)."""
     pm = PointModel(mech)
     rng = np.random.default_rng(11)
     T, kp, kd = 1e-3, 400.0, 40.0
     for p_hat in workspace_points(mech, rng, 15):
+        b = rng.normal(0, 2.0, mech.d) if with_bias else np.zeros(mech.d)
         v_hat = rng.normal(0, 0.3, mech.d)
         fm_now = actuator_force(mech, p_hat, v_hat, np.zeros(mech.d)) + rng.normal(0, 1.0, mech.n)
         ref = (p_hat + rng.normal(0, 1e-4, mech.d), rng.normal(0, 0.3, mech.d), rng.normal(0, 3.0, mech.d))
         mid = (p_hat + rng.normal(0, 1e-4, mech.d), rng.normal(0, 0.3, mech.d), rng.normal(0, 3.0, mech.d))
         s, sdot = 0.8, -0.5  # time-scaled by the guard
-        fm, fa, fb = control_law(pm, p_hat, v_hat, fm_now, T, ref, mid, s, sdot, kp, kd)
+        fm, fa, fb = control_law(pm, p_hat, v_hat, fm_now, T, ref, mid, s, sdot, kp, kd, b if with_bias else None)
         # the reference, written out from the law's definition with the numpy model
-        a_now = forward_dynamics(mech, p_hat, v_hat, fm_now)
+        a_now = forward_dynamics(mech, p_hat, v_hat, fm_now) + b
         p1, v1 = p_hat + v_hat * T + 0.5 * a_now * T * T, v_hat + a_now * T
-        corr = kp * (ref[0] - p1) + kd * (ref[1] * s - v1)
+        corr = kp * (ref[0] - p1) + kd * (ref[1] * s - v1) - b
         m_v, m_a = mid[1] * s, mid[2] * s * s + mid[1] * sdot
         fm_ff = actuator_force(mech, mid[0], m_v, m_a)
         # Eq. 11 is affine in p̈: Bm corr = fm(p̈ + corr) - fm(p̈), exactly

@@ -130,7 +130,8 @@ def test_loop_modes_match_a_sampled_loop_run(kp, kd, rate):
 
 def _low_rate(kd: float, rate: float = 50.0):
     cfg = load_config(CONFIGS / "planar.toml")
-    return dataclasses.replace(cfg, control=dataclasses.replace(cfg.control, rate=rate, kd=kd),
+    return dataclasses.replace(cfg, control=dataclasses.replace(cfg.control, rate=rate, kp=400.0, kd=kd,
+                                                                disturbance_bandwidth=0.0),
                                sim=dataclasses.replace(cfg.sim, physics_rate=4000.0))
 
 

@@ -184,12 +184,14 @@ def test_a_valid_disable_from_another_sender_is_named(monkeypatch):
     assert s["slack_events"] == 0
 
 
-def test_the_in_flight_stroke_limit_stops_a_runaway_carriage():
-    """A broken cable frees its carriage; the controller's own stroke_limit (here 0.2 m, inside
-    the nodes' 0.45 m) e-stops before the node's end stop would."""
+def test_the_in_flight_stroke_limit_stops_a_carriage_beyond_it():
+    """A carriage reported beyond the controller's own stroke_limit (here 0.2 m, inside the nodes'
+    0.45 m; the plan keeps within 0.11 m) e-stops at once, before the node's end stop would. A
+    broken cable does not drive a carriage there: the loop keeps what it measures, the encoders,
+    on plan (the innovation gate names the cable); the reading is what the check judges."""
     import dataclasses
 
     cfg = load_config(CONFIGS / "planar.toml")
     cfg = dataclasses.replace(cfg, control=dataclasses.replace(cfg.control, stroke_limit=0.2))
-    s = run_hil(cfg, _paper_sinusoid(cfg), faults=(f"break:cable=a1,at={FAULT_AT}",)).summary
+    s = run_hil(cfg, _paper_sinusoid(cfg), faults=(f"jump:node=1,at={FAULT_AT},size=0.15,duration=0.1",)).summary
     assert s["estop"]["reason"] == "stroke" and "beyond stroke_limit 0.2 m" in s["estop"]["detail"], s["estop"]

@@ -53,12 +53,13 @@ def test_sim_and_run_processes_over_vcan(vcan, tmp_path):
     under TCG the plant runs at 1.2x real time at 10 kHz and 3.1x at 4 kHz (measured in the
     VM). At 10 kHz a node's FB came after the 0.6·T collect deadline every cycle: the emulated
     physics could not keep up, not the bus. kp = 100 1/s², kd = 10 1/s: the 1 kHz gains
-    (400, 40) at 50 Hz give kd·T = 0.8, beyond the pre-flight's limit (controller/preflight.py:
+    (1600, 80) at 50 Hz give kd·T = 1.6, beyond the pre-flight's limit (controller/preflight.py:
     a force oscillation at the Nyquist frequency grows), and under TCG most FB frames come after
     the collect deadline and are fused a cycle late (20-81 % seen): with that delay kp = 400
     rang up into a tracking stop once, a 10 rad/s loop keeps its phase margin; and
     sigma_lm = 50 µm: the sample timing jitter times the speed, so the estimator does not ring
-    at 50 Hz (the pre-flight's estimator warning)."""
+    at 50 Hz (the pre-flight's estimator warning). No disturbance estimate: at 50 Hz its
+    shipped bandwidth is beyond the pre-flight's ω_b·T limit, and this test is about the bus."""
     cfg = tmp_path / "slow.toml"
     text = (CONFIGS / "planar.toml").read_text().replace("rate = 1000.0", "rate = 50.0")
     text = text.replace("physics_rate = 10000.0", "physics_rate = 4000.0")
@@ -68,7 +69,8 @@ def test_sim_and_run_processes_over_vcan(vcan, tmp_path):
     # No spinning: under TCG a spinning controller can starve the simulator process of the CPU.
     assert "\nkd =" not in text and "\nkp =" not in text  # planar.toml has the defaults: override them
     text = text.replace("[control]", '[control]\ntiming = "sleep"\nfeedback_timeout_cycles = 100\n'
-                        "deadline_miss_limit = 100000\nkp = 100.0\nkd = 10.0\nsigma_lm = 5e-5\nsigma_delta = 2e-4")
+                        "deadline_miss_limit = 100000\nkp = 100.0\nkd = 10.0\ndisturbance_bandwidth = 0.0\n"
+                        "sigma_lm = 5e-5\nsigma_delta = 2e-4")
     cfg.write_text(text)
     sim = subprocess.Popen([str(BIN), "sim", str(cfg), "--interface", "socketcan", "--channel", vcan,
                             "--mode", "realtime", "--json"], stdout=subprocess.PIPE, text=True)
