@@ -42,6 +42,8 @@ COMMANDS: tuple[Command, ...] = (
             "cableloop.app.control:configure_hil"),
     Command("plan", "the fastest timing of a path that keeps every cable taut (TOPP-RA)",
             "cableloop.app.plan:configure"),
+    Command("identify", "measure the robot's masses, preloads, stiffness and friction; write a calibrated config",
+            "cableloop.app.identify:configure"),
     Command("echo", "print decoded telemetry for a key expression", "cableloop.app.telemetry:configure_echo"),
     Command("record", "store telemetry (JSON lines) for replay and the dashboard",
             "cableloop.app.telemetry:configure_record"),

@@ -154,6 +154,13 @@ class ControlSection:
             "0: idle CPUs poll instead of halting (docs/realtime.md)")
     cable_stiffness: float = _spec("float", default=0.0, check=non_negative,
                                    doc="N/m, EA/L of one cable segment for the estimator (0: rigid)")
+    carriage_friction: float = _spec("float", default=0.0, check=non_negative,
+                                     doc="N, the Coulomb friction of each carriage the controller compensates "
+                                         "(feedforward at the plan's carriage speeds, and in the estimator's model; "
+                                         "[sim] carriage_friction is the simulated plant's); cableloop identify "
+                                         "measures it")
+    carriage_viscous: float = _spec("float", default=0.0, check=non_negative,
+                                    doc="N·s/m, the viscous friction of each carriage the controller compensates")
     disturbance_bandwidth: float = _spec("float", default=30.0, check=non_negative,
                                          doc="rad/s, bandwidth of the estimator's disturbance estimate (the "
                                              "acceleration the model leaves unexplained, cancelled by the law; "

@@ -41,7 +41,7 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 from numba import njit
 
-from cableloop.mechanism.fast import PointModel, k_forward_accel, k_inv, k_mat, k_measure, k_mv, k_terms
+from cableloop.mechanism.fast import PointModel, k_forward_accel, k_friction, k_inv, k_mat, k_measure, k_mv, k_terms
 from cableloop.mechanism.geometry import Mechanism
 
 __all__ = ["CableEKF", "EkfStep", "ekf_step_kernel", "measure_elastic", "measure_elastic_kernel"]
@@ -70,7 +70,7 @@ configs) is not fed back"""
 
 @njit(cache=True)
 def ekf_step_kernel(A, B, la0, lb0, mp, mm, fo, k, x, P, predict, dt, q, fm, z, valid, r, kc, gate, out, bias,
-                    bias_gain):
+                    bias_gain, fr):
     """One EKF cycle in place, in filterpy's ``ExtendedKalmanFilter`` order and forms:
 
     predict (if ``predict``): ``x = [p + ṗ dt + ½ a dt², ṗ + a dt]`` with ``a`` the rigid forward
@@ -94,15 +94,19 @@ def ekf_step_kernel(A, B, la0, lb0, mp, mm, fo, k, x, P, predict, dt, q, fm, z, 
     explain (mass, preload, friction of the prototype against the config), added to the
     predicted acceleration; after an update that followed a predict it integrates the velocity
     correction, ``b += bias_gain · (v⁺ - v⁻)/dt`` (``bias_gain`` = ω_b·dt: a first-order
-    estimate of bandwidth ω_b; 0: frozen)."""
+    estimate of bandwidth ω_b; 0: frozen). The carriages' friction ``fr`` = [Coulomb N, viscous
+    N·s/m] (``[control] carriage_friction``, ``carriage_viscous``) is taken off the applied forces
+    at the carriage speeds of the state (``mechanism.fast.k_friction``)."""
     d = x.shape[0] // 2
     n = la0.shape[0]
     m2 = 2 * d
     if predict:
         p = x[:d].copy()
         v = x[d:].copy()
-        a1 = k_forward_accel(A, B, la0, lb0, mp, mm, fo, k, p, v, fm, np.zeros(d)) + bias[:d]
-        a2 = k_forward_accel(A, B, la0, lb0, mp, mm, fo, k, p + v * dt + 0.5 * a1 * dt * dt, v + a1 * dt, fm,
+        a1 = k_forward_accel(A, B, la0, lb0, mp, mm, fo, k, p, v, fm - k_friction(A, B, p, v, fr),
+                             np.zeros(d)) + bias[:d]
+        p2, v2 = p + v * dt + 0.5 * a1 * dt * dt, v + a1 * dt
+        a2 = k_forward_accel(A, B, la0, lb0, mp, mm, fo, k, p2, v2, fm - k_friction(A, B, p2, v2, fr),
                              np.zeros(d)) + bias[:d]
         for j in range(d):
             x[j] = p[j] + v[j] * dt + (2.0 * a1[j] + a2[j]) * dt * dt / 6.0
@@ -228,6 +232,8 @@ class EkfStep(NamedTuple):
     """(d,) m/s², the disturbance estimate (in the predict; updated in place)"""
     bias_gain: float
     """ω_b·dt of the disturbance estimate (0: frozen)"""
+    friction: np.ndarray
+    """(2,) the carriages' Coulomb (N) and viscous (N·s/m) friction the model takes off ``fm``"""
 
 
 class _EKF(ExtendedKalmanFilter):
@@ -239,14 +245,16 @@ class _EKF(ExtendedKalmanFilter):
         super().__init__(dim_x, dim_z)
         self.model, self.dt = model, dt
         self.bias = np.zeros(3 * (dim_x // 2))
+        self.friction = np.zeros(2)
 
     def predict_x(self, u: np.ndarray | int = 0) -> None:
         d = self.dim_x // 2
         p, v = self.x[:d], self.x[d:]
         fm = np.zeros(d) if isinstance(u, int) else u
-        dt, b = self.dt, self.bias[:d]
-        a1 = self.model.forward_accel(p, v, fm) + b
-        a2 = self.model.forward_accel(p + v * dt + 0.5 * a1 * dt ** 2, v + a1 * dt, fm) + b
+        dt, b, fr, m = self.dt, self.bias[:d], self.friction, self.model
+        a1 = m.forward_accel(p, v, fm - m.friction(p, v, fr)) + b
+        p2, v2 = p + v * dt + 0.5 * a1 * dt ** 2, v + a1 * dt
+        a2 = m.forward_accel(p2, v2, fm - m.friction(p2, v2, fr)) + b
         self.x = np.concatenate([p + v * dt + (2 * a1 + a2) * dt ** 2 / 6, v + 0.5 * (a1 + a2) * dt])
 
 
@@ -258,9 +266,11 @@ class CableEKF:
 
     def __init__(self, mech: Mechanism, dt: float, sigma_lm: float, sigma_delta: float,
                  process_accel: float, model: PointModel | None = None, cable_stiffness: float = 0.0,
-                 backend: str = "compiled", gate: float = float("inf")) -> None:
+                 backend: str = "compiled", gate: float = float("inf"),
+                 friction: tuple[float, float] = (0.0, 0.0)) -> None:
         """``gate``: the innovation gate, a chi-square bound with 2 degrees of freedom on each
-        node's ``[lm, δ]`` innovation (``inf``: every reading fused)."""
+        node's ``[lm, δ]`` innovation (``inf``: every reading fused); ``friction``: the carriages'
+        Coulomb (N) and viscous (N·s/m) friction in the process model."""
         if backend not in BACKENDS:
             raise ValueError(f"estimator backend {backend!r}: expected one of {BACKENDS}")
         self.backend = backend
@@ -271,6 +281,8 @@ class CableEKF:
         d, n = mech.d, mech.n
         self.d, self.n = d, n
         self.kf = _EKF(2 * d, 2 * n, self.model, dt)
+        self.kf.friction[:] = friction
+        self.friction = self.kf.friction
         self.kf.x = np.zeros(2 * d)
         self._q = process_accel ** 2
         self._set_dt(dt)
@@ -294,7 +306,8 @@ class CableEKF:
         if backend == "compiled":  # compile (or load) the kernel now, not in the first control cycle
             ekf_step_kernel(*self.model.geometry, *self.model.params, np.concatenate([mech.p_ref, np.zeros(d)]),
                             np.eye(2 * d) * 1e-6, True, dt, self._q, self._u, np.zeros(2 * n), self._all,
-                            self._r.copy(), float(self.kc), self.gate, np.zeros(n + 1), np.zeros(3 * d), 0.0)
+                            self._r.copy(), float(self.kc), self.gate, np.zeros(n + 1), np.zeros(3 * d), 0.0,
+                            self.friction)
 
     def reset(self, p: np.ndarray, v: np.ndarray | None = None, sigma_p: float = 1e-3,
               sigma_v: float = 1e-2) -> None:
@@ -335,7 +348,7 @@ class CableEKF:
             self._pending = False
             ekf_step_kernel(*self.model.geometry, *self.model.params, self.kf.x, self.kf.P, True, self._dt, self._q,
                             self._u, self._z, self._none, self._r, self.kc, self.gate, np.zeros(self.n + 1),
-                            self._bias, 0.0)
+                            self._bias, 0.0, self.friction)
 
     def _set_dt(self, dt: float) -> None:
         """Constant-velocity Jacobian and white-noise-acceleration Q for a step of ``dt``
@@ -418,7 +431,7 @@ class CableEKF:
         predict, self._pending = self._pending, False
         mask = self._all if valid is None else np.asarray(valid, dtype=bool)
         return EkfStep(self.kf.x, self.kf.P, predict, self._dt, self._q, self._u, z, mask, self._r, self.kc,
-                       self.gate, self.innovation, self._bias, self.bias_bandwidth * self._dt)
+                       self.gate, self.innovation, self._bias, self.bias_bandwidth * self._dt, self.friction)
 
     def _hx(self, x: np.ndarray) -> np.ndarray:
         if self.kc > 0:

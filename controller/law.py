@@ -2,7 +2,8 @@
 
     p1, v1 = state predicted at the next SYNC under the forces applied now (+ b̂)
     a_cmd  = p̈_d + kp (p_d - p1) + kd (ṗ_d - v1) - b̂
-    fm     = fm_ff(plan, mid-interval) + Bm (kp e + kd ė)      (Eq. 11; Bm = ∂fm/∂p̈)
+    fm     = fm_ff(plan, mid-interval) + Bm (kp e + kd ė - b̂)  (Eq. 11; Bm = ∂fm/∂p̈)
+             + friction(plan's carriage speeds, mid-interval)
     fa, fb = Eq. 10 at (p1, a_cmd): the tensions this command is predicted to produce
 
 ``b̂`` is the estimator's disturbance estimate (m/s², :func:`controller.estimator.ekf_step_kernel`):
@@ -18,50 +19,52 @@ import numpy as np
 from numba import njit
 
 from cableloop.controller.estimator import EkfStep, ekf_step_kernel
-from cableloop.mechanism.fast import PointModel, k_forward_accel, k_mv, k_terms
+from cableloop.mechanism.fast import PointModel, k_forward_accel, k_friction, k_mv, k_terms
 
 __all__ = ["control_law", "ekf_and_law"]
 
 
 @njit(cache=True)
 def _law(A, B, la0, lb0, mp, mm, fo, k, p_hat, v_hat, fm_now, T, r_p, r_v, r_a, m_p, m_v, m_a, s, sdot,
-         kp, kd, bias):
-    a_now = k_forward_accel(A, B, la0, lb0, mp, mm, fo, k, p_hat, v_hat, fm_now, np.zeros(p_hat.shape[0])) + bias
+         kp, kd, bias, fr):
+    a_now = k_forward_accel(A, B, la0, lb0, mp, mm, fo, k, p_hat, v_hat, fm_now - k_friction(A, B, p_hat, v_hat, fr),
+                            np.zeros(p_hat.shape[0])) + bias
     p1 = p_hat + v_hat * T + 0.5 * a_now * T * T
     v1 = v_hat + a_now * T
     v_d = r_v * s
     a_d = r_a * s * s + r_v * sdot
     corr = kp * (r_p - p1) + kd * (v_d - v1) - bias
     fm_ff, _, _, Bm, _, _, _ = k_terms(A, B, la0, lb0, mp, mm, fo, k, m_p, m_v * s, m_a * s * s + m_v * sdot)
-    fm = fm_ff + k_mv(Bm, corr)
+    fm = fm_ff + k_mv(Bm, corr) + k_friction(A, B, m_p, m_v * s, fr)
     _, fa, fb, _, _, _, _ = k_terms(A, B, la0, lb0, mp, mm, fo, k, p1, v1, a_d + corr)
     return fm, fa, fb
 
 
 def control_law(model: PointModel, p_hat: np.ndarray, v_hat: np.ndarray, fm_now: np.ndarray, T: float,
                 ref: tuple[np.ndarray, np.ndarray, np.ndarray], mid: tuple[np.ndarray, np.ndarray, np.ndarray],
-                s: float, sdot: float, kp: float, kd: float, bias: np.ndarray | None = None
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                s: float, sdot: float, kp: float, kd: float, bias: np.ndarray | None = None,
+                friction: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(fm, fa, fb) for this cycle; ``ref`` = plan (p, p', p'') at the next SYNC, ``mid`` at
     the middle of the period the force will be held (zero-order hold); ``bias``: b̂ (m/s²,
-    default none)."""
+    default none); ``friction``: the carriages' [Coulomb N, viscous N·s/m] (default none)."""
     b = np.zeros(p_hat.shape[0]) if bias is None else np.asarray(bias, dtype=float)
+    fr = np.zeros(2) if friction is None else np.asarray(friction, dtype=float)
     return _law(*model.geometry, *model.params, p_hat, v_hat, fm_now, float(T), ref[0], ref[1], ref[2], mid[0], mid[1],
-                mid[2], float(s), float(sdot), float(kp), float(kd), b)
+                mid[2], float(s), float(sdot), float(kp), float(kd), b, fr)
 
 
 @njit(cache=True)
 def _ekf_law(A, B, la0, lb0, mp, mm, fo, k, x, P, predict, dt, q, fm_prev, z, valid, r, kc, gate, out, bias,
-             bias_gain, fm_now, T, r_p, r_v, r_a, m_p, m_v, m_a, s, sdot, kp, kd):
+             bias_gain, fr, fm_now, T, r_p, r_v, r_a, m_p, m_v, m_a, s, sdot, kp, kd):
     """The cycle's two kernels in one call: the EKF step (``estimator.ekf_step_kernel``, in
     place on ``x``, ``P``), then :func:`_law` at the new estimate; also returns that
     estimate ``p̂, v̂`` (fresh arrays); the law uses the updated disturbance estimate."""
     ekf_step_kernel(A, B, la0, lb0, mp, mm, fo, k, x, P, predict, dt, q, fm_prev, z, valid, r, kc, gate, out, bias,
-                    bias_gain)
+                    bias_gain, fr)
     d = x.shape[0] // 2
     p_hat, v_hat = x[:d].copy(), x[d:].copy()
     fm, fa, fb = _law(A, B, la0, lb0, mp, mm, fo, k, p_hat, v_hat, fm_now, T, r_p, r_v, r_a, m_p, m_v, m_a, s,
-                      sdot, kp, kd, bias[:d])
+                      sdot, kp, kd, bias[:d], fr)
     return fm, fa, fb, p_hat, v_hat
 
 

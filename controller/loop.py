@@ -159,8 +159,10 @@ class Controller:
         control_law(self.model, z, z, np.zeros(self.mech.n), self.T, (z, z, z), (z, z, z), 1.0, 0.0, 0.0, 0.0)  # JIT
         sample2(traj, 0.0, 0.0)  # compile the plan's samplers now (numba), not in the first cycle
         sample1(traj, 0.0)
+        self._friction = np.array([c.carriage_friction, c.carriage_viscous])
         self.ekf = CableEKF(self.mech, self.T, c.sigma_lm, c.sigma_delta, c.process_accel, self.model,
-                            c.cable_stiffness, backend=c.estimator, gate=c.innovation_gate)
+                            c.cable_stiffness, backend=c.estimator, gate=c.innovation_gate,
+                            friction=(c.carriage_friction, c.carriage_viscous))
         if c.estimator == "compiled":  # and the fused cycle kernel (a first-call compile stalls for seconds)
             warm = CableEKF(self.mech, self.T, c.sigma_lm, c.sigma_delta, c.process_accel, self.model,
                             c.cable_stiffness)
@@ -390,7 +392,7 @@ class Controller:
             return
         plan = self._plan()
         fm, fa, fb = control_law(self.model, p_hat, v_hat, self.fm_applied, self.T, plan[1], plan[2],
-                                 self.guard.s, self.guard.sdot, c.kp, c.kd, self.ekf.bias)
+                                 self.guard.s, self.guard.sdot, c.kp, c.kd, self.ekf.bias, self._friction)
         self._apply_law(t0, plan, p_hat, v_hat, fm, fa, fb)
 
     def _stop(self, reason: EstopReason, detail: str) -> None:
@@ -550,7 +552,7 @@ class Controller:
 
         def law(sdot: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             return control_law(self.model, p_hat, v_hat, self.fm_applied, self.T, plan[1], plan[2], g.s, sdot,
-                               c.kp, c.kd, self.ekf.bias)
+                               c.kp, c.kd, self.ekf.bias, self._friction)
 
         m0, a0, b0 = law(0.0)
         mw, aw, bw = (fm, fa, fb) if g.sdot == want else law(want)

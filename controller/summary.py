@@ -9,7 +9,7 @@ import numpy as np
 from cableloop.controller.loop import RunOutcome
 from cableloop.mechanism.kinematics import forward_batch
 
-__all__ = ["summarise", "SUMMARY_KEYS"]
+__all__ = ["summarise", "SUMMARY_KEYS", "exit_code"]
 
 SUMMARY_KEYS = ("tracking_rms", "tracking_max", "estimator_rms", "fk_rms", "min_tension", "slack_events",
                 "deadline_misses", "cycles", "period_p50_us", "period_p99_us", "period_max_us", "compute_p99_us",
@@ -88,3 +88,15 @@ def summarise(run: RunOutcome, truth_p: np.ndarray | None = None, min_tension: f
     out["node_faults"] = dict(run.node_faults)
     out["completed"] = bool(run.finished and run.estop is None and not run.guard_stopped)
     return out
+
+
+def exit_code(s: dict[str, Any]) -> int:
+    """The run's exit code from its summary: 5 after an e-stop, 6 when the guard, Ctrl-C or
+    SIGTERM stopped it before the plan's end, else 0."""
+    from cableloop.errors import EXIT_ESTOP, EXIT_GUARD
+
+    if s["estop"]:
+        return EXIT_ESTOP
+    if not s["completed"] or s["guard"]["stopped"]:
+        return EXIT_GUARD
+    return 0

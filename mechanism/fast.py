@@ -28,7 +28,10 @@ from numba import njit
 from cableloop.mechanism.geometry import Mechanism
 
 __all__ = ["PointModel", "PoseTerms", "k_mat", "k_mv", "k_inv", "k_units", "k_kl_pdot", "k_terms", "k_forward_accel",
-           "k_measure"]
+           "k_measure", "k_friction", "FRICTION_SPEED"]
+
+FRICTION_SPEED = 1e-3
+"""m/s, the carriage speed over which Coulomb friction changes sign (``tanh(l̇m / v_s)``)"""
 
 
 # Small dense linear algebra by hand: numba's ``@``/``np.linalg`` call BLAS/LAPACK,
@@ -140,6 +143,22 @@ def k_kl_pdot(Sa, Sb, La, Lb, pd):
 
 
 @njit(cache=True)
+def k_friction(A, B, p, pd, fr):
+    """Carriage friction (n,) at the carriage speeds ``l̇m = Jl ṗ`` (Jl = -½ Sbaᵀ):
+    ``fr[0] tanh(l̇m / FRICTION_SPEED) + fr[1] l̇m`` (Coulomb, viscous), the force an actuator
+    spends on its carriage's friction."""
+    Sa, Sb, _, _ = k_units(A, B, p)
+    d, n = Sa.shape
+    out = np.empty(n)
+    for i in range(n):
+        v = 0.0
+        for j in range(d):
+            v += -0.5 * (Sb[j, i] - Sa[j, i]) * pd[j]
+        out[i] = fr[0] * np.tanh(v / FRICTION_SPEED) + fr[1] * v
+    return out
+
+
+@njit(cache=True)
 def k_terms(A, B, la0, lb0, mp, mm, fo, k, p, pd, pdd):
     """(fm Eq. 11, fa fb Eq. 10, Bm = ∂fm/∂p̈, lm, δ) at one pose."""
     Sa, Sb, La, Lb = k_units(A, B, p)
@@ -231,6 +250,11 @@ class PointModel:
         """``p̈`` (d,) under actuator forces ``fm`` (the inverse of Eq. 11)."""
         return k_forward_accel(*self.geometry, *self.params, np.asarray(p, float), np.asarray(pd, float),
                               np.asarray(fm, float), self._zero if f_ext is None else np.asarray(f_ext, float))
+
+    def friction(self, p: np.ndarray, pd: np.ndarray, fr: np.ndarray) -> np.ndarray:
+        """Carriage friction (N, n) at ``p, ṗ`` (:func:`k_friction`; ``fr`` = [Coulomb, viscous])."""
+        return k_friction(self.geometry[0], self.geometry[1], np.asarray(p, float), np.asarray(pd, float),
+                          np.asarray(fr, float))
 
     def measure(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Sensor model: ``z = [lm, δ]`` and its Jacobian ``H`` (2n, d)."""

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from cableloop.app import compose
-from cableloop.errors import EXIT_ESTOP, EXIT_GUARD, ConfigError
+from cableloop.errors import ConfigError
 from cableloop.hil_sim.faults import FAULT_HELP
 from cableloop.jsonio import emit
 
@@ -196,11 +196,9 @@ def _text(s: dict[str, Any]) -> str:
 
 
 def _exit_code(s: dict[str, Any]) -> int:
-    if s["estop"]:
-        return EXIT_ESTOP
-    if not s["completed"] or s["guard"]["stopped"]:
-        return EXIT_GUARD
-    return 0
+    from cableloop.controller.summary import exit_code
+
+    return exit_code(s)
 
 
 def _preflight_only(rig: compose.Rig, traj, args: argparse.Namespace) -> int:

@@ -20,6 +20,7 @@ import numpy as np
 
 from cableloop.app import compose
 from cableloop.config import Config, apply_plant
+from cableloop.controller.summary import exit_code
 from cableloop.errors import EXIT_ESTOP, EXIT_GUARD, ConfigError
 
 __all__ = ["Spread", "SPREAD_KEYS", "PRESETS", "parse_spread", "draw_plant", "plant_toml", "run_spread",
@@ -166,14 +167,6 @@ def _pct(values: list[float], q: float) -> float | None:
     return float(np.percentile(v, q)) if v else None
 
 
-def _trial_exit(s: dict[str, Any]) -> int:
-    if s["estop"]:
-        return EXIT_ESTOP
-    if not s["completed"] or s["guard"]["stopped"]:
-        return EXIT_GUARD
-    return 0
-
-
 def aggregate(runs: list[dict[str, Any]]) -> dict[str, Any]:
     """The distribution over trials: tracking (truth vs plan RMS, m and fraction of A),
     minimum true cable tension (N), slack, e-stops, incomplete runs."""
@@ -217,7 +210,7 @@ def run_spread(rig: compose.Rig, spread: Spread, trials: int, seed: int,
                "tracking_rms": s["tracking_rms"].get("truth"), "tracking_rms_rel": rel,
                "min_tension": s.get("min_tension"), "slack_events": int(s.get("slack_events") or 0),
                "estop": s["estop"]["reason"] if s["estop"] else None, "completed": bool(s["completed"]),
-               "exit_code": _trial_exit(s)}
+               "exit_code": exit_code(s)}
         if out_dir is not None:
             path = out_dir / f"trial_{i:04d}.toml"
             path.write_text(plant_toml(data, f"cableloop hil --plant-spread {spread.text!r} --spread-seed {seed}: "

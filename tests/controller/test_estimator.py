@@ -71,11 +71,12 @@ def test_missing_node_rows_are_skipped_not_zeroed():
 def test_compiled_backend_is_filterpys_filter(name, kc, bw):
     """The compiled kernel against filterpy's ExtendedKalmanFilter on the same inputs:
     varying period, nodes missing, elastic and rigid sensor models, the disturbance estimate
-    on and off."""
+    and the carriage friction on and off."""
     mech = MECHS[name]
     rng = np.random.default_rng(7)
-    f = CableEKF(mech, 1e-3, 2e-6, 2e-5, 5.0, cable_stiffness=kc, backend="filterpy")
-    c = CableEKF(mech, 1e-3, 2e-6, 2e-5, 5.0, cable_stiffness=kc, backend="compiled")
+    fr = (0.5, 1.0) if bw > 0 else (0.0, 0.0)  # with the carriage friction in the process model
+    f = CableEKF(mech, 1e-3, 2e-6, 2e-5, 5.0, cable_stiffness=kc, backend="filterpy", friction=fr)
+    c = CableEKF(mech, 1e-3, 2e-6, 2e-5, 5.0, cable_stiffness=kc, backend="compiled", friction=fr)
     f.bias_bandwidth = c.bias_bandwidth = bw
     p0 = 0.01 * rng.standard_normal(mech.d)
     f.reset(p0)

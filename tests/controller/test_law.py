@@ -10,29 +10,40 @@ from cableloop.mechanism.fast import k_inv as _inv
 from tests.mechanism.helpers import workspace_points
 
 
+def _friction_ref(mech, p, v, fr):
+    """Carriage friction at the carriage speeds Jl ṗ (numpy Jacobian, kinematics.jacobian)."""
+    from cableloop.mechanism.kinematics import jacobian
+
+    lmd = jacobian(mech, p) @ v
+    return fr[0] * np.tanh(lmd / 1e-3) + fr[1] * lmd
+
+
 @pytest.mark.parametrize("with_bias", [False, True])
 def test_law_is_eq11_plus_feedback_through_the_reference(mech, with_bias):
     """And the disturbance estimate b̂: in the prediction of the next state, and cancelled in the
-    commanded acceleration (corr - b̂)."""
+    commanded acceleration (corr - b̂); and the carriage friction: taken off the applied forces in
+    the prediction, added to the command at the plan's carriage speeds (mid-interval)."""
     pm = PointModel(mech)
     rng = np.random.default_rng(11)
     T, kp, kd = 1e-3, 400.0, 40.0
     for p_hat in workspace_points(mech, rng, 15):
         b = rng.normal(0, 2.0, mech.d) if with_bias else np.zeros(mech.d)
+        fr = np.array([0.7, 1.3]) if with_bias else np.zeros(2)
         v_hat = rng.normal(0, 0.3, mech.d)
         fm_now = actuator_force(mech, p_hat, v_hat, np.zeros(mech.d)) + rng.normal(0, 1.0, mech.n)
         ref = (p_hat + rng.normal(0, 1e-4, mech.d), rng.normal(0, 0.3, mech.d), rng.normal(0, 3.0, mech.d))
         mid = (p_hat + rng.normal(0, 1e-4, mech.d), rng.normal(0, 0.3, mech.d), rng.normal(0, 3.0, mech.d))
         s, sdot = 0.8, -0.5  # time-scaled by the guard
-        fm, fa, fb = control_law(pm, p_hat, v_hat, fm_now, T, ref, mid, s, sdot, kp, kd, b if with_bias else None)
+        fm, fa, fb = control_law(pm, p_hat, v_hat, fm_now, T, ref, mid, s, sdot, kp, kd, b if with_bias else None,
+                                 fr if with_bias else None)
         # the reference, written out from the law's definition with the numpy model
-        a_now = forward_dynamics(mech, p_hat, v_hat, fm_now) + b
+        a_now = forward_dynamics(mech, p_hat, v_hat, fm_now - _friction_ref(mech, p_hat, v_hat, fr)) + b
         p1, v1 = p_hat + v_hat * T + 0.5 * a_now * T * T, v_hat + a_now * T
         corr = kp * (ref[0] - p1) + kd * (ref[1] * s - v1) - b
         m_v, m_a = mid[1] * s, mid[2] * s * s + mid[1] * sdot
         fm_ff = actuator_force(mech, mid[0], m_v, m_a)
         # Eq. 11 is affine in p̈: Bm corr = fm(p̈ + corr) - fm(p̈), exactly
-        fm_ref = fm_ff + actuator_force(mech, mid[0], m_v, m_a + corr) - fm_ff
+        fm_ref = fm_ff + actuator_force(mech, mid[0], m_v, m_a + corr) - fm_ff + _friction_ref(mech, mid[0], m_v, fr)
         np.testing.assert_allclose(fm, fm_ref, rtol=1e-8, atol=1e-8)
         fa_ref, fb_ref = dynamic_cable_forces(mech, p1, ref[2] * s * s + ref[1] * sdot + corr)
         np.testing.assert_allclose(fa, fa_ref, rtol=1e-9, atol=1e-9)
