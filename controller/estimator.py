@@ -2,8 +2,9 @@
 
 State ``x = [p, ṗ]`` (2d). Process: the rigid model of the paper driven by the
 actuator forces actually commanded over the last period,
-``p̈ = f(p, ṗ, fm)`` (inverse of Eq. 11, :meth:`PointModel.forward_accel`),
-integrated over the period; covariance through the constant-velocity
+``p̈ = f(p, ṗ, fm)`` (inverse of Eq. 11, :meth:`PointModel.forward_accel`; less the
+carriages' friction, plus the disturbance estimate b̂ of :func:`ekf_step_kernel`),
+integrated over the period to second order; covariance through the constant-velocity
 Jacobian with white-noise acceleration ``process_accel``. Measurements
 ``z = [lm, δ]`` (encoders and spring sensors, 2n values) are nonlinear in
 ``p`` (Eqs. 1-2): ``lm = (nb - na)/2``, ``δ = (na + nb)/4`` with Jacobian
@@ -73,8 +74,10 @@ def ekf_step_kernel(A, B, la0, lb0, mp, mm, fo, k, x, P, predict, dt, q, fm, z, 
                     bias_gain, fr):
     """One EKF cycle in place, in filterpy's ``ExtendedKalmanFilter`` order and forms:
 
-    predict (if ``predict``): ``x = [p + ṗ dt + ½ a dt², ṗ + a dt]`` with ``a`` the rigid forward
-    dynamics under ``fm``; ``P = F P Fᵀ + Q`` (constant-velocity ``F``, white-noise
+    predict (if ``predict``): second order, ``x = [p + ṗ dt + (2a₁ + a₂) dt²/6, ṗ + (a₁ + a₂) dt/2]``
+    with ``a₁`` the rigid forward dynamics under ``fm`` at the start and ``a₂`` at the first-order
+    end state (a first-order step's error, ``½ dt (∂f/∂p ṗ + ∂f/∂ṗ p̈)``, would pass for a
+    disturbance); ``P = F P Fᵀ + Q`` (constant-velocity ``F``, white-noise
     acceleration ``Q = q [[dt⁴/4, dt³/2], [dt³/2, dt²]] ⊗ I``);
     update with the rows of ``z = [lm, δ]`` whose node is ``valid``:
     ``S = H P Hᵀ + R``, ``K = P Hᵀ S⁻¹``, ``x += K (z - h(x))``,
@@ -90,13 +93,15 @@ def ekf_step_kernel(A, B, la0, lb0, mp, mm, fo, k, x, P, predict, dt, q, fm, z, 
     as a node that keeps failing. ``out`` (n + 1): ``out[i] = d²_i`` (NaN: no feedback),
     ``out[n]`` the normalised innovation ``yᵀ S⁻¹ y`` of the rows fused (0: none).
 
-    Disturbance estimate ``bias`` (d, m/s², in place): an acceleration the model does not
-    explain (mass, preload, friction of the prototype against the config), added to the
-    predicted acceleration; after an update that followed a predict it integrates the velocity
-    correction, ``b += bias_gain · (v⁺ - v⁻)/dt`` (``bias_gain`` = ω_b·dt: a first-order
-    estimate of bandwidth ω_b; 0: frozen). The carriages' friction ``fr`` = [Coulomb N, viscous
-    N·s/m] (``[control] carriage_friction``, ``carriage_viscous``) is taken off the applied forces
-    at the carriage speeds of the state (``mechanism.fast.k_friction``)."""
+    Disturbance estimate ``bias`` (3d, in place: the estimate b̂ in m/s², its integrator, the last
+    velocity correction): an acceleration the model does not explain (mass, preload, friction of
+    the prototype against the config), added to the predicted acceleration. After an update that
+    followed a predict the integrator takes ``bias_gain`` (= ω_b·dt; 0: frozen) times the mean of
+    this and the last velocity correction over dt (the mean: nothing at the Nyquist frequency), and
+    b̂ follows it through a first-order filter at ``BIAS_FILTER``·ω_b. The carriages' friction
+    ``fr`` = [Coulomb N, viscous N·s/m] (``[control] carriage_friction``, ``carriage_viscous``) is
+    taken off the applied forces at the carriage speeds of the state (``mechanism.fast.k_friction``).
+    """
     d = x.shape[0] // 2
     n = la0.shape[0]
     m2 = 2 * d
@@ -229,7 +234,7 @@ class EkfStep(NamedTuple):
     out: np.ndarray
     """(n + 1,) written by the step: per-node d², then the normalised innovation fused"""
     bias: np.ndarray
-    """(d,) m/s², the disturbance estimate (in the predict; updated in place)"""
+    """(3d,) the disturbance estimate's state, b̂ (m/s², in the predict) first; updated in place"""
     bias_gain: float
     """ω_b·dt of the disturbance estimate (0: frozen)"""
     friction: np.ndarray

@@ -1,8 +1,9 @@
 """``cableloop identify``: measure the prototype's parameters and write a calibrated config.
 
 The experiment (:mod:`controller.excitation`) is pre-flighted like any run, with the cable forces
-kept ``EXTRA_MARGIN`` above the margin; it runs on the named bus (the prototype), or in the HIL
-on ``--plant`` (hidden truth) or on CONFIG's own plant. The fit (:mod:`mechanism.identification`)
+kept ``EXTRA_MARGIN`` above the margin; it runs on the prototype, on the bus ``run`` would use
+(the command line's, else ``[can]``, else python-can's configuration), or with ``--plant`` in the
+HIL on that simulated plant. The fit (:mod:`mechanism.identification`)
 is least squares on Eq. 11; the calibrated config is CONFIG with the identified values (the
 per-actuator means: the model takes one value per parameter) in ``[mechanism]``, ``[spring]``,
 ``[control]`` (the friction the controller compensates) and ``[sim]`` (so ``hil`` on it
@@ -39,7 +40,7 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, metavar="CALIBRATED.toml", help="the calibrated config to write")
     p.add_argument("--plant", metavar="TRUTH.toml", default=None,
                    help="identify a simulated plant that differs from CONFIG (HIL; [mechanism], [spring], [sim] "
-                        "keys), instead of the prototype on the bus")
+                        "keys; an empty file: CONFIG's own), instead of the prototype on the bus")
     p.add_argument("--amplitude", type=float, default=None,
                    help=f"m, largest per-axis excursion (default {AMPLITUDE:g} × the mechanism's size; the "
                         "pre-flight may reduce it)")
@@ -101,11 +102,8 @@ def _check(args: argparse.Namespace, rig: compose.Rig) -> float:
     return amp
 
 
-def _run(rig: compose.Rig, traj: Any, args: argparse.Namespace, on_hil: bool) -> tuple[dict[str, Any], Any]:
+def _run(rig: compose.Rig, traj: Any, choice: Any, on_hil: bool) -> tuple[dict[str, Any], Any]:
     """The experiment: HIL (lockstep, a progress bar) or the real bus."""
-    from cableloop.app.bus_args import bus_choice
-
-    choice = bus_choice(args)
     if on_hil:
         from tqdm import tqdm
 
@@ -134,9 +132,10 @@ def _identify(args: argparse.Namespace) -> int:
 
     rig = compose.load(args.config, args.plant)
     amp_max = _check(args, rig)
-    on_hil = args.plant is not None or bus_choice(args).interface is None
+    choice = bus_choice(args)
+    on_hil = args.plant is not None  # else the prototype, on the bus `run` would use
     traj, rep, amp = safe_excitation(rig.mech, rig.cfg.control, amp_max, args.duration)
-    s, ctrl = _run(rig, traj, args, on_hil)
+    s, ctrl = _run(rig, traj, choice, on_hil)
     if s["estop"] or not s["completed"]:
         what = f"e-stop {s['estop']['reason']}: {s['estop']['detail']}" if s["estop"] else "stopped before its end"
         print(f"cableloop identify: the experiment did not complete ({what}); nothing written", file=sys.stderr)
