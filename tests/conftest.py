@@ -9,6 +9,8 @@ import pytest
 
 from cableloop.mechanism.geometry import Mechanism
 
+pytest_plugins = ("pytester",)  # tests/cableloop/test_pytest_plugin.py runs pytest inside pytest
+
 ROOT = Path(__file__).resolve().parent.parent
 CONFIGS = ROOT / "configs"
 
