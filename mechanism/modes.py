@@ -89,30 +89,47 @@ def rigid_modes(mech: Mechanism, p: np.ndarray, h: float = 1e-7) -> Modes:
     with the actuator forces held at their static values."""
     p = np.asarray(p, dtype=float)
     _check(mech, p)
-    fm0 = static_actuator_force(mech, p)
+    return _eig_modes(p, _force_stiffness(mech, p, h))
+
+
+def _force_stiffness(mech: Mechanism, pts: np.ndarray, h: float = 1e-7) -> np.ndarray:
+    """``-∂p̈/∂p`` (m, d, d) of the full rigid model with the actuator forces held at their static
+    values (what :func:`rigid_modes` linearises), at many poses at once."""
+    fm0 = static_actuator_force(mech, pts)
     d = mech.d
-    jac = np.zeros((d, d))
+    jac = np.zeros(pts.shape[:-1] + (d, d))
+    zero = np.zeros_like(pts)
     for j in range(d):
         dp = np.zeros(d)
         dp[j] = h
-        jac[:, j] = (forward_dynamics(mech, p + dp, np.zeros(d), fm0)
-                     - forward_dynamics(mech, p - dp, np.zeros(d), fm0)) / (2 * h)
-    return _eig_modes(p, -jac)
+        jac[..., :, j] = (forward_dynamics(mech, pts + dp, zero, fm0) - forward_dynamics(mech, pts - dp, zero, fm0)) / (
+            2 * h)
+    return -jac
 
 
-def frequency_map(mech: Mechanism, n: int = 41, z: float = 0.0, extent: float = 1.0
+def frequency_map(mech: Mechanism, n: int = 41, z: float = 0.0, extent: float = 1.0, model: str = "paper"
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Natural frequencies on a grid slice: X, Y (n, n), omega (n, n, d) (NaN outside
-    the workspace) and shapes (n, n, d, d)."""
+    the workspace) and shapes (n, n, d, d); ``model`` "paper" (section 6) or "force" (the
+    carriages moving with the end-effector, :func:`rigid_modes`)."""
+    if model not in ("paper", "force"):
+        raise ValueError(f"model {model!r}: expected 'paper' or 'force'")
     xs = np.linspace(-extent, extent, n) * mech.size
     X, Y = np.meshgrid(xs, xs, indexing="xy")
     pts = np.stack([X, Y], -1) if mech.d == 2 else np.stack([X, Y, np.full_like(X, z)], -1)
     ok = in_workspace(mech, pts, margin=1e-9)
     om = np.full(X.shape + (mech.d,), np.nan)
     sh = np.full(X.shape + (mech.d, mech.d), np.nan)
-    if np.any(ok):
+    if np.any(ok) and model == "paper":
         g = -g_matrix(mech, pts[ok]) / mech.mp
         w, v = np.linalg.eigh(0.5 * (g + np.swapaxes(g, -1, -2)))
         om[ok] = np.sqrt(np.maximum(w, 0.0))
         sh[ok] = v
+    elif np.any(ok):
+        w, v = np.linalg.eig(_force_stiffness(mech, pts[ok]))
+        order = np.argsort(w.real, axis=-1)
+        w = np.take_along_axis(w.real, order, -1)
+        v = np.take_along_axis(v.real, order[..., None, :], -1)
+        om[ok] = np.sqrt(np.maximum(w, 0.0))
+        sh[ok] = v / np.linalg.norm(v, axis=-2, keepdims=True)
     return X, Y, om, sh

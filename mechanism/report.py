@@ -37,12 +37,12 @@ def write_report(mech: Mechanism, out: Path, grid: int = 61, source: str = "") -
     rows: list[dict[str, Any]] = []
     slices = [0.0] if mech.kind == "planar" else [0.0, 0.2 * mech.size, -0.2 * mech.size]
     ks = np.linspace(-0.9, 2.0, 16)
-    steps = len(slices) + 2 + len(ks) * 2 + 1
+    steps = 2 * len(slices) + 2 + len(ks) * 2 + 1
     bar = tqdm(total=steps, desc="analysis", unit="step", leave=False)
 
     # Static workspace and natural-frequency maps per slice.
-    for z in slices:
-        X, Y, om, sh = frequency_map(mech, n=grid, z=z)
+    for z, model in [(z, m) for z in slices for m in ("paper", "force")]:
+        X, Y, om, sh = frequency_map(mech, n=grid, z=z, model=model)
         fig, axes = plt.subplots(1, mech.d, figsize=(4.2 * mech.d, 3.8), constrained_layout=True)
         for i, ax in enumerate(np.atleast_1d(axes)):
             c = ax.contourf(X, Y, om[..., i], levels=20, cmap="viridis")
@@ -51,8 +51,10 @@ def write_report(mech: Mechanism, out: Path, grid: int = 61, source: str = "") -
             ax.set_aspect("equal")
             ax.set_xlabel("x (m)")
             ax.set_ylabel("y (m)")
-            ax.set_title(f"natural frequency {i + 1}" + (f", z = {z:+.3g} m" if mech.d == 3 else ""))
-        name = f"natural_frequencies_z{z:+.3f}.png" if mech.d == 3 else "natural_frequencies.png"
+            ax.set_title(f"natural frequency {i + 1}" + (f", z = {z:+.3g} m" if mech.d == 3 else "")
+                         + (" (force mode)" if model == "force" else " (section 6)"), fontsize=9)
+        tag = "_force" if model == "force" else ""
+        name = f"natural_frequencies{tag}_z{z:+.3f}.png" if mech.d == 3 else f"natural_frequencies{tag}.png"
         fig.savefig(out / name, dpi=110)
         plt.close(fig)
         figures.append(name)

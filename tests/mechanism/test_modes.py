@@ -50,3 +50,19 @@ def test_map_matches_pointwise(mech):
     i, j = 3, 5
     p = np.array([X[i, j], Y[i, j]] + ([0.0] if mech.d == 3 else []))
     np.testing.assert_allclose(om[i, j], natural_modes(mech, p).omega, rtol=1e-9)
+
+
+def test_force_mode_map(mech):
+    """The force-mode map against rigid_modes at grid points, and at the reference (where
+    Jlᵀ Jl = E) against the section-6 map times √(mp / (mp + mm)) (an independent relation)."""
+    X, Y, om, sh = frequency_map(mech, n=9, model="force")
+    _, _, paper, _ = frequency_map(mech, n=9)
+    i, j = 3, 5
+    p = np.array([X[i, j], Y[i, j]] + ([0.0] if mech.d == 3 else []))
+    if np.isfinite(om[i, j]).all():
+        np.testing.assert_allclose(om[i, j], rigid_modes(mech, p).omega, rtol=1e-7)
+    np.testing.assert_allclose(np.linalg.norm(sh[4, 4], axis=0), 1.0)
+    ratio = np.sqrt(mech.mp / (mech.mp + mech.mm))
+    np.testing.assert_allclose(om[4, 4], paper[4, 4] * ratio, rtol=1e-5)  # the centre of the 9×9 grid
+    with pytest.raises(ValueError, match="model 'x'"):
+        frequency_map(mech, n=3, model="x")
