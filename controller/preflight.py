@@ -54,7 +54,7 @@ from cableloop.mechanism.dynamics import actuator_force, dynamic_cable_forces
 from cableloop.mechanism.frequency import feasible_frequency
 from cableloop.mechanism.geometry import Mechanism
 from cableloop.mechanism.kinematics import inverse
-from cableloop.mechanism.modes import g_matrix, rigid_modes
+from cableloop.mechanism.modes import force_frequencies, g_matrix
 from cableloop.mechanism.statics import in_workspace
 
 __all__ = ["PreflightReport", "preflight", "require_feasible", "KD_T_MAX", "DOB_T_MAX", "NYQUIST_POLE_MIN",
@@ -185,8 +185,7 @@ def _scan(mech: Mechanism, traj: Trajectory, dt: float, count: int) -> _Extremes
 
 
 FORCE_MODE_POSES = 25
-"""static poses of the path where the force-mode frequencies are evaluated (each is 2d
-forward-dynamics calls)"""
+"""static poses of the path where the force-mode frequencies are evaluated"""
 
 
 def _min_force_omega(mech: Mechanism, pts: np.ndarray) -> float | None:
@@ -195,7 +194,7 @@ def _min_force_omega(mech: Mechanism, pts: np.ndarray) -> float | None:
     if not len(pts):
         return None
     pick = np.unique(np.linspace(0, len(pts) - 1, min(len(pts), FORCE_MODE_POSES)).astype(int))
-    return float(min(min(rigid_modes(mech, pts[i]).omega) for i in pick))
+    return float(force_frequencies(mech, pts[pick])[0].min())
 
 
 def preflight(mech: Mechanism, ctl: ControlSection, traj: Trajectory, dt: float | None = None) -> PreflightReport:

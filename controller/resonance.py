@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["LoopMode", "loop_poles", "loop_modes", "ZETA_LIGHT", "NEAR"]
+__all__ = ["LoopMode", "loop_poles", "loop_modes", "near", "ZETA_LIGHT", "NEAR"]
 
 ZETA_LIGHT = 0.3
 """damping ratio below which a closed-loop mode counts as lightly damped (resonance peak

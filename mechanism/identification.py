@@ -27,7 +27,8 @@ from cableloop.mechanism.fast import FRICTION_SPEED
 from cableloop.mechanism.geometry import Mechanism
 from cableloop.mechanism.kinematics import forward_batch, inverse, unit_vectors
 
-__all__ = ["Fit", "fit_parameters", "regressors", "STRIBECK_SPEED", "REVERSAL_SPEED", "smooth"]
+__all__ = ["Fit", "Design", "design", "fit_design", "fit_parameters", "regressors", "STRIBECK_SPEED",
+           "REVERSAL_SPEED", "smooth"]
 
 STRIBECK_SPEED = FRICTION_SPEED
 """m/s, the speed over which Coulomb friction changes sign (``tanh(v / v_s)``, as the controller's
@@ -54,6 +55,8 @@ class Fit:
     samples: int
     condition: float
     """condition number of the scaled regressor matrix (large: parameters hard to separate)"""
+    theta: np.ndarray
+    """all of the above in :attr:`Design.names` order (Eq. 11's forces: ``Design.X @ theta``)"""
 
 
 def smooth(x: np.ndarray, dt: float, window: int, deriv: int = 0) -> np.ndarray:
@@ -91,9 +94,27 @@ def regressors(mech: Mechanism, p: np.ndarray, pdd: np.ndarray, lmd: np.ndarray,
     return X, names
 
 
-def fit_parameters(mech: Mechanism, t: np.ndarray, lm: np.ndarray, fm: np.ndarray, window: int = 41,
-                   p0: np.ndarray | None = None) -> Fit:
-    """Fit θ to encoder readings ``lm`` (m, n) sampled at SYNC times ``t`` (uniform, s) and the
+@dataclass(frozen=True)
+class Design:
+    """The fit's samples: Eq. 11's regressors and the smoothed forces at every sample, and which
+    samples are fitted (the plot shows the same ones)."""
+
+    t: np.ndarray
+    """s, (m,)"""
+    X: np.ndarray
+    """(m, n, k) regressors of θ"""
+    names: list[tuple[str, int]]
+    """each column's (parameter, loop or actuator index)"""
+    y: np.ndarray
+    """N, (m, n) the applied forces, smoothed as the regressors"""
+    use: np.ndarray
+    """(m,) bool: fitted (inside the filter's two-sided part, every carriage moving)"""
+    window: int
+
+
+def design(mech: Mechanism, t: np.ndarray, lm: np.ndarray, fm: np.ndarray, window: int = 41,
+           p0: np.ndarray | None = None) -> Design:
+    """The samples of encoder readings ``lm`` (m, n) at SYNC times ``t`` (uniform, s) and the
     forces ``fm`` (m, n) applied over the period that starts there (zero-order hold: the force
     at a sample is the mean of the two periods around it)."""
     t = np.asarray(t, float)
@@ -106,17 +127,29 @@ def fit_parameters(mech: Mechanism, t: np.ndarray, lm: np.ndarray, fm: np.ndarra
     if not ok.all():
         raise ValueError(f"forward kinematics failed on {int((~ok).sum())} samples")
     f_at = np.vstack([fm[:1], 0.5 * (fm[1:] + fm[:-1])])  # the force around each sample
-    ps, pdd = smooth(p, dt, window), smooth(p, dt, window, 2)
-    lmd, lmdd = smooth(lm, dt, window, 1), smooth(lm, dt, window, 2)
-    deltadd = smooth(inverse(mech, p)[0], dt, window, 2)
-    fs = smooth(f_at, dt, window)
+    lmd = smooth(lm, dt, window, 1)
+    X, names = regressors(mech, smooth(p, dt, window), smooth(p, dt, window, 2), lmd, smooth(lm, dt, window, 2),
+                          smooth(inverse(mech, p)[0], dt, window, 2))
     use = np.zeros(len(t), dtype=bool)
     use[window:len(t) - window] = True  # the filter's ends are one-sided: dropped
     use &= np.all(np.abs(lmd) >= REVERSAL_SPEED, axis=1)
+    return Design(t, X.reshape(len(t), mech.n, -1), names, smooth(f_at, dt, window), use, window)
+
+
+def fit_parameters(mech: Mechanism, t: np.ndarray, lm: np.ndarray, fm: np.ndarray, window: int = 41,
+                   p0: np.ndarray | None = None) -> Fit:
+    """Fit θ to a run's readings and forces (:func:`design`)."""
+    return fit_design(mech, design(mech, t, lm, fm, window, p0))
+
+
+def fit_design(mech: Mechanism, d: Design) -> Fit:
+    """Least squares of θ on the fitted samples of ``d``."""
+    use, window = d.use, d.window
     if use.sum() < 10 * (1 + 6 * mech.n):
         raise ValueError(f"only {int(use.sum())} samples with every carriage moving: the run is too short or slow")
-    X, names = regressors(mech, ps[use], pdd[use], lmd[use], lmdd[use], deltadd[use])
-    y = fs[use].reshape(-1)
+    X = d.X[use].reshape(-1, d.X.shape[-1])
+    names = d.names
+    y = d.y[use].reshape(-1)
     scale = np.linalg.norm(X, axis=0)
     scale[scale == 0] = 1.0
     Xs = X / scale
@@ -140,4 +173,4 @@ def fit_parameters(mech: Mechanism, t: np.ndarray, lm: np.ndarray, fm: np.ndarra
     std["end_effector_mass"] = np.array(mp_se)
     return Fit(mp, out["actuator_mass"], out["preload"], out["stiffness"], out["carriage_friction"],
                out["carriage_viscous"], out["pulley_mass"], std, float(np.sqrt(np.mean(r * r))), len(y),
-               float(np.linalg.cond(Xs)))
+               float(np.linalg.cond(Xs)), theta)

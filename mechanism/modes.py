@@ -28,7 +28,7 @@ from cableloop.mechanism.geometry import Mechanism
 from cableloop.mechanism.kinematics import unit_vectors
 from cableloop.mechanism.statics import in_workspace, static_actuator_force, static_cable_forces
 
-__all__ = ["Modes", "g_matrix", "natural_modes", "rigid_modes", "frequency_map"]
+__all__ = ["Modes", "g_matrix", "natural_modes", "rigid_modes", "force_frequencies", "frequency_map"]
 
 
 @dataclass(frozen=True)
@@ -107,6 +107,16 @@ def _force_stiffness(mech: Mechanism, pts: np.ndarray, h: float = 1e-7) -> np.nd
     return -jac
 
 
+def force_frequencies(mech: Mechanism, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`rigid_modes` at many static poses ``pts`` (m, d) at once: ω (m, d) ascending
+    (rad/s) and unit mode shapes (m, d, d), one per column."""
+    w, v = np.linalg.eig(_force_stiffness(mech, pts))
+    order = np.argsort(w.real, axis=-1)
+    w = np.take_along_axis(w.real, order, -1)
+    v = np.take_along_axis(v.real, order[..., None, :], -1)
+    return np.sqrt(np.maximum(w, 0.0)), v / np.linalg.norm(v, axis=-2, keepdims=True)
+
+
 def frequency_map(mech: Mechanism, n: int = 41, z: float = 0.0, extent: float = 1.0, model: str = "paper"
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Natural frequencies on a grid slice: X, Y (n, n), omega (n, n, d) (NaN outside
@@ -126,10 +136,5 @@ def frequency_map(mech: Mechanism, n: int = 41, z: float = 0.0, extent: float = 
         om[ok] = np.sqrt(np.maximum(w, 0.0))
         sh[ok] = v
     elif np.any(ok):
-        w, v = np.linalg.eig(_force_stiffness(mech, pts[ok]))
-        order = np.argsort(w.real, axis=-1)
-        w = np.take_along_axis(w.real, order, -1)
-        v = np.take_along_axis(v.real, order[..., None, :], -1)
-        om[ok] = np.sqrt(np.maximum(w, 0.0))
-        sh[ok] = v / np.linalg.norm(v, axis=-2, keepdims=True)
+        om[ok], sh[ok] = force_frequencies(mech, pts[ok])
     return X, Y, om, sh

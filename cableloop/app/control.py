@@ -15,7 +15,7 @@ from cableloop.errors import ConfigError
 from cableloop.hil_sim.faults import FAULT_HELP
 from cableloop.jsonio import emit
 
-__all__ = ["configure_run", "configure_hil", "build_trajectory", "parse_can"]
+__all__ = ["configure_run", "configure_hil", "build_trajectory", "parse_can", "trajectory_defaults"]
 
 
 def _traj_args(p: argparse.ArgumentParser) -> None:
@@ -31,6 +31,13 @@ def _traj_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--to", default=None, help="point-to-point move from the reference to X,Y[,Z] (m)")
     g.add_argument("--move-time", type=float, default=2.0, help="s, duration of the --to move")
     g.add_argument("--csv", default=None, help="waypoints file with header t,x,y[,z] (s, m)")
+
+
+def trajectory_defaults() -> dict[str, Any]:
+    """The trajectory options of ``run``/``hil`` with their defaults (as the parser holds them)."""
+    p = argparse.ArgumentParser(add_help=False)
+    _traj_args(p)
+    return vars(p.parse_args([]))
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -275,12 +282,10 @@ def _hil(args: argparse.Namespace) -> int:
     late_syncs = parse_stalls(args.late_sync, "--late-sync")
     spread = None
     if args.plant_spread:
-        from cableloop.app.spread import MAX_TRIALS, check_spread, parse_spread
+        from cableloop.app.spread import check_spread, parse_spread
 
         spread = parse_spread(args.plant_spread)
-        check_spread(rig, spread)
-        if not 1 <= args.trials <= MAX_TRIALS:
-            raise ConfigError(f"--trials: expected 1 to {MAX_TRIALS}, got {args.trials}")
+        check_spread(rig, spread, args.trials)
         if args.can_log:
             raise ConfigError("--can-log: one log is one run; not with --plant-spread")
     traj = build_trajectory(rig, args)
@@ -313,10 +318,11 @@ def _spread(rig: compose.Rig, traj: Any, spread: Any, args: argparse.Namespace, 
     from cableloop.app.hil import run_hil
     from cableloop.app.spread import run_spread, stderr_progress, text
 
+    max_cycles = _max_cycles(rig, args)
+
     def one(trial_rig: compose.Rig) -> dict[str, Any]:
         return run_hil(trial_rig, traj, force=args.force, faults=tuple(args.fault), choice=choice,
-                       max_cycles=_max_cycles(rig, args), telemetry=tel, stalls=stalls,
-                       late_syncs=late_syncs).summary
+                       max_cycles=max_cycles, telemetry=tel, stalls=stalls, late_syncs=late_syncs).summary
 
     out = run_spread(rig, spread, args.trials, args.spread_seed, one,
                      out_dir=Path(args.spread_out) if args.spread_out else None, progress=stderr_progress)

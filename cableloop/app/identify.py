@@ -127,7 +127,7 @@ def _identify(args: argparse.Namespace) -> int:
     from cableloop.app.bus_args import bus_choice
     from cableloop.controller.excitation import safe_excitation
     from cableloop.mechanism.geometry import Mechanism
-    from cableloop.mechanism.identification import fit_parameters
+    from cableloop.mechanism.identification import design, fit_design
     from cableloop.mechanism.modes import rigid_modes
 
     rig = compose.load(args.config, args.plant)
@@ -147,7 +147,8 @@ def _identify(args: argparse.Namespace) -> int:
     on = np.asarray(r.force, dtype=bool)
     t, lm, fm = np.asarray(r.t)[on], np.asarray(r.lm)[on], np.asarray(r.fm)[on]
     try:
-        fit = fit_parameters(rig.mech, t, lm, fm)
+        samples = design(rig.mech, t, lm, fm)
+        fit = fit_design(rig.mech, samples)
     except ValueError as e:
         raise InfeasibleError(f"identify: the run does not determine the parameters: {e}") from None
     if not (fit.end_effector_mass > 0 and np.all(fit.actuator_mass > 0) and np.all(fit.preload > 0)):
@@ -189,7 +190,7 @@ def _identify(args: argparse.Namespace) -> int:
     if args.plot:
         from cableloop.app.identify_plot import plot_fit
 
-        plot_fit(rig.mech, t, lm, fm, fit, Path(args.plot), title=f"identify {args.config}"
+        plot_fit(rig.mech, samples, fit, Path(args.plot), title=f"identify {args.config}"
                  + (f" on {args.plant}" if args.plant else ""))
     emit(result, args.json, _text(result))
     return 0

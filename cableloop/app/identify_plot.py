@@ -13,28 +13,14 @@ from cableloop.mechanism.geometry import Mechanism
 __all__ = ["plot_fit"]
 
 
-def plot_fit(mech: Mechanism, t: np.ndarray, lm: np.ndarray, fm: np.ndarray, fit: Any, path: Path,
-             title: str, window: int = 41) -> Path:
-    """Write the figure (the same smoothing and samples as :func:`fit_parameters`)."""
+def plot_fit(mech: Mechanism, d: Any, fit: Any, path: Path, title: str) -> Path:
+    """Write the figure of the fit ``fit`` to the samples ``d`` (:func:`mechanism.identification.design`)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from cableloop.mechanism.identification import REVERSAL_SPEED, regressors, smooth
-    from cableloop.mechanism.kinematics import forward_batch, inverse
-
-    dt = float(np.median(np.diff(t)))
-    p = forward_batch(mech, lm, np.broadcast_to(mech.p_ref, (len(t), mech.d)))
-    f_at = np.vstack([fm[:1], 0.5 * (fm[1:] + fm[:-1])])
-    lmd = smooth(lm, dt, window, 1)
-    X, names = regressors(mech, smooth(p, dt, window), smooth(p, dt, window, 2), lmd, smooth(lm, dt, window, 2),
-                          smooth(inverse(mech, p)[0], dt, window, 2))
-    theta = np.array([fit.end_effector_mass if k == "end_effector_mass" else getattr(fit, k)[i] for k, i in names])
-    model = (X @ theta).reshape(len(t), mech.n)
-    meas = smooth(f_at, dt, window)
-    used = np.all(np.abs(lmd) >= REVERSAL_SPEED, axis=1)
-    used[:window] = used[-window:] = False
+    model, meas, used, t = d.X @ fit.theta, d.y, d.use, d.t
     fig, ax = plt.subplots(mech.n + 1, 1, figsize=(10, 2.4 * (mech.n + 1)))
     tt = t - t[0]
     for i in range(mech.n):

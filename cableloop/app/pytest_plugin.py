@@ -44,8 +44,9 @@ def pytest_addoption(parser: pytest.Parser) -> None:
 
 def _trajectory_args(**kw: Any) -> argparse.Namespace:
     """The ``hil`` command line's trajectory options, with its defaults."""
-    args = {"direction": None, "amplitude": None, "omega": None, "periods": 5, "ramp_periods": 2, "to": None,
-            "move_time": 2.0, "csv": None}
+    from cableloop.app.control import trajectory_defaults
+
+    args = trajectory_defaults()
     unknown = sorted(set(kw) - set(args))
     if unknown:
         raise TypeError(f"cableloop_hil: unknown trajectory option {unknown[0]!r}; one of {sorted(args)}")

@@ -149,8 +149,11 @@ def plant_toml(data: dict[str, dict[str, Any]], comment: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def check_spread(rig: compose.Rig, spread: Spread) -> None:
-    """Refuse (ConfigError, before anything moves) a spread whose corners are not a valid plant."""
+def check_spread(rig: compose.Rig, spread: Spread, trials: int) -> None:
+    """Refuse (ConfigError, before anything moves) a trial count out of range, or a spread whose
+    corners are not a valid plant."""
+    if not 1 <= trials <= MAX_TRIALS:
+        raise ConfigError(f"--trials: expected 1 to {MAX_TRIALS}, got {trials}")
     base = rig.plant or rig.cfg
     for corner in (0, 1):
         data: dict[str, dict[str, Any]] = {}
@@ -193,10 +196,8 @@ def run_spread(rig: compose.Rig, spread: Spread, trials: int, seed: int,
                progress: Callable[[str], None] | None = None) -> dict[str, Any]:
     """``trials`` HIL runs (``run(rig)`` → a run summary) on plants drawn by :func:`draw_plant`
     around the rig's plant (its ``--plant`` file, else CONFIG); the summary of :func:`aggregate`
-    with the spread, the seed and one row a trial (``runs``)."""
-    if not 1 <= trials <= MAX_TRIALS:
-        raise ConfigError(f"--trials: expected 1 to {MAX_TRIALS}, got {trials}")
-    check_spread(rig, spread)
+    with the spread, the seed and one row a trial (``runs``). ``spread`` and ``trials`` as
+    :func:`check_spread` accepts them."""
     base = rig.plant or rig.cfg
     if out_dir is not None:
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -224,8 +225,9 @@ def run_spread(rig: compose.Rig, spread: Spread, trials: int, seed: int,
             progress(f"trial {i + 1}/{trials}: tracking {trk}, min tension {ten}, slack events "
                      f"{row['slack_events']}" + (f", e-stop {row['estop']}" if row["estop"] else ""))
     out = aggregate(runs)
-    out["spread"] = {r.key: {"lo": r.bounds(_base(base, r.key))[0], "hi": r.bounds(_base(base, r.key))[1],
-                             "as_given": r.text()} for r in spread.ranges}
+    bounds = {r.key: r.bounds(_base(base, r.key)) for r in spread.ranges}
+    out["spread"] = {r.key: {"lo": bounds[r.key][0], "hi": bounds[r.key][1], "as_given": r.text()}
+                     for r in spread.ranges}
     out["spread_seed"] = seed
     out["runs"] = runs
     return out
