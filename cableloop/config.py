@@ -30,6 +30,9 @@ __all__ = [
     "load_config",
     "apply_plant",
     "parse_config",
+    "per_actuator",
+    "actuator_count",
+    "PerActuator",
     "plant_config",
     "read_toml",
 ]
@@ -69,6 +72,21 @@ def unit_interval(v: float) -> str | None:
     return None if 0 <= v <= 1 else "expected a number in [0, 1]"
 
 
+def each(check: Check) -> Check:
+    """``check`` applied to a number or to every number of a per-actuator list."""
+    def run(v: Any) -> str | None:
+        for x in (v if isinstance(v, tuple) else (v,)):
+            msg = check(x)
+            if msg:
+                return msg
+        return None
+    return run
+
+
+PerActuator = float | tuple[float, ...]
+"""a number for every actuator/loop/node alike, or a list with one number per actuator"""
+
+
 @dataclass(frozen=True)
 class MechanismSection:
     """Geometry and masses (paper section 2; symbols r/a, mp, mm)."""
@@ -76,7 +94,8 @@ class MechanismSection:
     kind: str = _spec("str", choices=("planar", "spatial"), doc="2-DOF square (Fig. 3) or 3-DOF octahedron (Fig. 4)")
     size: float = _spec("float", check=positive, doc="m: r (planar half side) or a (spatial half diagonal)")
     end_effector_mass: float = _spec("float", check=positive, doc="kg, mp")
-    actuator_mass: float = _spec("float", check=positive, doc="kg, mm (each actuator)")
+    actuator_mass: PerActuator = _spec("per_actuator", check=each(positive),
+                                       doc="kg, mm (each actuator; a list: per actuator)")
     pulleys_a: tuple[tuple[float, ...], ...] | None = _spec(
         "points", default=None, doc="m, pulley A_i of loop i (unset: the paper's symmetric layout of size)")
     pulleys_b: tuple[tuple[float, ...], ...] | None = _spec(
@@ -87,8 +106,9 @@ class MechanismSection:
 class SpringSection:
     """Spring law fs = fo + k·δ (Eq. 4)."""
 
-    preload: float = _spec("float", check=positive, doc="N, fo")
-    stiffness: float = _spec("float", default=0.0, doc="N/m, k (0: constant-force spring)")
+    preload: PerActuator = _spec("per_actuator", check=each(positive), doc="N, fo (a list: per loop)")
+    stiffness: PerActuator = _spec("per_actuator", default=0.0,
+                                   doc="N/m, k (0: constant-force spring; a list: per loop)")
 
 
 @dataclass(frozen=True)
@@ -154,13 +174,25 @@ class ControlSection:
             "0: idle CPUs poll instead of halting (docs/realtime.md)")
     cable_stiffness: float = _spec("float", default=0.0, check=non_negative,
                                    doc="N/m, EA/L of one cable segment for the estimator (0: rigid)")
-    carriage_friction: float = _spec("float", default=0.0, check=non_negative,
-                                     doc="N, the Coulomb friction of each carriage the controller compensates "
-                                         "(feedforward at the plan's carriage speeds, and in the estimator's model; "
-                                         "[sim] carriage_friction is the simulated plant's); cableloop identify "
-                                         "measures it")
-    carriage_viscous: float = _spec("float", default=0.0, check=non_negative,
-                                    doc="N·s/m, the viscous friction of each carriage the controller compensates")
+    carriage_friction: PerActuator = _spec(
+        "per_actuator", default=0.0, check=each(non_negative),
+        doc="N, the Coulomb friction of each carriage the controller compensates (feedforward at the plan's "
+            "carriage speeds, and in the estimator's model; [sim] carriage_friction is the simulated plant's; "
+            "a list: per actuator); cableloop identify measures it")
+    carriage_viscous: PerActuator = _spec(
+        "per_actuator", default=0.0, check=each(non_negative),
+        doc="N·s/m, the viscous friction of each carriage the controller compensates (a list: per actuator)")
+    encoder_offset: PerActuator = _spec(
+        "per_actuator", default=0.0,
+        doc="m, what each node's encoder reads at the reference pose (subtracted from lm before use)")
+    deflection_offset: PerActuator = _spec(
+        "per_actuator", default=0.0,
+        doc="m, what each node's spring sensor reads at zero deflection (subtracted from δ); cableloop "
+            "identify measures it")
+    deflection_gain: PerActuator = _spec(
+        "per_actuator", default=1.0, check=each(positive),
+        doc="each spring sensor's reading per metre of deflection (δ = (reading - offset) / gain); cableloop "
+            "identify measures it")
     disturbance_bandwidth: float = _spec("float", default=30.0, check=non_negative,
                                          doc="rad/s, bandwidth of the estimator's disturbance estimate (the "
                                              "acceleration the model leaves unexplained, cancelled by the law; "
@@ -193,10 +225,34 @@ class SimSection:
 
     physics_rate: float = _spec("float", default=10_000.0, check=positive, doc="Hz")
     cable_ea: float = _spec("float", default=2.0e4, check=positive, doc="N, axial stiffness EA")
-    cable_damping: float = _spec("float", default=0.02, check=non_negative, doc="damping ratio of a segment")
+    cable_mode_damping: float = _spec(
+        "float", default=0.03, check=non_negative,
+        doc="damping ratio of the end-effector-on-cable mode (the slowest mode that stretches the cables): "
+            "Kelvin-Voigt cables, T = EA (ε + τ ε̇), τ = 2ζ/ω of that mode (docs/hil.md, Cable damping)")
+    cable_damping: float | None = _spec(
+        "float", default=None, check=non_negative,
+        doc="instead of cable_mode_damping: the damping ratio of one segment against the pulley mass")
     pulley_mass: float = _spec("float", default=0.01, check=positive, doc="kg, moving pulleys + spring end")
-    carriage_friction: float = _spec("float", default=0.0, check=non_negative, doc="N, Coulomb")
-    carriage_viscous: float = _spec("float", default=0.0, check=non_negative, doc="N·s/m")
+    carriage_friction: PerActuator = _spec("per_actuator", default=0.0, check=each(non_negative),
+                                           doc="N, Coulomb friction of a carriage in motion (a list: per carriage)")
+    carriage_breakaway: PerActuator | None = _spec(
+        "per_actuator", default=None, check=each(non_negative),
+        doc="N, static friction at rest (Stribeck: falls to carriage_friction over stribeck_speed; unset: "
+            "carriage_friction)")
+    stribeck_speed: float = _spec("float", default=0.01, check=positive,
+                                  doc="m/s, speed over which friction falls from breakaway to Coulomb")
+    carriage_viscous: PerActuator = _spec("per_actuator", default=0.0, check=each(non_negative),
+                                          doc="N·s/m (a list: per carriage)")
+    pulley_error_a: tuple[tuple[float, ...], ...] | None = _spec(
+        "points", default=None, doc="m, where each pulley A_i really is, relative to [mechanism]'s (per loop)")
+    pulley_error_b: tuple[tuple[float, ...], ...] | None = _spec(
+        "points", default=None, doc="m, the same for the pulleys B_i")
+    encoder_offset: PerActuator = _spec("per_actuator", default=0.0,
+                                        doc="m, each node's encoder reading at the reference pose")
+    deflection_offset: PerActuator = _spec("per_actuator", default=0.0,
+                                           doc="m, each spring sensor's reading at zero deflection")
+    deflection_gain: PerActuator = _spec("per_actuator", default=1.0, check=each(positive),
+                                         doc="each spring sensor's reading per metre of deflection")
     force_max: float = _spec("float", default=150.0, check=positive, doc="N, actuator saturation")
     stroke: float = _spec("float", default=0.45, check=positive, doc="m, |lm| hard limit")
     gravity: tuple[float, ...] | None = _spec("floats", default=None, doc="m/s^2 vector")
@@ -266,6 +322,7 @@ _TYPE_NAMES = {
     "points": "a list of coordinate lists, e.g. [[x, y], ...]",
     "ints": "a list of integers",
     "floats": "a list of numbers",
+    "per_actuator": "a number or a list of numbers (one per actuator)",
     "strs": "a list of strings",
 }
 
@@ -300,6 +357,12 @@ def _coerce(kind: str, v: Any) -> Any:
         return tuple(tuple(float(c) for c in p) for p in v)
     if kind == "floats":
         if not isinstance(v, list) or not all(_is_num(c) and math.isfinite(c) for c in v):
+            raise TypeError
+        return tuple(float(c) for c in v)
+    if kind == "per_actuator":
+        if _is_num(v) and math.isfinite(float(v)):
+            return float(v)
+        if not isinstance(v, list) or not v or not all(_is_num(c) and math.isfinite(c) for c in v):
             raise TypeError
         return tuple(float(c) for c in v)
     if kind == "ints":
@@ -367,8 +430,37 @@ def parse_config(data: dict[str, Any], source: str = "<memory>") -> Config:
     return cfg
 
 
+def actuator_count(kind: str) -> int:
+    """Actuators (= loops = DOF) of a mechanism kind."""
+    return 2 if kind == "planar" else 3
+
+
+def per_actuator(v: PerActuator | None, n: int, default: float = 0.0) -> tuple[float, ...]:
+    """A per-actuator value as ``n`` numbers."""
+    if v is None:
+        return (default,) * n
+    return v if isinstance(v, tuple) else (v,) * n
+
+
+def _list_lengths(cfg: Config) -> None:
+    n = actuator_count(cfg.mechanism.kind)
+    for sec in ("mechanism", "spring", "control", "sim"):
+        table = getattr(cfg, sec)
+        for f in dataclasses.fields(table):
+            v = getattr(table, f.name)
+            if f.metadata["kind"] == "per_actuator" and isinstance(v, tuple) and len(v) != n:
+                raise ConfigError(f"{sec}.{f.name}: expected one number or {n} (one per actuator of a "
+                                  f"{cfg.mechanism.kind} mechanism), got {len(v)}: {list(v)}")
+    for key in ("pulley_error_a", "pulley_error_b"):
+        pts = getattr(cfg.sim, key)
+        if pts is not None and (len(pts) != n or any(len(p) != n for p in pts)):
+            raise ConfigError(f"sim.{key}: expected {n} points of {n} coordinates for a {cfg.mechanism.kind} "
+                              f"mechanism, got {[list(p) for p in pts]}")
+
+
 def _cross_checks(cfg: Config) -> None:
     """Checks across keys that need no model (the composition root checks the rest)."""
+    _list_lengths(cfg)
     if cfg.can.interface not in (None, "virtual", "socketcan", "udp_multicast"):
         # Other python-can interfaces are accepted but named so a typo is visible.
         import can

@@ -58,7 +58,7 @@ def measure_elastic_kernel(A, B, la0, lb0, mp, mm, fo, k, p, pd, fm, kc):
     _, fa, fb, _, _, _, n = k_terms(A, B, la0, lb0, mp, mm, fo, k, p, pd, acc)
     for i in range(n):
         z[i] += (fa[i] - fb[i]) / (2.0 * kc)
-        z[n + i] -= (fa[i] + fb[i] - 0.5 * fo) / (4.0 * kc)
+        z[n + i] -= (fa[i] + fb[i] - 0.5 * fo[i]) / (4.0 * kc)
     return z
 
 
@@ -99,7 +99,7 @@ def ekf_step_kernel(A, B, la0, lb0, mp, mm, fo, k, x, P, predict, dt, q, fm, z, 
     followed a predict the integrator takes ``bias_gain`` (= ω_b·dt; 0: frozen) times the mean of
     this and the last velocity correction over dt (the mean: nothing at the Nyquist frequency), and
     b̂ follows it through a first-order filter at ``BIAS_FILTER``·ω_b. The carriages' friction
-    ``fr`` = [Coulomb N, viscous N·s/m] (``[control] carriage_friction``, ``carriage_viscous``) is
+    ``fr`` (2, n) = [Coulomb N, viscous N·s/m] per carriage (``[control] carriage_friction``, ``carriage_viscous``) is
     taken off the applied forces at the carriage speeds of the state (``mechanism.fast.k_friction``).
     """
     d = x.shape[0] // 2
@@ -238,7 +238,7 @@ class EkfStep(NamedTuple):
     bias_gain: float
     """ω_b·dt of the disturbance estimate (0: frozen)"""
     friction: np.ndarray
-    """(2,) the carriages' Coulomb (N) and viscous (N·s/m) friction the model takes off ``fm``"""
+    """(2, n) the carriages' Coulomb (N) and viscous (N·s/m) friction the model takes off ``fm``"""
 
 
 class _EKF(ExtendedKalmanFilter):
@@ -250,7 +250,7 @@ class _EKF(ExtendedKalmanFilter):
         super().__init__(dim_x, dim_z)
         self.model, self.dt = model, dt
         self.bias = np.zeros(3 * (dim_x // 2))
-        self.friction = np.zeros(2)
+        self.friction = np.zeros((2, dim_z // 2))
 
     def predict_x(self, u: np.ndarray | int = 0) -> None:
         d = self.dim_x // 2
@@ -265,6 +265,9 @@ class _EKF(ExtendedKalmanFilter):
 
 BACKENDS = ("compiled", "filterpy")
 
+DROPPED_VARIANCE = 1.0
+"""m², the variance given to a spring sensor no longer fused (σ = 1 m against readings of mm)"""
+
 
 class CableEKF:
     """Estimate ``p, ṗ`` (m, m/s) once per control period ``dt``."""
@@ -272,10 +275,11 @@ class CableEKF:
     def __init__(self, mech: Mechanism, dt: float, sigma_lm: float, sigma_delta: float,
                  process_accel: float, model: PointModel | None = None, cable_stiffness: float = 0.0,
                  backend: str = "compiled", gate: float = float("inf"),
-                 friction: tuple[float, float] = (0.0, 0.0)) -> None:
+                 friction: np.ndarray | tuple[float, float] = (0.0, 0.0)) -> None:
         """``gate``: the innovation gate, a chi-square bound with 2 degrees of freedom on each
         node's ``[lm, δ]`` innovation (``inf``: every reading fused); ``friction``: the carriages'
-        Coulomb (N) and viscous (N·s/m) friction in the process model."""
+        Coulomb (N) and viscous (N·s/m) friction in the process model ((2,) common to every carriage,
+        or (2, n) per carriage)."""
         if backend not in BACKENDS:
             raise ValueError(f"estimator backend {backend!r}: expected one of {BACKENDS}")
         self.backend = backend
@@ -286,7 +290,8 @@ class CableEKF:
         d, n = mech.d, mech.n
         self.d, self.n = d, n
         self.kf = _EKF(2 * d, 2 * n, self.model, dt)
-        self.kf.friction[:] = friction
+        fr = np.asarray(friction, dtype=float)
+        self.kf.friction[:] = fr[:, None] if fr.ndim == 1 else fr
         self.friction = self.kf.friction
         self.kf.x = np.zeros(2 * d)
         self._q = process_accel ** 2
@@ -418,6 +423,23 @@ class CableEKF:
             self.innovation[i] = d2
             use[i] = d2 <= self.gate
         return use
+
+    def reading_d2(self, i: int, lm: float, delta: float) -> tuple[float, float]:
+        """Node ``i``'s encoder and spring-sensor readings against the current estimate, each on its
+        own (1-dof ``y²/s``, ``s = h P hᵀ + r``): which of the two a failed gate is about. Fair when
+        the node's readings were not fused into the estimate (it failed the gate)."""
+        x, P, n = self.x, self.P, self.n
+        y = np.array([lm, delta]) - self._hx(x)[[i, n + i]]
+        H = self._jac(x)[[i, n + i]]
+        s = np.einsum("ij,jk,ik->i", H, P, H) + self._r[[i, n + i]]
+        return float(y[0] ** 2 / s[0]), float(y[1] ** 2 / s[1])
+
+    def drop_deflection(self, i: int) -> None:
+        """Stop fusing node ``i``'s spring sensor (its encoder stays): its variance is set to
+        ``DROPPED_VARIANCE``, which leaves it no weight (and no say in the node's gate)."""
+        self._flush()
+        self._r[self.n + i] = DROPPED_VARIANCE
+        self.kf.R = np.diag(self._r)
 
     @property
     def gated(self) -> np.ndarray:

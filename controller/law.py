@@ -46,9 +46,13 @@ def control_law(model: PointModel, p_hat: np.ndarray, v_hat: np.ndarray, fm_now:
                 friction: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(fm, fa, fb) for this cycle; ``ref`` = plan (p, p', p'') at the next SYNC, ``mid`` at
     the middle of the period the force will be held (zero-order hold); ``bias``: b̂ (m/s²,
-    default none); ``friction``: the carriages' [Coulomb N, viscous N·s/m] (default none)."""
+    default none); ``friction``: the carriages' [Coulomb N, viscous N·s/m], (2,) or (2, n) per carriage
+    (default none)."""
     b = np.zeros(p_hat.shape[0]) if bias is None else np.asarray(bias, dtype=float)
-    fr = np.zeros(2) if friction is None else np.asarray(friction, dtype=float)
+    n = model.mech.n
+    fr = np.zeros((2, n)) if friction is None else np.asarray(friction, dtype=float)
+    if fr.ndim == 1:
+        fr = np.ascontiguousarray(np.repeat(fr[:, None], n, axis=1))
     return _law(*model.geometry, *model.params, p_hat, v_hat, fm_now, float(T), ref[0], ref[1], ref[2], mid[0], mid[1],
                 mid[2], float(s), float(sdot), float(kp), float(kd), b, fr)
 

@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from cableloop.config import ControlSection
+from cableloop.config import ControlSection, per_actuator
 from cableloop.controller.estimator import CableEKF
 from cableloop.controller.law import control_law, ekf_and_law
 from cableloop.controller.safety import EstopReason, SafetyStop, TensionGuard, WindowCount
@@ -38,13 +38,17 @@ from cableloop.controller.trajectory import Trajectory, Triple, sample1, sample2
 from cableloop.firmware_iface.e2e import E2E_REASONS
 from cableloop.firmware_iface.master import BusMaster
 from cableloop.firmware_iface.states import Fault, Mode, State
-from cableloop.mechanism.fast import PointModel
+from cableloop.mechanism.fast import PointModel, friction_table
 from cableloop.mechanism.geometry import Mechanism
 from cableloop.mechanism.kinematics import forward
 
 __all__ = ["Controller", "CycleRecord", "CycleSnapshot", "NodeView", "RunOutcome", "E2E_REASONS"]
 
 log = logging.getLogger(__name__)
+
+ENCODER_AGREES = 0.25
+"""a node failing the innovation gate whose encoder alone is within this fraction of the gate (1 dof)
+is a spring-sensor fault: only the spring sensor is dropped, the pose stays measured"""
 
 
 @dataclass
@@ -56,7 +60,8 @@ class CycleRecord:
     p_plan: list[np.ndarray] = field(default_factory=list)
     p_est: list[np.ndarray] = field(default_factory=list)
     v_est: list[np.ndarray] = field(default_factory=list)
-    lm: list[np.ndarray] = field(default_factory=list)  # m, encoders as received (FK after the run)
+    lm: list[np.ndarray] = field(default_factory=list)  # m, encoders less their offsets (FK after the run)
+    delta: list[np.ndarray] = field(default_factory=list)  # m, spring deflections (calibrated readings)
     lm_valid: list[np.ndarray] = field(default_factory=list)
     fm: list[np.ndarray] = field(default_factory=list)
     tension_pred: list[np.ndarray] = field(default_factory=list)  # [fa, fb] of Eq. 10
@@ -159,10 +164,15 @@ class Controller:
         control_law(self.model, z, z, np.zeros(self.mech.n), self.T, (z, z, z), (z, z, z), 1.0, 0.0, 0.0, 0.0)  # JIT
         sample2(traj, 0.0, 0.0)  # compile the plan's samplers now (numba), not in the first cycle
         sample1(traj, 0.0)
-        self._friction = np.array([c.carriage_friction, c.carriage_viscous])
+        self._friction = friction_table(c.carriage_friction, c.carriage_viscous, self.mech.n)
+        n = self.mech.n
+        # Sensor calibration ([control] encoder_offset, deflection_offset/gain): readings → lm, δ.
+        self._lm_off = list(per_actuator(c.encoder_offset, n))
+        self._de_off = list(per_actuator(c.deflection_offset, n))
+        self._de_gain = list(per_actuator(c.deflection_gain, n))
         self.ekf = CableEKF(self.mech, self.T, c.sigma_lm, c.sigma_delta, c.process_accel, self.model,
                             c.cable_stiffness, backend=c.estimator, gate=c.innovation_gate,
-                            friction=(c.carriage_friction, c.carriage_viscous))
+                            friction=self._friction)
         if c.estimator == "compiled":  # and the fused cycle kernel (a first-call compile stalls for seconds)
             warm = CableEKF(self.mech, self.T, c.sigma_lm, c.sigma_delta, c.process_accel, self.model,
                             c.cable_stiffness)
@@ -204,6 +214,7 @@ class Controller:
         self.stopping: SafetyStop | None = None  # a category-1 stop in progress (the plan runs down, then ESTOP)
         self._stop_by: int | None = None  # the cycle by which that stop must have reached rest
         self._excluded: list[int] = []  # node indices no longer fused (failed the innovation gate: a stop is under way)
+        self._dropped_delta: list[int] = []  # nodes whose spring sensor alone is no longer fused (its encoder is)
         self._p_fk = np.array(self.mech.p_ref, dtype=float)
         self.lm = np.zeros(n)
         self.delta = np.zeros(n)
@@ -313,7 +324,8 @@ class Controller:
                     raise SafetyStop(EstopReason.FEEDBACK_TIMEOUT, f"no feedback from node {i} for {k} cycles")
 
     def _measure(self) -> tuple[list[bool], list[float]]:
-        """Fill lm, δ from this cycle's feedback; returns (which nodes answered, lm as a list)."""
+        """Fill lm, δ from this cycle's feedback (readings less the sensors' offsets, deflection over its
+        gain); returns (which nodes answered, lm as a list)."""
         lm, delta = self.lm.tolist(), self.delta.tolist()  # missing nodes keep their last values
         ok = [False] * len(self.node_ids)
         nodes, cycle = self.master.nodes, self.master.cycle
@@ -321,7 +333,8 @@ class Controller:
             v = nodes[i]
             fb = v.feedback
             if v.feedback_cycle == cycle and fb is not None:
-                lm[k], delta[k] = fb.position, fb.deflection
+                lm[k] = fb.position - self._lm_off[k]
+                delta[k] = (fb.deflection - self._de_off[k]) / self._de_gain[k]
                 ok[k] = True
                 self.missing[i] = 0
             else:
@@ -443,8 +456,24 @@ class Controller:
             self._gated_run[k] += 1
             if self._gated_run[k] >= limit:
                 run, self._gated_run[k] = self._gated_run[k], 0
-                if k not in self._excluded:
-                    self._excluded.append(k)
+                # One spring sensor alone disagreeing (the node's encoder agrees, every other node passes):
+                # a sensor fault, only it is dropped. Anything more (slack or broken cables move several
+                # nodes' readings) drops whole nodes, those of an earlier spring-sensor verdict too.
+                others_pass = all(not (d2[j] > gate) for j in range(len(d2) - 1) if j != k)
+                if not self._dropped_delta and k not in self._excluded and others_pass:
+                    d2_lm, d2_de = self.ekf.reading_d2(k, float(self.lm[k]), float(self.delta[k]))
+                    if d2_lm <= gate * ENCODER_AGREES and d2_de > d2_lm:
+                        self._dropped_delta.append(k)
+                        self.ekf.drop_deflection(k)
+                        self._stop(EstopReason.INNOVATION,
+                                   f"node {self.node_ids[k]}: the spring reading (δ {self.delta[k]:.5f} m) failed the "
+                                   f"innovation gate {run} cycles in a row (d² {v:.3g} > innovation_gate {gate:g}; "
+                                   f"its encoder agrees, d² {d2_lm:.2g}): no longer fused, the encoders steer the "
+                                   "stop (spring sensor off calibration, broken spring?)")
+                        continue
+                for j in [*self._dropped_delta, k]:
+                    if j not in self._excluded:
+                        self._excluded.append(j)
                 if len(self._excluded) == len(self.node_ids):  # no reading left to steer by: blind
                     raise SafetyStop(EstopReason.INNOVATION, f"the readings of every node failed the innovation "
                                                              f"gate (the last: node {self.node_ids[k]}, d² {v:.3g}): "
@@ -576,6 +605,7 @@ class Controller:
         r.p_est.append(p_hat)
         r.v_est.append(v_hat)
         r.lm.append(self.lm.copy())
+        r.delta.append(self.delta.copy())
         r.lm_valid.append(self._valid.copy())
         r.fm.append(self.fm_applied.copy())
         r.tension_pred.append(np.full(2 * self.mech.n, np.nan) if tension is None else tension)

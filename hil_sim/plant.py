@@ -10,16 +10,22 @@ end-effector to the carriage, relative to the reference configuration:
     ℓa_i = |P A_i| - |Po A_i| - 2 h_i + x_i      ℓb_i = |P B_i| - |Po B_i| - 2 h_i - x_i
 
 (both zero for inextensible cables: Eqs. 1-2). A side is a linear elastic
-cable of stiffness ``kc = EA / L`` (``L`` its length at the reference) with
-damping, that carries no compression: ``T = max(0, kc·s + c·ṡ)`` for stretch
-``s = ℓ - ℓ0 > 0``, else 0 (slack). The natural length ``ℓ0`` gives tension
-``fo/4`` at the reference. Equations of motion (generalised forces ``-T ∂ℓ/∂q``):
+Kelvin-Voigt cable that carries no compression: ``T = max(0, kc·s + kc·τ·ṡ)`` for
+stretch ``s = ℓ - ℓ0 > 0``, else 0 (slack), with ``kc = EA / L`` of that side's own
+length ``L`` (pulley to end-effector plus the routing to its carriage, ``size``; the loop
+fixes a side's material length, so ``kc`` is constant in time but differs between sides
+of an asymmetric layout) and ``τ`` the cable's retardation time. The natural length
+``ℓ0`` gives tension ``fo_i/4`` at the reference. Equations of motion (generalised
+forces ``-T ∂ℓ/∂q``), every parameter per loop/carriage:
 
-    mp p̈  = Σ Ta_i sa_i + Tb_i sb_i + f_ext + mp g
-    mh ḧ_i = 2 Ta_i + 2 Tb_i - (fo + k h_i)           (pulleys + spring end, mass mh)
-    mm ẍ_i = fm_i + Tb_i - Ta_i - friction - stroke stop   (force mode)
-           = stiff PD to the safe-state reference      (safe state: from the carriage's
-             position and velocity at entry, decelerating at the node's safe_decel to rest)
+    mp p̈    = Σ Ta_i sa_i + Tb_i sb_i + f_ext + mp g
+    mh ḧ_i   = 2 Ta_i + 2 Tb_i - (fo_i + k_i h_i)         (pulleys + spring end, mass mh)
+    mm_i ẍ_i = fm_i + Tb_i - Ta_i - friction_i - stroke stop   (force mode)
+             = stiff PD to the safe-state reference    (safe state: from the carriage's
+               position and velocity at entry, decelerating at the node's safe_decel to rest)
+
+Carriage friction: viscous ``b_i ẋ`` plus Coulomb with a Stribeck breakaway,
+``(Fc_i + (Fs_i - Fc_i) exp(-(ẋ/vs)²)) tanh(ẋ / 1 mm/s)``.
 
 Integrated with classical RK4 at a fixed step (numba-compiled): explicit but
 well inside its stability limit for these stiffnesses (checked at start-up).
@@ -42,16 +48,24 @@ HOLD_STIFFNESS = 2.0e4  # N/m, brake/position-hold servo of a carriage in safe s
 STOP_STIFFNESS = 1.0e5  # N/m, end stops beyond the stroke
 
 
+PerCarriage = float | tuple[float, ...]
+
+
 @dataclass(frozen=True)
 class PlantParams:
+    """The plant's own parameters beyond the mechanism (``[sim]``)."""
+
     cable_ea: float = 2.0e4  # N
-    cable_damping: float = 0.02  # damping ratio of a segment against the pulley mass
+    cable_damping: float | None = None  # damping ratio of a segment against the pulley mass (set: used instead)
     pulley_mass: float = 0.01  # kg
-    friction: float = 0.0  # N, Coulomb, on each carriage
-    viscous: float = 0.0  # N·s/m
+    friction: PerCarriage = 0.0  # N, Coulomb, in motion
+    viscous: PerCarriage = 0.0  # N·s/m
     force_max: float = 150.0  # N
     stroke: float = 0.45  # m
     dt: float = 1e-4  # s
+    cable_mode_damping: float = 0.03  # damping ratio of the end-effector-on-cable mode
+    breakaway: PerCarriage | None = None  # N, static friction (None: = friction)
+    stribeck_speed: float = 0.01  # m/s
 
 
 @dataclass(frozen=True)
@@ -71,6 +85,7 @@ class Truth:
 
 @njit(cache=True, fastmath=True, error_model="numpy", inline="always")
 def _tensions(y, n, d, A, B, la0, lb0, kc, cc, l0a, l0b, broken, ta, tb, sa, sb):
+    """Segment tensions; ``kc``, ``cc`` (2n,): stiffness and damping of sides a1..an, b1..bn."""
     for i in range(n):
         La = 0.0
         Lb = 0.0
@@ -96,8 +111,8 @@ def _tensions(y, n, d, A, B, la0, lb0, kc, cc, l0a, l0b, broken, ta, tb, sa, sb)
         s_b = (Lb - lb0[i] - 2.0 * h - x) - l0b[i]
         v_a = dLa - 2.0 * hd + xd
         v_b = dLb - 2.0 * hd - xd
-        t_a = kc * s_a + cc * v_a if s_a > 0.0 else 0.0
-        t_b = kc * s_b + cc * v_b if s_b > 0.0 else 0.0
+        t_a = kc[i] * s_a + cc[i] * v_a if s_a > 0.0 else 0.0
+        t_b = kc[n + i] * s_b + cc[n + i] * v_b if s_b > 0.0 else 0.0
         ta[i] = t_a if (t_a > 0.0 and broken[i] == 0) else 0.0
         tb[i] = t_b if (t_b > 0.0 and broken[n + i] == 0) else 0.0
 
@@ -105,6 +120,8 @@ def _tensions(y, n, d, A, B, la0, lb0, kc, cc, l0a, l0b, broken, ta, tb, sa, sb)
 @njit(cache=True, fastmath=True, error_model="numpy")
 def _deriv(y, dy, n, d, A, B, la0, lb0, mp, mm, mh, fo, ks, kc, cc, l0a, l0b, broken, fm, hold, xhold,
            kh, dh, fric, visc, stroke, kstop, fext, ta, tb, sa, sb):
+    """ẏ; ``mm``, ``fo``, ``ks``, ``dh`` (n,) per carriage/loop; ``fric`` (3, n): Coulomb, breakaway
+    and Stribeck speed per carriage; ``visc`` (n,)."""
     _tensions(y, n, d, A, B, la0, lb0, kc, cc, l0a, l0b, broken, ta, tb, sa, sb)
     for j in range(d):
         f = fext[j]
@@ -118,19 +135,21 @@ def _deriv(y, dy, n, d, A, B, la0, lb0, mp, mm, mh, fo, ks, kc, cc, l0a, l0b, br
         h = y[2 * d + 2 * n + i]
         hd = y[2 * d + 3 * n + i]
         if hold[i] != 0:  # the servo follows the safe-state reference (xhold[0], xhold[1])
-            fa = -kh * (x - xhold[0, i]) - dh * (xd - xhold[1, i])
+            fa = -kh * (x - xhold[0, i]) - dh[i] * (xd - xhold[1, i])
         else:
-            fa = fm[i] - visc * xd
-            if fric != 0.0:  # Coulomb friction, smoothed over 1 mm/s
-                fa -= fric * math.tanh(xd / 1e-3)
+            fa = fm[i] - visc[i] * xd
+            fc, fs = fric[0, i], fric[1, i]
+            if fc != 0.0 or fs != 0.0:  # Coulomb + Stribeck breakaway, smoothed over 1 mm/s
+                vr = xd / fric[2, i]
+                fa -= (fc + (fs - fc) * math.exp(-vr * vr)) * math.tanh(xd / 1e-3)
         if x > stroke:
-            fa -= kstop * (x - stroke) + 2.0 * math.sqrt(kstop * mm) * xd
+            fa -= kstop * (x - stroke) + 2.0 * math.sqrt(kstop * mm[i]) * xd
         elif x < -stroke:
-            fa -= kstop * (x + stroke) + 2.0 * math.sqrt(kstop * mm) * xd
+            fa -= kstop * (x + stroke) + 2.0 * math.sqrt(kstop * mm[i]) * xd
         dy[2 * d + i] = xd
-        dy[2 * d + n + i] = (fa + tb[i] - ta[i]) / mm
+        dy[2 * d + n + i] = (fa + tb[i] - ta[i]) / mm[i]
         dy[2 * d + 2 * n + i] = hd
-        dy[2 * d + 3 * n + i] = (2.0 * ta[i] + 2.0 * tb[i] - (fo + ks * h)) / mh
+        dy[2 * d + 3 * n + i] = (2.0 * ta[i] + 2.0 * tb[i] - (fo[i] + ks[i] * h)) / mh
 
 
 @njit(cache=True, fastmath=True, error_model="numpy", inline="always")
@@ -224,18 +243,26 @@ class Plant:
         self.mech, self.params = mech, params
         n, d = mech.n, mech.d
         self.n, self.d = n, d
-        L = np.concatenate([mech.la0, mech.lb0]) + mech.size  # cable length incl. routing to the carriage
-        self.kc = params.cable_ea / float(np.mean(L))
-        self.cc = 2.0 * params.cable_damping * math.sqrt(self.kc * params.pulley_mass)
-        # Natural lengths: tension fo/4 in every segment at the reference (h = x = 0).
-        self.l0a = np.full(n, -mech.fo / 4 / self.kc)
-        self.l0b = np.full(n, -mech.fo / 4 / self.kc)
+        self.seg_length = np.concatenate([mech.la0, mech.lb0]) + mech.size
+        """(2n,) m, each side's cable length: pulley to end-effector plus the routing to its carriage"""
+        self.kc = params.cable_ea / self.seg_length  # N/m, per side (a1..an, b1..bn)
+        self.mm = mech.mm_i
+        self.fo = mech.fo_i
+        self.ks = mech.k_i
         self.kh = HOLD_STIFFNESS
-        self.dh = 2.0 * math.sqrt(HOLD_STIFFNESS * mech.mm)
-        w_max = math.sqrt(8 * self.kc / params.pulley_mass)  # fastest mode: a pulley between 4 segments
+        self.dh = 2.0 * np.sqrt(HOLD_STIFFNESS * self.mm)
+        self.visc = np.broadcast_to(np.asarray(params.viscous, dtype=float), (n,)).copy()
+        coulomb = np.broadcast_to(np.asarray(params.friction, dtype=float), (n,))
+        breakaway = coulomb if params.breakaway is None else np.broadcast_to(np.asarray(params.breakaway, float), (n,))
+        self.fric = np.vstack([coulomb, breakaway, np.full(n, params.stribeck_speed)])
+        """(3, n) per carriage: Coulomb friction (N), breakaway (N), Stribeck speed (m/s)"""
+        self.cc = np.zeros(2 * n)  # N·s/m per side: set from the cable modes once settled
+        self.l0a = -self.fo / 4 / self.kc[:n]  # natural lengths: tension fo_i/4 at the reference (h = x = 0)
+        self.l0b = -self.fo / 4 / self.kc[n:]
+        w_max = math.sqrt(8 * float(np.max(self.kc)) / params.pulley_mass)  # fastest: a pulley between 4 sides
         if w_max * params.dt > 2.0:
             raise ConfigError(f"sim.physics_rate: step {params.dt:g} s is too long for cables of "
-                              f"{self.kc:.3g} N/m and pulley mass {params.pulley_mass:g} kg "
+                              f"{float(np.max(self.kc)):.3g} N/m and pulley mass {params.pulley_mass:g} kg "
                               f"(RK4 needs ω·dt < 2.8; here ω = {w_max:.4g} rad/s): raise physics_rate")
         self.y = np.zeros(4 * n + 2 * d)
         self.t = 0.0
@@ -253,11 +280,18 @@ class Plant:
         self.slack_events = 0
         # The kernel's arguments, bound once: every array is updated in place from here on.
         m, pr = mech, params
-        self._kernel_args = (pr.dt, n, d, m.a, m.b, m.la0, m.lb0, m.mp, m.mm, pr.pulley_mass, m.fo, m.k, self.kc,
-                             self.cc, self.l0a, self.l0b, self.broken, self.fm, self.hold, self.xhold, self.kh,
-                             self.dh, pr.friction, pr.viscous, pr.stroke, STOP_STIFFNESS, self.f_ext, self.taut,
-                             self.stats)
+        self._kernel_args = (pr.dt, n, d, m.a, m.b, m.la0, m.lb0, m.mp, self.mm, pr.pulley_mass, self.fo, self.ks,
+                             self.kc, self.cc, self.l0a, self.l0b, self.broken, self.fm, self.hold, self.xhold,
+                             self.kh, self.dh, self.fric, self.visc, pr.stroke, STOP_STIFFNESS, self.f_ext,
+                             self.taut, self.stats)
         self.settle()
+        if params.cable_damping is not None:  # a damping ratio of each side against the pulley mass
+            self.cc[:] = 2.0 * params.cable_damping * np.sqrt(self.kc * params.pulley_mass)
+            self.tau = float(np.mean(self.cc / self.kc))
+        else:  # Kelvin-Voigt: τ from the damping ratio wanted for the slowest cable mode
+            self.tau = 2.0 * params.cable_mode_damping / self.cable_mode()
+            self.cc[:] = self.kc * self.tau
+        """s, the cables' retardation time τ (T = kc (s + τ ṡ))"""
         # Compile the kernel now (numba, ~seconds; much longer under emulation), not on the first
         # control cycle where the delay would look like a dead controller to the node watchdogs.
         _advance(self.y.copy(), 0, *self._kernel_args)
@@ -293,6 +327,60 @@ class Plant:
         _tensions(self.y, n, d, self.mech.a, self.mech.b, self.mech.la0, self.mech.lb0, self.kc, self.cc,
                   self.l0a, self.l0b, self.broken, ta, tb, np.empty((n, d)), np.empty((n, d)))
         return ta, tb
+
+    def modes(self, cable_scale: float = 1.0) -> np.ndarray:
+        """Undamped natural frequencies (rad/s, ascending) of the plant linearised at the current
+        pose in force mode (carriages free under the present forces), every side's stiffness
+        scaled by ``cable_scale`` at unchanged tensions: central differences of the equations of
+        motion, friction off."""
+        n, d = self.n, self.d
+        m, pr = self.mech, self.params
+        kc = self.kc * cable_scale
+        y0 = self.y.copy()
+        la, lb = self._paths(y0)
+        l0a = la - (la - self.l0a) / cable_scale  # natural lengths that keep the present tensions
+        l0b = lb - (lb - self.l0b) / cable_scale
+        q = np.r_[0:d, 2 * d:2 * d + n, 2 * d + 2 * n:2 * d + 3 * n]  # positions p, x, h
+        acc = np.r_[d:2 * d, 2 * d + n:2 * d + 2 * n, 2 * d + 3 * n:4 * n + 2 * d]
+        y0[acc] = 0.0
+        fric = np.zeros((3, n))
+        fric[2] = 1.0
+
+        def accel(y: np.ndarray) -> np.ndarray:
+            dy = np.empty_like(y)
+            _deriv(y, dy, n, d, m.a, m.b, m.la0, m.lb0, m.mp, self.mm, pr.pulley_mass, self.fo, self.ks, kc,
+                   np.zeros(2 * n), l0a, l0b, self.broken, self.fm, np.zeros(n, dtype=np.int64), self.xhold,
+                   0.0, self.dh, fric, np.zeros(n), pr.stroke, STOP_STIFFNESS, self.f_ext, np.empty(n),
+                   np.empty(n), np.empty((n, d)), np.empty((n, d)))
+            return dy[acc]
+
+        eps = 1e-8 * m.size
+        J = np.empty((q.size, q.size))
+        for j, k in enumerate(q):
+            yp, ym = y0.copy(), y0.copy()
+            yp[k] += eps
+            ym[k] -= eps
+            J[:, j] = (accel(yp) - accel(ym)) / (2 * eps)
+        w2 = np.linalg.eigvals(-J).real
+        return np.sort(np.sqrt(np.clip(w2, 0.0, None)))
+
+    def _paths(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Geometric path lengths ℓa, ℓb (n,) of every side at state ``y`` (module docstring)."""
+        n, d = self.n, self.d
+        p, x, h = y[:d], y[2 * d:2 * d + n], y[2 * d + 2 * n:2 * d + 3 * n]
+        la = np.linalg.norm(self.mech.a - p, axis=1) - self.mech.la0 - 2 * h + x
+        lb = np.linalg.norm(self.mech.b - p, axis=1) - self.mech.lb0 - 2 * h - x
+        return la, lb
+
+    def cable_mode(self) -> float:
+        """ω (rad/s) of the slowest mode that stretches the cables (the end-effector on its cables,
+        against the carriages and pulleys): the lowest natural frequency that grows with the cables'
+        stiffness (×4 stiffness: ×2 frequency), unlike the rigid model's modes (``rigid_modes``)."""
+        w1, w4 = self.modes(1.0), self.modes(4.0)
+        for a, b in zip(w1, w4, strict=True):
+            if a > 0 and b > 1.5 * a:
+                return float(a)
+        raise ConfigError("plant: no cable mode at the reference (check sim.cable_ea)")
 
     # ---------------------------------------------------------------- inputs
     def set_forces(self, fm: np.ndarray, hold: np.ndarray, decel: np.ndarray | float = math.inf,
@@ -341,11 +429,13 @@ class Plant:
         y = np.concatenate([p, np.zeros(d), z[:n], np.zeros(n), z[n:2 * n], np.zeros(n)])
         dy = np.empty_like(y)
         m, pr = self.mech, self.params
-        _deriv(y, dy, n, d, m.a, m.b, m.la0, m.lb0, m.mp, m.mm, pr.pulley_mass, m.fo, m.k, self.kc, self.cc,
-               self.l0a, self.l0b, self.broken, z[2 * n:], np.zeros(n, dtype=np.int64), np.zeros((5, n)), 0.0, 0.0,
-               0.0, 0.0, pr.stroke, STOP_STIFFNESS, self.f_ext, np.empty(n), np.empty(n), np.empty((n, d)),
-               np.empty((n, d)))
-        return np.concatenate([dy[d:2 * d] * m.mp, dy[2 * d + n: 2 * d + 2 * n] * m.mm,
+        fric = np.zeros((3, n))
+        fric[2] = 1.0
+        _deriv(y, dy, n, d, m.a, m.b, m.la0, m.lb0, m.mp, self.mm, pr.pulley_mass, self.fo, self.ks, self.kc,
+               self.cc, self.l0a, self.l0b, self.broken, z[2 * n:], np.zeros(n, dtype=np.int64), np.zeros((5, n)),
+               0.0, self.dh, fric, np.zeros(n), pr.stroke, STOP_STIFFNESS, self.f_ext, np.empty(n), np.empty(n),
+               np.empty((n, d)), np.empty((n, d)))
+        return np.concatenate([dy[d:2 * d] * m.mp, dy[2 * d + n: 2 * d + 2 * n] * self.mm,
                                dy[2 * d + 3 * n:] * pr.pulley_mass])[: 3 * n]
 
     def settle(self, p: np.ndarray | None = None) -> np.ndarray:
@@ -358,12 +448,12 @@ class Plant:
         # Initial guess from the inextensible geometry: x = (nb - na)/2, h = (na + nb)/4.
         na = np.linalg.norm(self.mech.a - p, axis=1) - self.mech.la0
         nb = np.linalg.norm(self.mech.b - p, axis=1) - self.mech.lb0
-        scale = np.concatenate([np.full(2 * n, self.mech.size), np.full(n, self.mech.fo)])
+        fo = self.mech.fo_mean
+        scale = np.concatenate([np.full(2 * n, self.mech.size), np.full(n, fo)])
         z0 = np.concatenate([(nb - na) / 2, (na + nb) / 4, np.zeros(n)]) / scale
-        zs, info, ok, msg = fsolve(lambda q: self._residual(q * scale, p) / self.mech.fo, z0,
-                                   full_output=True, xtol=1e-14)
+        zs, info, ok, msg = fsolve(lambda q: self._residual(q * scale, p) / fo, z0, full_output=True, xtol=1e-14)
         z = zs * scale
-        if np.max(np.abs(self._residual(z, p))) > 1e-6 * self.mech.fo:  # judged by the residual itself
+        if np.max(np.abs(self._residual(z, p))) > 1e-6 * fo:  # judged by the residual itself
             raise ConfigError(f"plant: no static equilibrium at p = {p.tolist()} ({msg})")
         self.y[:] = 0.0
         self.y[:d] = p
@@ -393,10 +483,10 @@ class Plant:
     def energy(self) -> float:
         """Kinetic + spring + cable elastic energy - work potential of constant fm (force mode)."""
         m, pr = self.mech, self.params
-        ke = 0.5 * m.mp * self.v @ self.v + 0.5 * m.mm * self.xd @ self.xd + 0.5 * pr.pulley_mass * (
+        ke = 0.5 * m.mp * self.v @ self.v + 0.5 * self.mm @ (self.xd * self.xd) + 0.5 * pr.pulley_mass * (
             self.y[2 * self.d + 3 * self.n:] @ self.y[2 * self.d + 3 * self.n:])
         h = self.h
-        spring = float(np.sum(m.fo * h + 0.5 * m.k * h * h))
+        spring = float(np.sum(self.fo * h + 0.5 * self.ks * h * h))
         ta, tb = self.tensions()
-        cable = float(np.sum(ta * ta + tb * tb) / (2 * self.kc))
+        cable = float(np.sum(np.concatenate([ta, tb]) ** 2 / (2 * self.kc)))
         return float(ke + spring + cable - self.fm @ self.x - self.f_ext @ self.p)

@@ -1,4 +1,5 @@
 """The nodes' sensors: encoder ``lm`` (quantised, noisy) and spring deflection ``δ`` (noisy),
+each with its offset (and the spring sensor's gain) of ``[sim]``,
 with latency, the sensor faults (``jump``, ``freeze``) and the wire's ranges (a sensor at its
 end stop reads its end value: the FB signals' DBC ranges)."""
 
@@ -8,7 +9,7 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from cableloop.config import SimSection
+from cableloop.config import SimSection, per_actuator
 from cableloop.firmware_iface.frames import signal_range
 from cableloop.hil_sim.faults import FaultSpec
 
@@ -24,6 +25,9 @@ class Sensors:
     def __init__(self, sim: SimSection, n: int, d: int, rng: np.random.Generator) -> None:
         """``rng``: the simulator's generator (one stream for noise and faults: runs repeat)."""
         self.p, self.n, self.d, self.rng = sim, n, d, rng
+        self._lm_off = list(per_actuator(sim.encoder_offset, n))
+        self._de_off = list(per_actuator(sim.deflection_offset, n))
+        self._de_gain = list(per_actuator(sim.deflection_gain, n, 1.0))
         self._history: list[tuple[list[float], list[float]]] = []
         self._z: list[float] = []
         self._zi = 0
@@ -62,8 +66,9 @@ class Sensors:
             x, h = self._history[0]
         z = self._normals(2 * n)
         q, sl, sd = s.encoder_resolution, s.noise_lm, s.noise_delta
-        lm = [round((x[i] + sl * z[i]) / q) * q for i in range(n)]
-        de = [h[i] + sd * z[n + i] for i in range(n)]
+        lo, do, dg = self._lm_off, self._de_off, self._de_gain
+        lm = [round((x[i] + lo[i] + sl * z[i]) / q) * q for i in range(n)]
+        de = [dg[i] * h[i] + do[i] + sd * z[n + i] for i in range(n)]
         for f in jumps:
             i = int(f["node"]) - 1
             (lm if f["sensor"] == "lm" else de)[i] += float(f["size"])

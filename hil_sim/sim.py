@@ -29,7 +29,8 @@ from cableloop.firmware_iface.frames import parse, signal_range
 from cableloop.firmware_iface.node import NodeLogic
 from cableloop.firmware_iface.states import Fault, State
 from cableloop.hil_sim.faults import FaultSpec
-from cableloop.hil_sim.plant import Plant, PlantParams, Truth
+from cableloop.hil_sim.hardware import plant_params, with_pulley_errors
+from cableloop.hil_sim.plant import Plant, Truth
 from cableloop.hil_sim.sensors import Sensors
 from cableloop.mechanism.geometry import Mechanism
 
@@ -75,12 +76,9 @@ class Simulator:
         # Lockstep without CMDs for command_timeout of wall clock: follow the wall clock (a dead
         # controller in another process). Off when the caller pumps the simulator itself.
         self.wall_fallback = wall_fallback
-        self.mech = mech
         s = sim
-        self.plant = Plant(self.mech, PlantParams(s.cable_ea, s.cable_damping, s.pulley_mass,
-                                                  s.carriage_friction, s.carriage_viscous, s.force_max,
-                                                  s.stroke, 1.0 / s.physics_rate),
-                           gravity=None if s.gravity is None else np.array(s.gravity))
+        self.mech = with_pulley_errors(mech, s)
+        self.plant = Plant(self.mech, plant_params(s), gravity=None if s.gravity is None else np.array(s.gravity))
         self.faults: tuple[FaultSpec, ...] = tuple(faults)
         self.node_ids = list(node_ids)
         self.nodes = [NodeLogic(i, command_timeout=command_timeout, status_period=status_period,

@@ -1,5 +1,8 @@
 """The paper's printed closed forms (sections 5-6), as read, with their verdicts.
 
+They assume the symmetric mechanism; a mechanism with per-actuator values enters with
+its means (``mm_mean``, ``fo_mean``, ``k_mean``).
+
 The extracted text garbles radicals (NOTES.md). Each function codes the reading
 that was checked against the numerical evaluation of Eqs. 1-11 (see
 ``tests/mechanism/test_closed_forms.py``); ``VERDICTS`` says which agree.
@@ -43,13 +46,13 @@ VERDICTS: dict[str, str] = {
 
 
 def _q(m: Mechanism) -> float:
-    return m.k * m.size / m.fo
+    return m.k_mean * m.size / m.fo_mean
 
 
 def omega_max_paper(m: Mechanism, direction: str, amplitude: float) -> float | None:
     """Section 5 ``ω_max`` (rad/s) for the paper's cases; None where the paper gives none
     (other amplitudes)."""
-    q, base = _q(m), math.sqrt(m.fo / (m.mp * m.size))
+    q, base = _q(m), math.sqrt(m.fo_mean / (m.mp * m.size))
     if m.kind == "planar":
         if not math.isclose(amplitude, m.size):
             return None
@@ -67,25 +70,25 @@ def omega_max_paper(m: Mechanism, direction: str, amplitude: float) -> float | N
 
 def fm_max_paper(m: Mechanism, direction: str, amplitude: float) -> float | None:
     """Section 5 maximum actuator force (N) as printed; None where the paper gives none."""
-    q, r = _q(m), m.mm / m.mp
+    q, r, fo = _q(m), m.mm_mean / m.mp, m.fo_mean
     if m.kind == "planar":
         if not math.isclose(amplitude, m.size):
             return None
         if direction == "centre":
-            return (4 / 5 + (1 / 5 + S5 / 5 - 2 * S2 / 5) * q) * r * m.fo
-        return m.fo * (1 - S3 / 3) + r * m.fo * ((0.5 + 1 / (2 * S3)) + q * (0.25 - S2 / (4 * S3)))
+            return (4 / 5 + (1 / 5 + S5 / 5 - 2 * S2 / 5) * q) * r * fo
+        return fo * (1 - S3 / 3) + r * fo * ((0.5 + 1 / (2 * S3)) + q * (0.25 - S2 / (4 * S3)))
     if direction == "centre":
         if not math.isclose(amplitude, m.size / S3):
             return None
-        return m.fo / 2 * (1 + r) * (1 + q / 4 * (S2 + S6 / 3 - 2))
+        return fo / 2 * (1 + r) * (1 + q / 4 * (S2 + S6 / 3 - 2))
     lam = amplitude / m.size
     l2 = math.sqrt(1 + lam**2)
-    return (0.5 + r / 2) * m.fo + r * lam / l2 * m.fo * (1 + q / 2 * (l2 - 1))
+    return (0.5 + r / 2) * fo + r * lam / l2 * fo * (1 + q / 2 * (l2 - 1))
 
 
 def natural_frequency_reference_paper(m: Mechanism) -> float:
     """The printed section 6 value at the reference position, as printed
     (planar ``fo/(2√2 mp r)``, spatial ``a fo/mp``): see ``VERDICTS`` for units."""
     if m.kind == "planar":
-        return m.fo / (2 * S2 * m.mp * m.size)
-    return m.size * m.fo / m.mp
+        return m.fo_mean / (2 * S2 * m.mp * m.size)
+    return m.size * m.fo_mean / m.mp

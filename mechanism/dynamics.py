@@ -39,7 +39,7 @@ def dynamic_cable_forces(mech: Mechanism, p: np.ndarray, pddot: np.ndarray
 def actuator_force(mech: Mechanism, p: np.ndarray, pdot: np.ndarray, pddot: np.ndarray) -> np.ndarray:
     """Feedforward actuator forces ``fm`` (..., n) in N (Eq. 11).
 
-    ``fm = 1/2 Sba⁻¹ (Sa + Sb) fs - 2 Sba⁻¹ Mp p̈ + Mm (Jl p̈ + Kl ṗ)``.
+    ``fm = 1/2 Sba⁻¹ (Sa + Sb) fs - 2 Sba⁻¹ Mp p̈ + Mm (Jl p̈ + Kl ṗ)`` (``Mm = diag(mm_i)``).
     """
     p = np.asarray(p, dtype=float)
     pddot = np.asarray(pddot, dtype=float)
@@ -49,28 +49,29 @@ def actuator_force(mech: Mechanism, p: np.ndarray, pdot: np.ndarray, pddot: np.n
     rhs = 0.5 * _mv(sa + sb, fs) - 2.0 * mech.mp * pddot
     term = np.linalg.solve(sb - sa, rhs[..., None])[..., 0]
     lmddot = _mv(jacobian(mech, p), pddot) + kl_pdot(mech, p, pdot)
-    return term + mech.mm * lmddot
+    return term + mech.mm_i * lmddot
 
 
 def mass_matrix(mech: Mechanism, p: np.ndarray) -> np.ndarray:
-    """Generalised mass ``M(p) = mp E + mm Jlᵀ Jl`` (..., d, d) of the rigid model."""
+    """Generalised mass ``M(p) = mp E + Jlᵀ Mm Jl`` (..., d, d) of the rigid model
+    (``Mm = diag(mm_i)``)."""
     jl = jacobian(mech, p)
-    return mech.mp * np.eye(mech.d) + mech.mm * np.einsum("...ni,...nj->...ij", jl, jl)
+    return mech.mp * np.eye(mech.d) + np.einsum("...ni,n,...nj->...ij", jl, mech.mm_i, jl)
 
 
 def forward_dynamics(mech: Mechanism, p: np.ndarray, pdot: np.ndarray, fm: np.ndarray,
                      f_ext: np.ndarray | None = None) -> np.ndarray:
     """``p̈`` (..., d) for actuator forces ``fm`` (the inverse of Eq. 11).
 
-    Eq. 5 and Eq. 8 give ``fa, fb = fs/4 ∓ (mm l̈m - fm)/2``; Eq. 9 (plus an
+    Eq. 5 and Eq. 8 give ``fa, fb = fs/4 ∓ (Mm l̈m - fm)/2``; Eq. 9 (plus an
     external force ``f_ext`` on the end-effector) then reads
-    ``(mp E + mm Jlᵀ Jl) p̈ = 1/4 (Sa + Sb) fs + 1/2 Sba (mm Kl ṗ - fm) + f_ext``.
+    ``(mp E + Jlᵀ Mm Jl) p̈ = 1/4 (Sa + Sb) fs + 1/2 Sba (Mm Kl ṗ - fm) + f_ext``.
     """
     p = np.asarray(p, dtype=float)
     sa, sb, _, _ = unit_vectors(mech, p)
     delta, _ = inverse(mech, p)
     fs = spring_force(mech, delta)
-    rhs = 0.25 * _mv(sa + sb, fs) + 0.5 * _mv(sb - sa, mech.mm * kl_pdot(mech, p, pdot) - np.asarray(fm))
+    rhs = 0.25 * _mv(sa + sb, fs) + 0.5 * _mv(sb - sa, mech.mm_i * kl_pdot(mech, p, pdot) - np.asarray(fm))
     if f_ext is not None:
         rhs = rhs + f_ext
     return np.linalg.solve(mass_matrix(mech, p), rhs[..., None])[..., 0]

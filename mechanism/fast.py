@@ -28,10 +28,18 @@ from numba import njit
 from cableloop.mechanism.geometry import Mechanism
 
 __all__ = ["PointModel", "PoseTerms", "k_mat", "k_mv", "k_inv", "k_units", "k_kl_pdot", "k_terms", "k_forward_accel",
-           "k_measure", "k_friction", "FRICTION_SPEED"]
+           "k_measure", "k_friction", "FRICTION_SPEED", "friction_table"]
 
 FRICTION_SPEED = 1e-3
 """m/s, the carriage speed over which Coulomb friction changes sign (``tanh(l̇m / v_s)``)"""
+
+
+def friction_table(coulomb: float | tuple[float, ...] | np.ndarray, viscous: float | tuple[float, ...] | np.ndarray,
+                   n: int) -> np.ndarray:
+    """``fr`` (2, n) of :func:`k_friction` from per-carriage (or common) Coulomb (N) and viscous
+    (N·s/m) friction."""
+    return np.ascontiguousarray(np.vstack([np.broadcast_to(np.asarray(coulomb, dtype=float), (n,)),
+                                           np.broadcast_to(np.asarray(viscous, dtype=float), (n,))]))
 
 
 # Small dense linear algebra by hand: numba's ``@``/``np.linalg`` call BLAS/LAPACK,
@@ -145,8 +153,8 @@ def k_kl_pdot(Sa, Sb, La, Lb, pd):
 @njit(cache=True)
 def k_friction(A, B, p, pd, fr):
     """Carriage friction (n,) at the carriage speeds ``l̇m = Jl ṗ`` (Jl = -½ Sbaᵀ):
-    ``fr[0] tanh(l̇m / FRICTION_SPEED) + fr[1] l̇m`` (Coulomb, viscous), the force an actuator
-    spends on its carriage's friction."""
+    ``fr[0, i] tanh(l̇m_i / FRICTION_SPEED) + fr[1, i] l̇m_i`` (Coulomb, viscous; ``fr`` (2, n)),
+    the force actuator ``i`` spends on its carriage's friction."""
     Sa, Sb, _, _ = k_units(A, B, p)
     d, n = Sa.shape
     out = np.empty(n)
@@ -154,13 +162,14 @@ def k_friction(A, B, p, pd, fr):
         v = 0.0
         for j in range(d):
             v += -0.5 * (Sb[j, i] - Sa[j, i]) * pd[j]
-        out[i] = fr[0] * np.tanh(v / FRICTION_SPEED) + fr[1] * v
+        out[i] = fr[0, i] * np.tanh(v / FRICTION_SPEED) + fr[1, i] * v
     return out
 
 
 @njit(cache=True)
 def k_terms(A, B, la0, lb0, mp, mm, fo, k, p, pd, pdd):
-    """(fm Eq. 11, fa fb Eq. 10, Bm = ∂fm/∂p̈, lm, δ) at one pose."""
+    """(fm Eq. 11, fa fb Eq. 10, Bm = ∂fm/∂p̈, lm, δ) at one pose; ``mm``, ``fo``, ``k`` (n,) per
+    actuator/loop (``Mm = diag(mm)``)."""
     Sa, Sb, La, Lb = k_units(A, B, p)
     n = La.shape[0]
     delta = 0.25 * ((La - la0) + (Lb - lb0))
@@ -174,21 +183,31 @@ def k_terms(A, B, la0, lb0, mp, mm, fo, k, p, pd, pdd):
     # Eq. 11: fm = Sba⁻¹ (½(Sa + Sb) fs - 2 mp p̈) + mm (Jl p̈ + Kl ṗ), Jl = -½ Sbaᵀ
     Jl = -0.5 * Sba.T
     fm = k_mv(inv, 0.5 * k_mv(Sa + Sb, fs) - 2.0 * mp * pdd) + mm * (k_mv(Jl, pdd) + k_kl_pdot(Sa, Sb, La, Lb, pd))
-    Bm = -2.0 * mp * inv + mm * Jl
+    Bm = -2.0 * mp * inv
+    for i in range(n):
+        for j in range(Bm.shape[1]):
+            Bm[i, j] += mm[i] * Jl[i, j]
     return fm, fa, fb, Bm, lm, delta, n
 
 
 @njit(cache=True)
 def k_forward_accel(A, B, la0, lb0, mp, mm, fo, k, p, pd, fm, fext):
     """Rigid forward dynamics (dynamics.forward_dynamics):
-    ``(mp E + mm JlᵀJl) p̈ = ¼(Sa+Sb) fs + ½ Sba (mm Kl ṗ - fm) + f_ext``."""
+    ``(mp E + Jlᵀ Mm Jl) p̈ = ¼(Sa+Sb) fs + ½ Sba (Mm Kl ṗ - fm) + f_ext``, ``Mm = diag(mm)``."""
     Sa, Sb, La, Lb = k_units(A, B, p)
     d = p.shape[0]
     delta = 0.25 * ((La - la0) + (Lb - lb0))
     fs = fo + k * delta
     Sba = Sb - Sa
     Jl = -0.5 * Sba.T
-    M = mp * np.eye(d) + mm * k_mat(Jl.T, Jl)
+    n = La.shape[0]
+    M = mp * np.eye(d)
+    for r in range(d):
+        for c in range(d):
+            acc = 0.0
+            for i in range(n):
+                acc += Jl[i, r] * mm[i] * Jl[i, c]
+            M[r, c] += acc
     rhs = 0.25 * k_mv(Sa + Sb, fs) + 0.5 * k_mv(Sba, mm * k_kl_pdot(Sa, Sb, La, Lb, pd) - fm) + fext
     return k_mv(k_inv(M), rhs)
 
@@ -232,8 +251,9 @@ class PointModel:
         m = mech
         self.geometry = (np.ascontiguousarray(m.a), np.ascontiguousarray(m.b), m.la0.copy(), m.lb0.copy())
         """``(A, B, la0, lb0)``: the kernels' first four arguments (pulleys, reference lengths)"""
-        self.params = (float(m.mp), float(m.mm), float(m.fo), float(m.k))
-        """``(mp, mm, fo, k)``: the kernels' next four (masses, preload, stiffness)"""
+        self.params = (float(m.mp), m.mm_i, m.fo_i, m.k_i)
+        """``(mp, mm, fo, k)``: the kernels' next four (end-effector mass; per actuator/loop (n,):
+        actuator masses, preloads, stiffnesses)"""
         self._zero = np.zeros(m.d)
         # compile now, not in the first control cycle
         self.terms(m.p_ref, self._zero, self._zero)
@@ -252,7 +272,8 @@ class PointModel:
                               np.asarray(fm, float), self._zero if f_ext is None else np.asarray(f_ext, float))
 
     def friction(self, p: np.ndarray, pd: np.ndarray, fr: np.ndarray) -> np.ndarray:
-        """Carriage friction (N, n) at ``p, ṗ`` (:func:`k_friction`; ``fr`` = [Coulomb, viscous])."""
+        """Carriage friction (N, n) at ``p, ṗ`` (:func:`k_friction`; ``fr`` (2, n) = [Coulomb, viscous]
+        per carriage)."""
         return k_friction(self.geometry[0], self.geometry[1], np.asarray(p, float), np.asarray(pd, float),
                           np.asarray(fr, float))
 

@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from cableloop.errors import WorkspaceError
 from cableloop.mechanism.closed_forms import VERDICTS, fm_max_paper, natural_frequency_reference_paper, omega_max_paper
 from cableloop.mechanism.frequency import direction_vector, feasible_frequency
 from cableloop.mechanism.geometry import Mechanism
@@ -19,6 +20,11 @@ from cableloop.mechanism.statics import workspace_grid
 
 __all__ = ["write_report"]
 
+
+
+def _g(v: float | np.ndarray) -> str:
+    """A per-actuator value as text: one number, or the list."""
+    return f"{v:g}" if isinstance(v, float) else "[" + ", ".join(f"{x:g}" for x in v) + "]"
 
 def _cases(mech: Mechanism) -> list[tuple[str, float]]:
     if mech.kind == "planar":
@@ -117,7 +123,14 @@ def write_report(mech: Mechanism, out: Path, grid: int = 61, source: str = "") -
 
     # Closed forms against numbers.
     for direction, amp in _cases(mech):
-        lim = feasible_frequency(mech, direction_vector(mech, direction), amp)
+        try:
+            lim = feasible_frequency(mech, direction_vector(mech, direction), amp)
+        except WorkspaceError as e:  # a config whose loops differ: the paper's case may leave its workspace
+            why = "not evaluated for this config: " + str(e).removeprefix("--amplitude: ")
+            for qty in ("omega_max", "fm_max"):
+                rows.append({"quantity": f"{mech.kind} {direction} {qty}", "amplitude": amp, "numerical": None,
+                             "paper": None, "rel_diff": None, "verdict": why})
+            continue
         for qty, num_q, pap_q in (("omega_max", lim.omega_max, omega_max_paper(mech, direction, amp)),
                               ("fm_max", lim.fm_max, fm_max_paper(mech, direction, amp))):
             rows.append({"quantity": f"{mech.kind} {direction} {qty}", "amplitude": amp,
@@ -134,8 +147,8 @@ def write_report(mech: Mechanism, out: Path, grid: int = 61, source: str = "") -
     bar.close()
 
     lines = [f"# Analysis report: {mech.kind} mechanism", "",
-             f"Config: `{source}`. size = {mech.size:g} m, mp = {mech.mp:g} kg, mm = {mech.mm:g} kg, "
-             f"fo = {mech.fo:g} N, k = {mech.k:g} N/m.", "",
+             f"Config: `{source}`. size = {mech.size:g} m, mp = {mech.mp:g} kg, mm = {_g(mech.mm)} kg, "
+             f"fo = {_g(mech.fo)} N, k = {_g(mech.k)} N/m.", "",
              "Numerical values evaluate Eqs. 1-11 directly (section 5: minimum over the path of the "
              "ω² bound from Eq. 10; fm from Eq. 11; section 6: eigenvalues of −G/mp).", "",
              "| quantity | amplitude (m) | numerical | paper (as read) | rel. diff | verdict |",
@@ -144,7 +157,8 @@ def write_report(mech: Mechanism, out: Path, grid: int = 61, source: str = "") -
         amp_s = "—" if r["amplitude"] is None else f"{r['amplitude']:.4g}"
         pap_s = "—" if r["paper"] is None else f"{r['paper']:.6g}"
         rd = "—" if r["rel_diff"] is None else f"{r['rel_diff']:+.2e}"
-        lines.append(f"| {r['quantity']} | {amp_s} | {r['numerical']:.6g} | {pap_s} | {rd} | {r['verdict']} |")
+        num_s = "—" if r["numerical"] is None else f"{r['numerical']:.6g}"
+        lines.append(f"| {r['quantity']} | {amp_s} | {num_s} | {pap_s} | {rd} | {r['verdict']} |")
     lines += ["", f"Natural frequencies at the reference position: "
               f"{', '.join(f'{w:.5g}' for w in ref.omega)} rad/s.", ""]
     lines += [f"![{f}]({f})" for f in figures]

@@ -16,8 +16,8 @@ __all__ = ["spring_force", "static_cable_forces", "static_actuator_force", "in_w
 
 
 def spring_force(mech: Mechanism, delta: np.ndarray) -> np.ndarray:
-    """``fs = fo + k δ`` (Eq. 4), in N."""
-    return mech.fo + mech.k * np.asarray(delta, dtype=float)
+    """``fs = fo + k δ`` (Eq. 4), in N, per loop."""
+    return mech.fo_i + mech.k_i * np.asarray(delta, dtype=float)
 
 
 def static_cable_forces(mech: Mechanism, p: np.ndarray, fe: np.ndarray | None = None

@@ -14,6 +14,24 @@ pytest_plugins = ("pytester",)  # tests/cableloop/test_pytest_plugin.py runs pyt
 ROOT = Path(__file__).resolve().parent.parent
 CONFIGS = ROOT / "configs"
 
+FRICTION_KEYS = ("carriage_friction", "carriage_breakaway", "carriage_viscous")
+
+
+def frictionless(cfg):
+    """``cfg`` without carriage friction in the plant and in the controller: the shipped configs
+    carry the lab build's, whose floor (Coulomb friction switching at the carriages' reversals)
+    would hide a wrong model term from the tests of the model's own terms."""
+    import dataclasses
+
+    return dataclasses.replace(
+        cfg, control=dataclasses.replace(cfg.control, carriage_friction=0.0, carriage_viscous=0.0),
+        sim=dataclasses.replace(cfg.sim, carriage_friction=0.0, carriage_breakaway=None, carriage_viscous=0.0))
+
+
+def frictionless_text(text: str) -> str:
+    """A config file's text without its carriage friction (as :func:`frictionless`)."""
+    return "\n".join(line for line in text.splitlines() if not line.startswith(FRICTION_KEYS)) + "\n"
+
 MECHS = {
     "planar": Mechanism.planar(0.30, 0.25, 0.5, 20.0, 0.0),
     "planar_k+": Mechanism.planar(0.30, 0.25, 0.5, 20.0, 40.0),

@@ -83,6 +83,9 @@ def build(cfg: Config, plant: str | Path | None = None) -> Rig:
     if cfg.sim.gravity is not None and len(cfg.sim.gravity) != d:
         raise ConfigError(f"sim.gravity: expected a {d}-vector for a {cfg.mechanism.kind} mechanism")
     _safety_bounds(cfg)
+    from cableloop.hil_sim.hardware import with_pulley_errors
+
+    with_pulley_errors(mech, cfg.sim)  # the pulleys as mounted must still enclose the reference
     faults = parse_faults(cfg.sim.faults)
     check_faults(faults, n)
     rig = Rig(cfg, mech, cfg.control.period, tuple(ids) if ids else tuple(range(1, n + 1)), faults)
@@ -93,8 +96,10 @@ def with_plant(rig: Rig, plant: Config, label: str) -> Rig:
     """``rig`` driving the simulated hardware ``plant`` (a config from :func:`plant_config` or
     :func:`apply_plant`); ConfigError starting with ``label`` where it cannot be that robot."""
     d = rig.mech.d
+    from cableloop.hil_sim.hardware import with_pulley_errors
+
     try:
-        _plant_mech(plant, rig.mech)
+        with_pulley_errors(_plant_mech(plant, rig.mech), plant.sim)
     except ConfigError as e:
         raise ConfigError(f"{label}: {e}") from None
     if plant.sim.gravity is not None and len(plant.sim.gravity) != d:

@@ -79,7 +79,8 @@ def configure_hil(h: argparse.ArgumentParser) -> None:
     m.add_argument("--plant-spread", action="append", default=[], metavar="SPEC",
                    help="KEY=P%% (uniform ±P %% about the value) or KEY=LO:HI (uniform, the key's unit), "
                         "comma-separated or repeated; KEY one of end_effector_mass, actuator_mass, preload, "
-                        "stiffness, cable_ea, cable_damping, pulley_mass, carriage_friction, carriage_viscous; "
+                        "stiffness, cable_ea, cable_damping, cable_mode_damping, pulley_mass, carriage_friction, "
+                        "carriage_viscous; "
                         "or the preset 'lab' (masses ±20 %%, preload ±15 %%, friction 0:2 N). Around --plant "
                         "if given. Exit 5 if any trial e-stopped, 6 if any did not complete")
     m.add_argument("--trials", type=int, default=20, help="number of trials (default 20)")

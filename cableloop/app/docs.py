@@ -18,7 +18,8 @@ from cableloop.mechanism.closed_forms import VERDICTS
 __all__ = ["config_reference", "paper_findings", "PAGES", "main"]
 
 _KIND = {"float": "number", "int": "integer", "bool": "bool", "str": "string", "points": "list of points",
-         "ints": "list of integers", "floats": "list of numbers", "strs": "list of strings"}
+         "ints": "list of integers", "floats": "list of numbers", "strs": "list of strings",
+         "per_actuator": "number or list (per actuator)"}
 
 
 def _default(f: dataclasses.Field) -> str:

@@ -4,15 +4,19 @@ The experiment (:mod:`controller.excitation`) is pre-flighted like any run, with
 kept ``EXTRA_MARGIN`` above the margin; it runs on the prototype, on the bus ``run`` would use
 (the command line's, else ``[can]``, else python-can's configuration), or with ``--plant`` in the
 HIL on that simulated plant. The fit (:mod:`mechanism.identification`)
-is least squares on Eq. 11; the calibrated config is CONFIG with the identified values (the
-per-actuator means: the model takes one value per parameter) in ``[mechanism]``, ``[spring]``,
-``[control]`` (the friction the controller compensates) and ``[sim]`` (so ``hil`` on it
-simulates the identified robot).
+is least squares on Eq. 11, and per spring sensor a line through its readings against the
+deflection the encoders imply; the calibrated config is CONFIG with the identified values (per
+actuator and loop) in ``[mechanism]``, ``[spring]``, ``[control]`` (the friction the controller
+compensates, the spring sensors' calibration) and ``[sim]`` (so ``hil`` on it simulates the
+identified robot). During the experiment the estimator trusts the encoders
+(``sigma_delta`` raised to ``SIGMA_DELTA``): an uncalibrated spring sensor can neither bias the
+pose nor trip the innovation gate.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime
 import json
 import math
@@ -23,13 +27,16 @@ from typing import Any
 import numpy as np
 
 from cableloop.app import compose
-from cableloop.config import load_config, read_toml
+from cableloop.config import load_config, per_actuator, read_toml
 from cableloop.errors import EXIT_GUARD, ConfigError, InfeasibleError
 from cableloop.jsonio import emit
 
 __all__ = ["configure", "calibrated_tables", "toml_text"]
 
 PARAMS = ("actuator_mass", "preload", "stiffness", "carriage_friction", "carriage_viscous")
+SENSORS = ("deflection_offset", "deflection_gain")
+SIGMA_DELTA = 2e-3
+"""m, the spring sensors' noise the estimator assumes during the experiment (they are not yet calibrated)"""
 AMPLITUDE = 0.5
 """the excitation's largest per-axis amplitude, a fraction of the mechanism's size (r or a);
 the pre-flight may take less"""
@@ -73,19 +80,37 @@ def toml_text(tables: dict[str, dict[str, Any]], header: list[str]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def calibrated_tables(config: Path, fit: Any) -> dict[str, dict[str, Any]]:
-    """CONFIG's tables with the identified values (per-actuator means) in place."""
+def _num(v: float) -> float:
+    return float(f"{v:.6g}")
+
+
+def _per(v: np.ndarray) -> list[float]:
+    return [_num(float(x)) for x in v]
+
+
+def calibrated_tables(config: Path, fit: Any, sensors: Any = None) -> dict[str, dict[str, Any]]:
+    """CONFIG's tables with the identified values (per actuator and loop) in place; ``sensors``:
+    the spring sensors' :class:`~cableloop.mechanism.identification.SensorFit` (None: kept)."""
     data = read_toml(config, "config")
     tables: dict[str, dict[str, Any]] = {k: dict(v) for k, v in data.items() if isinstance(v, dict)}
-    mean = {k: float(np.mean(getattr(fit, k))) for k in PARAMS}
-    tables.setdefault("mechanism", {})["end_effector_mass"] = float(fit.end_effector_mass)
-    tables["mechanism"]["actuator_mass"] = mean["actuator_mass"]
-    tables.setdefault("spring", {})["preload"] = mean["preload"]
-    tables["spring"]["stiffness"] = mean["stiffness"]
+    tables.setdefault("mechanism", {})["end_effector_mass"] = _num(float(fit.end_effector_mass))
+    tables["mechanism"]["actuator_mass"] = _per(fit.actuator_mass)
+    tables.setdefault("spring", {})["preload"] = _per(fit.preload)
+    tables["spring"]["stiffness"] = _per(fit.stiffness)
     for sec in ("control", "sim"):
-        tables.setdefault(sec, {})["carriage_friction"] = max(mean["carriage_friction"], 0.0)
-        tables[sec]["carriage_viscous"] = max(mean["carriage_viscous"], 0.0)
+        tables.setdefault(sec, {})["carriage_friction"] = _per(np.maximum(fit.carriage_friction, 0.0))
+        tables[sec]["carriage_viscous"] = _per(np.maximum(fit.carriage_viscous, 0.0))
+        if sensors is not None:
+            tables[sec]["deflection_offset"] = _per(sensors.offset)
+            tables[sec]["deflection_gain"] = _per(sensors.gain)
     return tables
+
+
+def _experiment_rig(rig: compose.Rig) -> compose.Rig:
+    """``rig`` with the estimator trusting the encoders (the spring sensors are being calibrated)."""
+    c = rig.cfg.control
+    control = dataclasses.replace(c, sigma_delta=max(c.sigma_delta, SIGMA_DELTA))
+    return dataclasses.replace(rig, cfg=dataclasses.replace(rig.cfg, control=control))
 
 
 def _check(args: argparse.Namespace, rig: compose.Rig) -> float:
@@ -127,7 +152,7 @@ def _identify(args: argparse.Namespace) -> int:
     from cableloop.app.bus_args import bus_choice
     from cableloop.controller.excitation import safe_excitation
     from cableloop.mechanism.geometry import Mechanism
-    from cableloop.mechanism.identification import design, fit_design
+    from cableloop.mechanism.identification import design, fit_deflection_sensors, fit_design
     from cableloop.mechanism.modes import rigid_modes
 
     rig = compose.load(args.config, args.plant)
@@ -135,7 +160,7 @@ def _identify(args: argparse.Namespace) -> int:
     choice = bus_choice(args)
     on_hil = args.plant is not None  # else the prototype, on the bus `run` would use
     traj, rep, amp = safe_excitation(rig.mech, rig.cfg.control, amp_max, args.duration)
-    s, ctrl = _run(rig, traj, choice, on_hil)
+    s, ctrl = _run(_experiment_rig(rig), traj, choice, on_hil)
     if s["estop"] or not s["completed"]:
         what = f"e-stop {s['estop']['reason']}: {s['estop']['detail']}" if s["estop"] else "stopped before its end"
         print(f"cableloop identify: the experiment did not complete ({what}); nothing written", file=sys.stderr)
@@ -146,9 +171,14 @@ def _identify(args: argparse.Namespace) -> int:
     r = ctrl.rec
     on = np.asarray(r.force, dtype=bool)
     t, lm, fm = np.asarray(r.t)[on], np.asarray(r.lm)[on], np.asarray(r.fm)[on]
+    c = rig.cfg.control
+    n = rig.mech.n
+    reading = (np.asarray(r.delta)[on] * np.array(per_actuator(c.deflection_gain, n))
+               + np.array(per_actuator(c.deflection_offset, n)))  # the sensors' own readings
     try:
-        samples = design(rig.mech, t, lm, fm)
+        samples = design(rig.mech, t, lm, fm, kc=c.cable_stiffness)
         fit = fit_design(rig.mech, samples)
+        sensors = fit_deflection_sensors(rig.mech, lm, reading, rig.period, c.cable_stiffness)
     except ValueError as e:
         raise InfeasibleError(f"identify: the run does not determine the parameters: {e}") from None
     if not (fit.end_effector_mass > 0 and np.all(fit.actuator_mass > 0) and np.all(fit.preload > 0)):
@@ -156,12 +186,14 @@ def _identify(args: argparse.Namespace) -> int:
                               f"{np.round(fit.actuator_mass, 4).tolist()} kg, fo "
                               f"{np.round(fit.preload, 3).tolist()} N): a longer or larger experiment, or check the "
                               "force and encoder scaling")
-    tables = calibrated_tables(Path(args.config), fit)
+    tables = calibrated_tables(Path(args.config), fit, sensors)
     header = [f"calibrated by cableloop identify from {args.config}"
               + (f" on the plant {args.plant}" if args.plant else "") + f", {datetime.date.today().isoformat()}",
               f"end_effector_mass {fit.end_effector_mass:.5g} ± {float(fit.std['end_effector_mass']):.2g} kg; "
-              "per actuator / loop (the means are used below):"]
-    header += [f"  {k} {np.round(getattr(fit, k), 5).tolist()} ± {np.round(fit.std[k], 4).tolist()}" for k in PARAMS]
+              "standard errors per actuator / loop:"]
+    header += [f"  {k} ± {np.round(fit.std[k], 5).tolist()}" for k in PARAMS]
+    header += [f"  deflection_offset ± {np.round(sensors.offset_std, 7).tolist()} m, deflection_gain ± "
+               f"{np.round(sensors.gain_std, 5).tolist()}"]
     out = Path(args.out)
     out.write_text(toml_text(tables, header))
     cal = load_config(out)  # what was written is a valid config
@@ -175,6 +207,10 @@ def _identify(args: argparse.Namespace) -> int:
     for k in PARAMS:
         result[k] = getattr(fit, k).tolist()
         result[f"{k}_std"] = fit.std[k].tolist()
+    result["deflection_offset"] = sensors.offset.tolist()
+    result["deflection_offset_std"] = sensors.offset_std.tolist()
+    result["deflection_gain"] = sensors.gain.tolist()
+    result["deflection_gain_std"] = sensors.gain_std.tolist()
     result["pulley_mass"] = fit.pulley_mass.tolist()
     result["pulley_mass_std"] = fit.std["pulley_mass"].tolist()
     result["natural_frequencies"] = {
@@ -207,6 +243,10 @@ def _text(r: dict[str, Any]) -> str:
     for k in PARAMS:
         vals = ", ".join(f"{v:.5g} ± {sd:.2g}" for v, sd in zip(r[k], r[f"{k}_std"]))
         lines.append(f"{k} ({units[k]}): {vals}")
+    lines.append("spring sensors: offset (mm) " + ", ".join(
+        f"{1e3 * v:.4f} ± {1e3 * sd:.2g}" for v, sd in zip(r["deflection_offset"], r["deflection_offset_std"]))
+        + "; gain " + ", ".join(f"{v:.5f} ± {sd:.2g}" for v, sd in zip(r["deflection_gain"],
+                                                                        r["deflection_gain_std"])))
     nf = r["natural_frequencies"]
     lines.append(f"force-mode natural frequencies (rad/s): identified {np.round(nf['measured'], 3).tolist()}, "
                  f"config {np.round(nf['predicted'], 3).tolist()}")

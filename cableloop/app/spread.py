@@ -33,6 +33,7 @@ SPREAD_KEYS: dict[str, str] = {
     "stiffness": "spring",
     "cable_ea": "sim",
     "cable_damping": "sim",
+    "cable_mode_damping": "sim",
     "pulley_mass": "sim",
     "carriage_friction": "sim",
     "carriage_viscous": "sim",
@@ -40,7 +41,8 @@ SPREAD_KEYS: dict[str, str] = {
 """the plant parameters a spread may draw, and their config section"""
 
 UNITS: dict[str, str] = {"end_effector_mass": "kg", "actuator_mass": "kg", "preload": "N", "stiffness": "N/m",
-                         "cable_ea": "N", "cable_damping": "", "pulley_mass": "kg", "carriage_friction": "N",
+                         "cable_ea": "N", "cable_damping": "", "cable_mode_damping": "",
+                         "pulley_mass": "kg", "carriage_friction": "N",
                          "carriage_viscous": "N·s/m"}
 
 PRESETS: dict[str, str] = {
@@ -126,7 +128,12 @@ def parse_spread(items: list[str]) -> Spread:
 
 
 def _base(cfg: Config, key: str) -> float:
-    return float(getattr(getattr(cfg, SPREAD_KEYS[key]), key))
+    """The config's value of ``key`` (per-actuator values: their mean; a draw is common to every actuator)."""
+    v = getattr(getattr(cfg, SPREAD_KEYS[key]), key)
+    if v is None:
+        raise ConfigError(f"--plant-spread {key}: {SPREAD_KEYS[key]}.{key} is unset in the config, nothing to "
+                          "spread around (give it, or spread another key)")
+    return float(np.mean(v))
 
 
 def draw_plant(base: Config, spread: Spread, seed: int, trial: int) -> dict[str, dict[str, Any]]:
@@ -137,6 +144,10 @@ def draw_plant(base: Config, spread: Spread, seed: int, trial: int) -> dict[str,
     for r in spread.ranges:
         lo, hi = r.bounds(_base(base, r.key))
         data.setdefault(SPREAD_KEYS[r.key], {})[r.key] = float(rng.uniform(lo, hi))
+    fc = data.get("sim", {}).get("carriage_friction")
+    if fc is not None and base.sim.carriage_breakaway is not None:  # the breakaway keeps its ratio to Coulomb
+        ratio = float(np.mean(base.sim.carriage_breakaway)) / max(_base(base, "carriage_friction"), 1e-12)
+        data["sim"]["carriage_breakaway"] = fc * ratio if _base(base, "carriage_friction") > 0 else fc
     return data
 
 

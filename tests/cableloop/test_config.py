@@ -58,10 +58,30 @@ def test_shipped_configs_are_valid(path):
     ("sim", "faults", ["drop:rate=2"], r"rate expected in \[0, 1\]"),
     ("sim", "faults", ["burst:node=1,at=0.5,duration=0"], r"duration expected > 0 s"),
     ("sim", "faults", ["burst:node=1"], r"missing at="),
+    ("mechanism", "actuator_mass", [0.5, 0.5, 0.5], r"mechanism\.actuator_mass: expected one number or 2"),
+    ("mechanism", "actuator_mass", [0.5, -0.1], r"mechanism\.actuator_mass: expected a positive"),
+    ("mechanism", "actuator_mass", [], r"mechanism\.actuator_mass: expected a number or a list"),
+    ("spring", "preload", [20.0, "x"], r"spring\.preload: expected a number or a list"),
+    ("control", "carriage_friction", [0.5], r"control\.carriage_friction: expected one number or 2"),
+    ("control", "deflection_gain", [1.0, 0.0], r"control\.deflection_gain: expected a positive"),
+    ("sim", "carriage_viscous", [1.0, -1.0], r"sim\.carriage_viscous: expected a number >= 0"),
+    ("sim", "encoder_offset", [0.0, 0.0, 0.0], r"sim\.encoder_offset: expected one number or 2"),
+    ("sim", "pulley_error_a", [[0.0, 0.0]], r"sim\.pulley_error_a: expected 2 points"),
+    ("sim", "pulley_error_a", [[-0.7, -0.7], [0.0, 0.0]],
+     r"sim\.pulley_error_a/pulley_error_b: the pulleys as mounted: .*reference"),
+    ("sim", "cable_mode_damping", -0.1, r"sim\.cable_mode_damping: expected a number >= 0"),
 ])
 def test_bad_values_name_the_key(section, key, value, match):
     with pytest.raises(ConfigError, match=match):
         validate(cfg_with(section, key, value))
+
+
+def test_per_actuator_lists_reach_the_model():
+    data = cfg_with("mechanism", "actuator_mass", [0.4, 0.6])
+    data["spring"]["preload"] = [18.0, 22.0]
+    rig = validate(data)
+    assert rig.mech.mm_i.tolist() == [0.4, 0.6] and rig.mech.fo_i.tolist() == [18.0, 22.0]
+    assert rig.mech.k_i.tolist() == [0.0, 0.0]
 
 
 def test_unknown_section():

@@ -20,7 +20,7 @@ def test_a_users_suite_runs_hil_sessions_and_sees_their_outcomes(pytester, tmp_p
     tracking than the nominal one, measured inside the user's test), and a broken cable whose
     e-stop fails the user's assertion: the fixture hides nothing."""
     truth = tmp_path / "truth.toml"
-    truth.write_text("[mechanism]\nend_effector_mass = 0.3\n[sim]\ncarriage_friction = 1.0\n")
+    truth.write_text("[mechanism]\nend_effector_mass = 0.3\n[sim]\ncarriage_friction = 1.8\n")
     pytester.makepyfile(f"""
         import json, pathlib
         OUT = pathlib.Path({str(tmp_path)!r})

@@ -56,7 +56,7 @@ def test_the_stopping_law_is_the_control_law_at_the_rate_it_chose(monkeypatch):
         out = real(self, plan, p_hat, v_hat, fm, fa, fb)
         c = self.control
         direct = control_law(self.model, p_hat, v_hat, self.fm_applied, self.T, plan[1], plan[2], self.guard.s,
-                             out[3], c.kp, c.kd, self.ekf.bias)
+                             out[3], c.kp, c.kd, self.ekf.bias, self._friction)
         seen.append((out, direct))
         return out
 

@@ -11,7 +11,7 @@ from cableloop.controller.trajectory import Quintic, Sinusoid
 from cableloop.errors import InfeasibleError
 from cableloop.mechanism.frequency import default_amplitude, direction_vector, feasible_frequency
 from cableloop.mechanism.geometry import Mechanism
-from tests.conftest import CONFIGS
+from tests.conftest import CONFIGS, frictionless, frictionless_text
 
 
 def _sinusoid(cfg, direction: str, factor: float, periods: int = 3, margin: float | None = None):
@@ -23,16 +23,21 @@ def _sinusoid(cfg, direction: str, factor: float, periods: int = 3, margin: floa
 
 
 TIGHT = {"planar": 4e-5, "spatial": 6e-5}
-"""tracking RMS bounds, fractions of A: about three times what the loop achieves with the configs'
-sensor noise and the shipped gains (lockstep, deterministic; estimate vs plan planar 0.0012-0.0013 %,
-spatial 0.0018-0.0022 %; truth 0.0007-0.0014 %), far below what a wrong model term costs (a
-spring stiffness the controller ignores: 0.05 %; Eq. 11's ``Kl ṗ`` with its sign flipped: ~1 %)"""
+"""tracking RMS bounds, fractions of A, without carriage friction: about three times what the loop
+achieves with the configs' sensor noise and the shipped gains (lockstep, deterministic; estimate vs
+plan planar 0.0012-0.0013 %, spatial 0.0018-0.0022 %; truth 0.0007-0.0014 %), far below what a wrong
+model term costs (a spring stiffness the controller ignores: 0.05 %; Eq. 11's ``Kl ṗ`` with its sign
+flipped: ~1 %)"""
+
+TIGHT_SHIPPED = {"planar": 4e-4, "spatial": 6.5e-4}
+"""the same with the shipped configs' carriage friction (compensated, its Stribeck breakaway not):
+about three times the achieved truth vs plan RMS (planar 0.010-0.014 %, spatial 0.014-0.022 %)"""
 
 
 @pytest.mark.parametrize("name", ["planar", "spatial"])
 @pytest.mark.parametrize("direction", ["centre", "diagonal"])
 def test_papers_sinusoid_at_half_omega_max_tracks_tightly(name, direction):
-    cfg = load_config(CONFIGS / f"{name}.toml")
+    cfg = frictionless(load_config(CONFIGS / f"{name}.toml"))
     assert cfg.sim.noise_lm > 0 and cfg.sim.noise_delta > 0  # sensor noise on
     traj, _ = _sinusoid(cfg, direction, 0.5)
     s = run_hil(cfg, traj).summary
@@ -46,6 +51,17 @@ def test_papers_sinusoid_at_half_omega_max_tracks_tightly(name, direction):
     assert set(s["node_states"].values()) == {"READY"}  # disabled at the end: safe state
     # bus load of the run vs the DBC worst-case figure (busload.py: ≤ 48.8 % for 3 nodes)
     assert 0.2 < s["bus_load"] < 0.5
+
+
+@pytest.mark.parametrize("name", ["planar", "spatial"])
+def test_the_shipped_configs_track_through_their_friction(name):
+    cfg = load_config(CONFIGS / f"{name}.toml")
+    assert cfg.sim.carriage_friction > 0 and cfg.sim.carriage_breakaway > cfg.sim.carriage_friction
+    traj, _ = _sinusoid(cfg, "centre", 0.5)
+    s = run_hil(cfg, traj).summary
+    assert s["completed"] and s["slack_events"] == 0, s["estop"]
+    assert TIGHT[name] * traj.amplitude < s["tracking_rms"]["truth"] < TIGHT_SHIPPED[name] * traj.amplitude, \
+        s["tracking_rms_rel"]
 
 
 def test_above_omega_max_is_refused_without_force():
@@ -80,7 +96,7 @@ def test_point_to_point_from_the_reference():
 def test_spring_stiffness_runs_in_closed_loop(name, tmp_path):
     """Eq. 4 with k ≠ 0 (the shipped configs have constant-force springs, k = 0): a controller that
     knows k = 50 N/m tracks as tightly as with k = 0; one that assumes k = 0 on that plant does not."""
-    text = (CONFIGS / f"{name}.toml").read_text()
+    text = frictionless_text((CONFIGS / f"{name}.toml").read_text())
     assert "stiffness = 0.0" in text
     springy = tmp_path / "k.toml"
     # the model's own k term, with the disturbance estimate (which would absorb a wrong k) off

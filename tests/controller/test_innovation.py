@@ -33,7 +33,7 @@ actuator_mass = {mm}
 [spring]
 preload = {fo}
 [sim]
-carriage_friction = 1.0
+carriage_friction = {fc}
 """
 
 
@@ -115,14 +115,15 @@ def test_innovation_cycles_is_the_persistence_of_the_gate():
 
 @pytest.mark.parametrize("config", ["planar.toml", "spatial.toml"])
 def test_no_false_alarm_on_a_plant_that_differs_from_the_model(config, tmp_path):
-    """Masses +20 %, preload -15 %, 1 N friction per carriage: the readings still fit the model
+    """Masses +20 %, preload -15 %, 1 N more friction per carriage: the readings still fit the model
     within the gate with room to spare (the innovations are small; the tracking is #18's)."""
     cfg = load_config(CONFIGS / config)
     truth = tmp_path / "truth.toml"
     truth.write_text(TRUTH.format(mp=1.2 * cfg.mechanism.end_effector_mass, mm=1.2 * cfg.mechanism.actuator_mass,
-                                  fo=0.85 * cfg.spring.preload))
+                                  fo=0.85 * cfg.spring.preload, fc=cfg.sim.carriage_friction + 1.0))
     rig = compose.build(cfg, truth)
-    assert rig.plant_mech.mp == pytest.approx(1.2 * rig.mech.mp) and rig.plant_cfg.sim.carriage_friction == 1.0
+    assert rig.plant_mech.mp == pytest.approx(1.2 * rig.mech.mp)
+    assert rig.plant_cfg.sim.carriage_friction == cfg.sim.carriage_friction + 1.0
     res, _ = _run(rig)
     s = res.summary
     assert s["completed"] and s["estop"] is None, s["estop"]

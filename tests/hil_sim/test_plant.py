@@ -30,7 +30,8 @@ def open_loop(mech, d, frac, periods=2.0):
     pl = Plant(mech, STIFF)
     p0, v0 = np.zeros(mech.d), A * w * e
     fa, fb = dynamic_cable_forces(mech, p0, 0 * p0)  # initial tensions: the plant starts in its motion
-    la, lb = fa / pl.kc + pl.l0a, fb / pl.kc + pl.l0b
+    n = mech.n
+    la, lb = fa / pl.kc[:n] + pl.l0a, fb / pl.kc[n:] + pl.l0b
     pl.set_state(p0, v0, (la - lb) / 2, jacobian(mech, p0) @ v0, -(la + lb) / 4, np.zeros(mech.n))
     pl.hold[:] = 0
     t, errs, T = 0.0, [], periods * 2 * np.pi / w
@@ -87,10 +88,17 @@ def test_static_equilibrium_matches_eq7():
     np.testing.assert_allclose(tb, fb, rtol=2e-3)
 
 
-@pytest.mark.parametrize("mech", [PLANAR, PLANAR_K, SPATIAL], ids=["planar", "planar_k", "spatial"])
+UNEVEN = Mechanism.planar(0.3, 0.25, np.array([0.45, 0.6]), np.array([18.0, 23.0]), np.array([20.0, 45.0]))
+UNEVEN_3D = Mechanism.spatial(0.5, 0.3, np.array([0.5, 0.6, 0.75]), np.array([27.0, 30.0, 34.0]))
+"""per-actuator masses, preloads and stiffnesses"""
+
+
+@pytest.mark.parametrize("mech", [PLANAR, PLANAR_K, SPATIAL, UNEVEN, UNEVEN_3D],
+                         ids=["planar", "planar_k", "spatial", "planar_uneven", "spatial_uneven"])
 def test_small_oscillations_have_the_natural_frequencies(mech):
     """Force mode, actuator forces held at their static values: the EE oscillates at the
-    rigid model's natural frequencies (section 6 linearisation with mm and k)."""
+    rigid model's natural frequencies (section 6 linearisation with mm and k; per actuator:
+    the mass matrix mp E + Jlᵀ diag(mm_i) Jl, the springs per loop)."""
     p0 = np.full(mech.d, 0.02)
     pl = Plant(mech, PlantParams(cable_ea=1.44e5, cable_damping=0.0))
     fm = pl.settle(p0)

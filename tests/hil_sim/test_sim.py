@@ -14,7 +14,7 @@ from cableloop.firmware_iface.frames import make_cmd
 from cableloop.firmware_iface.master import BusMaster
 from cableloop.firmware_iface.states import Fault, Mode, State
 from cableloop.hil_sim.sim import Simulator
-from tests.conftest import CONFIGS, ROOT
+from tests.conftest import CONFIGS, ROOT, frictionless
 
 
 def setup(bus_factory, faults=(), **sim_overrides):
@@ -188,8 +188,8 @@ def test_stalled_node_sends_its_backlog_in_order_before_anything_newer(bus_facto
 def _coasting_realtime_sim(bus, wall: list[float], xd: np.ndarray) -> Simulator:
     """A realtime simulator on the fake clock ``wall`` (s), noise-free sensors, carriages
     coasting at ``xd`` (m/s) with no force: the nodes' inputs are applied first (not enabled:
-    hold), so no frame changes them, then the carriages are freed."""
-    cfg = load_config(CONFIGS / "planar.toml")
+    hold), so no frame changes them, then the carriages are freed (without friction: they coast)."""
+    cfg = frictionless(load_config(CONFIGS / "planar.toml"))
     cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, noise_lm=0.0, noise_delta=0.0,
                                                             encoder_resolution=1e-9))
     sim = compose.simulator(compose.build(cfg), bus, mode="realtime", clock=lambda: wall[0])

@@ -16,15 +16,20 @@ from cableloop.mechanism.modes import rigid_modes
 from tests.conftest import CONFIGS
 
 HIDDEN = {
-    "planar": {"mechanism": {"end_effector_mass": 0.29, "actuator_mass": 0.56},
-               "spring": {"preload": 17.5, "stiffness": 40.0},
-               "sim": {"carriage_friction": 0.8, "carriage_viscous": 1.5}},
-    "spatial": {"mechanism": {"end_effector_mass": 0.34, "actuator_mass": 0.68},
-                "spring": {"preload": 26.0, "stiffness": 40.0},
-                "sim": {"carriage_friction": 0.8, "carriage_viscous": 1.5}},
+    "planar": {"mechanism": {"end_effector_mass": 0.29, "actuator_mass": [0.56, 0.53]},
+               "spring": {"preload": [17.5, 18.4], "stiffness": [40.0, 30.0]},
+               "sim": {"carriage_friction": [0.6, 1.1], "carriage_breakaway": [0.75, 1.3],
+                       "carriage_viscous": [1.2, 2.0], "deflection_offset": [2e-4, -1.5e-4],
+                       "deflection_gain": [1.02, 0.97]}},
+    "spatial": {"mechanism": {"end_effector_mass": 0.34, "actuator_mass": [0.68, 0.64, 0.7]},
+                "spring": {"preload": [26.0, 27.5, 25.0], "stiffness": [40.0, 30.0, 45.0]},
+                "sim": {"carriage_friction": [0.6, 1.1, 0.9], "carriage_breakaway": [0.75, 1.3, 1.1],
+                        "carriage_viscous": [1.2, 2.0, 1.6], "deflection_offset": [2e-4, -1.5e-4, 1e-4],
+                        "deflection_gain": [1.02, 0.97, 1.0]}},
 }
-"""the prototypes: every parameter off the shipped config (masses +13-16 %, preload -12.5 %,
-springs 40 N/m where the config has 0, friction where it has none)"""
+"""the prototypes: every parameter off the shipped config and different per actuator (masses
++6-17 %, preloads -8..-17 %, springs 30-45 N/m where the config has 0, friction -25..+38 % with
+its Stribeck breakaway, spring sensors off by 0.1-0.2 mm and 2-3 % in gain)"""
 
 
 def _toml(tables: dict) -> str:
@@ -64,11 +69,14 @@ def test_identify_recovers_the_hidden_plant(identified):
     for key, sec, rel, absolute in (("actuator_mass", "mechanism", 0.03, 0.0), ("preload", "spring", 0.03, 0.0),
                                     ("stiffness", "spring", 0.10, 5.0), ("carriage_friction", "sim", 0.10, 0.1),
                                     ("carriage_viscous", "sim", 0.10, 0.1)):
-        vals = np.array(r[key])
+        vals, want = np.array(r[key]), np.broadcast_to(np.array(h[sec][key]), (n,))
         assert vals.shape == (n,) and len(r[f"{key}_std"]) == n
-        err = np.abs(vals - h[sec][key])
-        assert np.all((err <= rel * h[sec][key]) | (err <= absolute)), (key, vals.tolist())
+        err = np.abs(vals - want)
+        assert np.all((err <= rel * want) | (err <= absolute)), (key, vals.tolist(), want.tolist())
         assert all(s > 0 for s in r[f"{key}_std"])
+    # spring sensors: offsets within 2 µm, gains within 0.2 %
+    assert np.abs(np.array(r["deflection_offset"]) - h["sim"]["deflection_offset"]).max() < 2e-6, r
+    assert np.abs(np.array(r["deflection_gain"]) - h["sim"]["deflection_gain"]).max() < 2e-3, r
     e = r["experiment"]
     cfg = load_config(CONFIGS / f"{name}.toml")
     assert e["slack_events"] == 0 and e["min_tension"] >= cfg.control.tension_margin
@@ -83,15 +91,19 @@ def test_identify_recovers_the_hidden_plant(identified):
     assert r["natural_frequencies"]["measured"] == pytest.approx(want, rel=0.03)
     assert (d / "fit.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     cal = load_config(out)
-    assert cal.mechanism.end_effector_mass == pytest.approx(r["end_effector_mass"])
-    assert cal.control.carriage_friction == pytest.approx(np.mean(r["carriage_friction"]))
+    assert cal.mechanism.end_effector_mass == pytest.approx(r["end_effector_mass"], rel=1e-5)
+    # written per actuator, as identified (6 significant digits)
+    assert cal.mechanism.actuator_mass == pytest.approx(r["actuator_mass"], rel=1e-5)
+    assert cal.spring.preload == pytest.approx(r["preload"], rel=1e-5)
+    assert cal.control.carriage_friction == pytest.approx(r["carriage_friction"], rel=1e-5)
+    assert cal.control.deflection_gain == pytest.approx(r["deflection_gain"], rel=1e-5)
     assert cal.sim.carriage_friction == cal.control.carriage_friction
 
 
 def test_the_calibrated_config_tracks_as_well_as_knowing_the_truth(identified, capsys):
     """On the hidden plant: CONFIG as shipped, the calibrated config, and a config holding the
-    truth itself (every parameter, the friction compensated). Calibrated ≤ 2× the truth's
-    tracking, and far better than the uncalibrated config."""
+    truth itself (every parameter, the friction compensated, the spring sensors' calibration).
+    Calibrated ≤ 2× the truth's tracking, and far better than the uncalibrated config."""
     name, truth, out, _, d = identified
     text = out.read_text()
     import re
@@ -102,7 +114,15 @@ def test_the_calibrated_config_tracks_as_well_as_knowing_the_truth(identified, c
             text = re.sub(rf"^{k} = .*$", f"{k} = {v!r}", text, flags=re.M)
     perfect = d / "perfect.toml"
     perfect.write_text(text)
-    shipped = _hil(capsys, str(CONFIGS / f"{name}.toml"), "--plant", str(truth))
+    # the shipped config: on the hidden plant its spring sensors' errors are an innovation stop, so
+    # its tracking is measured on the same plant with ideal sensors
+    assert main(["hil", str(CONFIGS / f"{name}.toml"), "--plant", str(truth), "--json"]) == 5
+    stopped = json.loads(capsys.readouterr().out)
+    assert not stopped["completed"] and stopped["estop"]["reason"] == "innovation", stopped["estop"]
+    ideal = d / "ideal_sensors.toml"
+    ideal.write_text(_toml({sec: {k: v for k, v in t.items() if not k.startswith("deflection_")}
+                            for sec, t in h.items()}))
+    shipped = _hil(capsys, str(CONFIGS / f"{name}.toml"), "--plant", str(ideal))
     calibrated = _hil(capsys, str(out), "--plant", str(truth))
     knows = _hil(capsys, str(perfect), "--plant", str(truth))
     for s in (shipped, calibrated, knows):

@@ -1,6 +1,7 @@
 """Tracking on a plant that is not the model: the controller keeps the shipped config, the
 simulated hardware differs as a prototype's does (lockstep HIL, the paper's centre sinusoid at
-half its amplitude and half the feasible frequency: the ``cableloop hil`` defaults).
+half its amplitude and half the feasible frequency: the ``cableloop hil`` defaults), on the shipped
+configs without their carriage friction (a row adds friction itself).
 
 With the disturbance estimate off the rows reproduce what a model-only controller costs; with
 the shipped defaults (disturbance estimate on) every row stays within 1 % of A."""
@@ -14,7 +15,7 @@ import pytest
 from cableloop.app import compose
 from cableloop.app.hil import run_hil
 from cableloop.config import apply_plant, load_config
-from tests.conftest import CONFIGS
+from tests.conftest import CONFIGS, frictionless
 from tests.controller.test_hil import _sinusoid
 
 ROWS = {
@@ -45,7 +46,7 @@ def _plant(cfg, row: dict) -> dict:
 
 
 def _run(name: str, row: str, **control):
-    cfg = load_config(CONFIGS / f"{name}.toml")
+    cfg = frictionless(load_config(CONFIGS / f"{name}.toml"))  # the rows add their own friction
     if control:
         cfg = dataclasses.replace(cfg, control=dataclasses.replace(cfg.control, **control))
     rig = compose.build(cfg)

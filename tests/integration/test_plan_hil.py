@@ -8,6 +8,7 @@ import pytest
 
 from cableloop.app import compose
 from cableloop.app.hil import run_hil
+from cableloop.config import apply_plant
 from cableloop.controller.planner import GeometricPath, PlanLimits, plan, shortest_quintic
 from cableloop.controller.trajectory import Quintic
 from tests.conftest import CONFIGS
@@ -71,9 +72,12 @@ def test_planned_moves_and_laps_stay_taut(kind, plant, tmp_path):
 
 
 def test_the_quintic_at_its_limit_rings_where_the_plan_does_not():
-    """Spatial, towards the (1,1,1) edge: the shortest feasible quintic move (rigid model) goes slack
-    in the elastic plant; the plan, faster in its rigid optimum and smoothed, does not."""
+    """Spatial, towards the (1,1,1) edge, cables as lightly damped as the smoothing is designed for
+    (ζ ≈ 0.6 % on the end-effector-on-cable mode: `cable_damping` 0.02 per side): the shortest
+    feasible quintic move (rigid model) rings the cables far below the margin in the elastic plant;
+    the plan, faster in its rigid optimum and smoothed, does not."""
     rig = compose.load(CONFIGS / "spatial.toml")
+    rig = compose.with_plant(rig, apply_plant(rig.cfg, {"sim": {"cable_damping": 0.02}}, "light"), "light")
     mech, ctl = rig.mech, rig.cfg.control
     lim = PlanLimits.from_control(ctl, margin=ctl.tension_margin + HEADROOM)
     end = edge_point(rig, MOVES["spatial"][1])

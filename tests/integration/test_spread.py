@@ -14,7 +14,7 @@ from cableloop.app.spread import draw_plant, parse_spread
 from cableloop.cli import main
 from cableloop.config import load_config
 from tests.conftest import CONFIGS
-from tests.controller.test_hil import TIGHT
+from tests.controller.test_hil import TIGHT, TIGHT_SHIPPED
 
 SHORT = ["--periods", "1", "--ramp-periods", "1"]
 
@@ -37,6 +37,8 @@ def test_draws_are_uniform_in_their_ranges_and_depend_on_seed_and_trial_only():
     assert f.min() >= 0.85 * fo and f.max() <= 1.15 * fo and abs(f.mean() - fo) < 0.02 * fo
     assert c.min() >= 0 and c.max() <= 2 and abs(c.mean() - 1) < 0.1  # uniform: mean 1, sd 0.58/√400
     assert k.min() >= 10 and k.max() <= 30
+    brk = np.array([d["sim"]["carriage_breakaway"] for d in draws])  # the config's breakaway ratio, 1.0/0.8
+    np.testing.assert_allclose(brk, c * cfg.sim.carriage_breakaway / cfg.sim.carriage_friction, rtol=1e-12)
     assert draw_plant(cfg, spread, 7, 3) == draws[3] and draw_plant(cfg, spread, 8, 3) != draws[3]
     assert len({d["sim"]["seed"] for d in draws}) == 400
 
@@ -60,7 +62,7 @@ def test_a_spread_reaches_the_plant_not_the_controller_and_a_trial_reruns_from_i
     assert one["tracking_rms"]["truth"] == out["runs"][1]["tracking_rms"]
     assert one["min_tension"] == out["runs"][1]["min_tension"]
     rc, zero = _hil(capsys, str(CONFIGS / "spatial.toml"), "--plant-spread", "preload=0%", "--trials", "1")
-    assert rc == 0 and zero["runs"][0]["tracking_rms_rel"] < TIGHT["spatial"], zero["runs"][0]
+    assert rc == 0 and zero["runs"][0]["tracking_rms_rel"] < TIGHT_SHIPPED["spatial"], zero["runs"][0]
     assert zero["slack_trials"] == 0 and zero["min_tension"]["min"] > 0
 
 
