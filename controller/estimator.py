@@ -49,12 +49,14 @@ __all__ = ["CableEKF", "EkfStep", "ekf_step_kernel", "measure_elastic", "measure
 
 
 @njit(cache=True)
-def measure_elastic_kernel(A, B, la0, lb0, mp, mm, fo, k, p, pd, fm, kc):
+def measure_elastic_kernel(A, B, la0, lb0, mp, mm, fo, k, p, pd, fm, kc, fr):
     """z = [lm, δ] with cable compliance: a segment under T is (T - fo/4)/kc longer
     than at the reference, so lm += (fa - fb)/(2kc), δ -= (fa + fb - fo/2)/(4kc),
-    with fa, fb of Eq. 10 for the acceleration that ``fm`` produces."""
+    with fa, fb of Eq. 10 for the acceleration that ``fm`` produces less the carriages'
+    friction ``fr`` (2, n) spends (the force friction takes never reaches the cables)."""
     z, _ = k_measure(A, B, la0, lb0, p)
-    acc = k_forward_accel(A, B, la0, lb0, mp, mm, fo, k, p, pd, fm, np.zeros(p.shape[0]))
+    acc = k_forward_accel(A, B, la0, lb0, mp, mm, fo, k, p, pd, fm - k_friction(A, B, p, pd, fr),
+                          np.zeros(p.shape[0]))
     _, fa, fb, _, _, _, n = k_terms(A, B, la0, lb0, mp, mm, fo, k, p, pd, acc)
     for i in range(n):
         z[i] += (fa[i] - fb[i]) / (2.0 * kc)
@@ -82,7 +84,7 @@ def ekf_step_kernel(A, B, la0, lb0, mp, mm, fo, k, x, P, predict, dt, q, fm, z, 
     update with the rows of ``z = [lm, δ]`` whose node is ``valid``:
     ``S = H P Hᵀ + R``, ``K = P Hᵀ S⁻¹``, ``x += K (z - h(x))``,
     ``P = (I - K H) P (I - K H)ᵀ + K R Kᵀ`` (Joseph form). ``h`` is the elastic
-    sensor model when ``kc > 0`` (``measure_elastic_kernel``, with the same ``fm``), else
+    sensor model when ``kc > 0`` (``measure_elastic_kernel``, with the same ``fm`` and ``fr``), else
     Eqs. 1-2; ``H = [∂z/∂p, 0]``. ``r``: the 2n measurement variances.
 
     Innovation gate: before the update, each valid node's pair ``y_i = [lm_i, δ_i] - h_i(x)``
@@ -136,7 +138,7 @@ def ekf_step_kernel(A, B, la0, lb0, mp, mm, fo, k, x, P, predict, dt, q, fm, z, 
     p = x[:d].copy()
     zf, Hp = k_measure(A, B, la0, lb0, p)
     if kc > 0.0:
-        zf = measure_elastic_kernel(A, B, la0, lb0, mp, mm, fo, k, p, x[d:].copy(), fm, kc)
+        zf = measure_elastic_kernel(A, B, la0, lb0, mp, mm, fo, k, p, x[d:].copy(), fm, kc, fr)
     Pp = P[:d, :d]
     use = np.zeros(n, dtype=np.bool_)
     rows = 0
@@ -199,10 +201,13 @@ def ekf_step_kernel(A, B, la0, lb0, mp, mm, fo, k, x, P, predict, dt, q, fm, z, 
     P[:, :] = k_mat(k_mat(I_KH, P), I_KH.T) + k_mat(k_mat(K, R), K.T)
 
 
-def measure_elastic(model: PointModel, p: np.ndarray, pd: np.ndarray, fm: np.ndarray, kc: float) -> np.ndarray:
-    """Sensor model ``z = [lm, δ]`` with cable compliance ``kc`` (N/m per segment)."""
+def measure_elastic(model: PointModel, p: np.ndarray, pd: np.ndarray, fm: np.ndarray, kc: float,
+                    friction: np.ndarray | None = None) -> np.ndarray:
+    """Sensor model ``z = [lm, δ]`` with cable compliance ``kc`` (N/m per segment) and the carriages'
+    friction (2, n) (default none)."""
+    fr = np.zeros((2, model.mech.n)) if friction is None else np.asarray(friction, float)
     return measure_elastic_kernel(*model.geometry, *model.params, np.asarray(p, float), np.asarray(pd, float),
-                                  np.asarray(fm, float), float(kc))
+                                  np.asarray(fm, float), float(kc), fr)
 
 
 class EkfStep(NamedTuple):
@@ -462,7 +467,7 @@ class CableEKF:
 
     def _hx(self, x: np.ndarray) -> np.ndarray:
         if self.kc > 0:
-            return measure_elastic(self.model, x[: self.d], x[self.d:], self._u, self.kc)
+            return measure_elastic(self.model, x[: self.d], x[self.d:], self._u, self.kc, self.friction)
         return self.model.measure(x[: self.d])[0]
 
     def _jac(self, x: np.ndarray) -> np.ndarray:

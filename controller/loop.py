@@ -456,24 +456,28 @@ class Controller:
             self._gated_run[k] += 1
             if self._gated_run[k] >= limit:
                 run, self._gated_run[k] = self._gated_run[k], 0
-                # One spring sensor alone disagreeing (the node's encoder agrees, every other node passes):
-                # a sensor fault, only it is dropped. Anything more (slack or broken cables move several
-                # nodes' readings) drops whole nodes, those of an earlier spring-sensor verdict too.
-                others_pass = all(not (d2[j] > gate) for j in range(len(d2) - 1) if j != k)
-                if not self._dropped_delta and k not in self._excluded and others_pass:
+                # The node's encoder still agrees (1 dof): its spring sensor is the one at fault (off
+                # calibration, broken spring); only it is dropped and the encoders keep the pose. The
+                # spring sensors are the only redundancy (n encoders for d = n axes): with every one
+                # dropped a slack or broken cable can no longer be told from a sensor, which is blind.
+                if k not in self._excluded and k not in self._dropped_delta:
                     d2_lm, d2_de = self.ekf.reading_d2(k, float(self.lm[k]), float(self.delta[k]))
                     if d2_lm <= gate * ENCODER_AGREES and d2_de > d2_lm:
                         self._dropped_delta.append(k)
                         self.ekf.drop_deflection(k)
+                        if len(self._dropped_delta) == len(self.node_ids):
+                            raise SafetyStop(EstopReason.INNOVATION,
+                                             f"the spring readings of every node failed the innovation gate (the "
+                                             f"last: node {self.node_ids[k]}, d² {v:.3g}): with none left a slack "
+                                             "or broken cable cannot be told from a sensor fault", category=0)
                         self._stop(EstopReason.INNOVATION,
                                    f"node {self.node_ids[k]}: the spring reading (δ {self.delta[k]:.5f} m) failed the "
                                    f"innovation gate {run} cycles in a row (d² {v:.3g} > innovation_gate {gate:g}; "
                                    f"its encoder agrees, d² {d2_lm:.2g}): no longer fused, the encoders steer the "
                                    "stop (spring sensor off calibration, broken spring?)")
                         continue
-                for j in [*self._dropped_delta, k]:
-                    if j not in self._excluded:
-                        self._excluded.append(j)
+                if k not in self._excluded:
+                    self._excluded.append(k)
                 if len(self._excluded) == len(self.node_ids):  # no reading left to steer by: blind
                     raise SafetyStop(EstopReason.INNOVATION, f"the readings of every node failed the innovation "
                                                              f"gate (the last: node {self.node_ids[k]}, d² {v:.3g}): "

@@ -287,10 +287,9 @@ class Plant:
         self.settle()
         if params.cable_damping is not None:  # a damping ratio of each side against the pulley mass
             self.cc[:] = 2.0 * params.cable_damping * np.sqrt(self.kc * params.pulley_mass)
-            self.tau = float(np.mean(self.cc / self.kc))
         else:  # Kelvin-Voigt: τ from the damping ratio wanted for the slowest cable mode
-            self.tau = 2.0 * params.cable_mode_damping / self.cable_mode()
-            self.cc[:] = self.kc * self.tau
+            self.cc[:] = self.kc * 2.0 * params.cable_mode_damping / self.cable_mode()
+        self.tau = float(np.mean(self.cc / self.kc))
         """s, the cables' retardation time τ (T = kc (s + τ ṡ))"""
         # Compile the kernel now (numba, ~seconds; much longer under emulation), not on the first
         # control cycle where the delay would look like a dead controller to the node watchdogs.

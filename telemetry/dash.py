@@ -3,25 +3,30 @@
 One zenoh subscriber (``cableloop/**``) and one liveliness subscriber feed
 every browser through Server-Sent Events (``/events``, batches every 50 ms);
 when a robot first appears its ``config`` queryable is asked for the pulley
-geometry (the workspace drawn behind the path). Served by the standard
-library's threading HTTP server on 127.0.0.1 by default; read-only: nothing
-the page does reaches the robots.
+geometry (the workspace drawn behind the path), by one worker thread. Served by
+the standard library's threading HTTP server on 127.0.0.1 by default; read-only:
+nothing the page does reaches the robots. Untrusted input is bounded by
+:mod:`telemetry.guard`: names and payloads from the network, Host and Origin of
+requests; at most ``MAX_CLIENTS`` pages and ``MAX_ROBOTS`` robots (the least
+recently heard of is forgotten), every refusal counted in ``/api/status``.
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import queue
 import threading
 import time
-from collections import deque
+from collections import OrderedDict, deque
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from typing import Any
 
 from cableloop.config import TelemetrySection
 from cableloop.errors import ConfigError
-from cableloop.telemetry.schema import PREFIX, decode
+from cableloop.telemetry.guard import HostCheck, decode_untrusted, robot_name
+from cableloop.telemetry.schema import PREFIX
 from cableloop.telemetry.session import open_session
 
 __all__ = ["serve", "Hub"]
@@ -30,21 +35,36 @@ log = logging.getLogger(__name__)
 STATIC = Path(__file__).with_name("static")
 
 
-class Hub:
-    """Fan-out of decoded samples to the connected browsers (bounded per client)."""
+MAX_CLIENTS = 16
+"""pages served at once: a new one beyond ends the oldest's stream"""
+MAX_ROBOTS = 32
+"""robots followed at once: a new name beyond forgets the least recently heard of"""
 
-    def __init__(self) -> None:
+
+class Hub:
+    """Fan-out of decoded samples to the connected browsers (bounded per client, in clients and
+    in robots)."""
+
+    def __init__(self, max_clients: int = MAX_CLIENTS, max_robots: int = MAX_ROBOTS) -> None:
         self.lock = threading.Lock()
         self.clients: list[deque] = []
         self.samples = 0
         self.n_clients = 0
+        self.max_clients, self.max_robots = max_clients, max_robots
         self.configs: dict[str, Any] = {}
         self.alive: set[str] = set()
+        self.robots: OrderedDict[str, None] = OrderedDict()  # least recently heard of first
         self.history: deque = deque(maxlen=200)  # events and the latest timing, for late-joining pages
+        self.counts = {"rejected_names": 0, "rejected_payloads": 0, "rejected_requests": 0,
+                       "evicted_clients": 0, "evicted_robots": 0}
 
     def add_client(self) -> deque:
         q: deque = deque(maxlen=5000)
         with self.lock:
+            while len(self.clients) >= self.max_clients:
+                old = self.clients.pop(0)
+                old.append(None)  # ends that stream
+                self.counts["evicted_clients"] += 1
             self.clients.append(q)
             self.n_clients += 1
             for robot, cfg in self.configs.items():
@@ -58,6 +78,23 @@ class Hub:
             if q in self.clients:
                 self.clients.remove(q)
 
+    def heard(self, robot: str) -> bool:
+        """Note ``robot`` as heard of now; True if it is new (forgetting the least recently heard
+        of beyond ``max_robots``)."""
+        with self.lock:
+            new = robot not in self.robots
+            self.robots[robot] = None
+            self.robots.move_to_end(robot)
+            while len(self.robots) > self.max_robots:
+                old, _ = self.robots.popitem(last=False)
+                self.configs.pop(old, None)
+                self.counts["evicted_robots"] += 1
+            return new
+
+    def count(self, what: str) -> None:
+        with self.lock:
+            self.counts[what] += 1
+
     def push(self, item: dict[str, Any]) -> None:
         with self.lock:
             self.samples += 1
@@ -67,10 +104,17 @@ class Hub:
                 q.append(item)
 
 
-def _handler(hub: Hub, stop: threading.Event):
+def _handler(hub: Hub, stop: threading.Event, hosts: HostCheck):
     class H(BaseHTTPRequestHandler):
         def log_message(self, fmt: str, *a: Any) -> None:  # quiet
             log.debug(fmt, *a)
+
+        def _refused(self) -> bool:
+            if hosts.allows(self.headers.get("Host"), self.headers.get("Origin")):
+                return False
+            hub.count("rejected_requests")
+            self.send_error(403, "Host or Origin not allowed (cableloop dash --allow-host NAME)")
+            return True
 
         def _static(self, name: str, ctype: str) -> None:
             body = (STATIC / name).read_bytes()
@@ -82,13 +126,17 @@ def _handler(hub: Hub, stop: threading.Event):
             self.wfile.write(body)
 
         def do_GET(self) -> None:  # noqa: N802
+            if self._refused():
+                return None
             if self.path in ("/", "/index.html"):
                 return self._static("index.html", "text/html; charset=utf-8")
             if self.path == "/dash.js":
                 return self._static("dash.js", "text/javascript; charset=utf-8")
             if self.path == "/api/status":
-                body = json.dumps({"samples": hub.samples, "robots": sorted(hub.configs),
-                                   "alive": sorted(hub.alive)}).encode()
+                with hub.lock:
+                    body = json.dumps({"samples": hub.samples, "robots": sorted(hub.configs), "heard": list(hub.robots),
+                                       "alive": sorted(hub.alive), "clients": len(hub.clients),
+                                       **hub.counts}).encode()
                 self.send_response(200)
                 self.send_header("Content-Type", "application/json")
                 self.send_header("Content-Length", str(len(body)))
@@ -106,6 +154,8 @@ def _handler(hub: Hub, stop: threading.Event):
                         batch: list[Any] = []
                         while q and len(batch) < 2000:
                             batch.append(q.popleft())
+                        if batch and batch[-1] is None:  # evicted by a newer page
+                            break
                         if batch:
                             self.wfile.write(b"data: " + json.dumps(batch).encode() + b"\n\n")
                         else:
@@ -122,48 +172,70 @@ def _handler(hub: Hub, stop: threading.Event):
     return H
 
 
-def serve(sec: TelemetrySection, host: str, port: int, stop: threading.Event) -> dict[str, Any]:
-    """Serve until ``stop`` is set; returns {samples, clients}."""
+def serve(sec: TelemetrySection, host: str, port: int, stop: threading.Event,
+          allow_hosts: tuple[str, ...] = ()) -> dict[str, Any]:
+    """Serve until ``stop`` is set; returns {samples, clients, robots, and the refusal counts}.
+    ``allow_hosts``: more Host names the page may be reached by (:class:`HostCheck`)."""
     hub = Hub()
+    hosts = HostCheck(host, port, allow_hosts)
     try:
-        httpd = ThreadingHTTPServer((host, port), _handler(hub, stop))
+        httpd = ThreadingHTTPServer((host, port), _handler(hub, stop, hosts))
     except OSError as e:
         raise ConfigError(f"--port: cannot serve on {host}:{port}: {e}") from None
+    hosts.port = httpd.server_address[1]
     httpd.daemon_threads = True
-    asked: set[str] = set()
+    asks: queue.Queue[str] = queue.Queue(maxsize=MAX_ROBOTS)
     with open_session(sec) as s:
-        def ask_config(robot: str) -> None:
-            try:
-                for rep in s.get(f"{PREFIX}/{robot}/config", timeout=2.0):
-                    if rep.ok is not None:
-                        msg = decode(rep.ok.payload.to_bytes())
-                        hub.configs[robot] = msg
-                        hub.push({"key": f"{PREFIX}/{robot}/config", "msg": msg})
-            except Exception as e:  # a robot without a queryable (a bare simulator): no workspace drawn
-                log.info("no config from %s: %s", robot, e)
+        def ask_configs() -> None:
+            while not stop.is_set():
+                try:
+                    robot = asks.get(timeout=0.2)
+                except queue.Empty:
+                    continue
+                try:
+                    for rep in s.get(f"{PREFIX}/{robot}/config", timeout=2.0):
+                        if rep.ok is not None:
+                            msg = decode_untrusted(rep.ok.payload.to_bytes())
+                            hub.configs[robot] = msg
+                            hub.push({"key": f"{PREFIX}/{robot}/config", "msg": msg})
+                except Exception as e:  # a robot without a queryable (a bare simulator): no workspace drawn
+                    log.info("no config from %s: %s", robot, e)
 
         def on_sample(sample) -> None:
             k = str(sample.key_expr)
-            try:
-                msg = decode(sample.payload.to_bytes())
-            except ValueError:
+            robot = robot_name(k)
+            if robot is None:
+                hub.count("rejected_names")
                 return
-            robot = k.split("/")[1] if k.count("/") >= 2 else ""
-            if robot and robot not in asked:
-                asked.add(robot)
-                threading.Thread(target=ask_config, args=(robot,), daemon=True).start()
+            try:
+                msg = decode_untrusted(sample.payload.to_bytes())
+            except ValueError:
+                hub.count("rejected_payloads")
+                return
+            if hub.heard(robot):
+                try:
+                    asks.put_nowait(robot)
+                except queue.Full:
+                    pass
             hub.push({"key": k, "msg": msg})
 
         def on_alive(sample) -> None:
             k = str(sample.key_expr)
-            if str(sample.kind).endswith("DELETE"):
-                hub.alive.discard(k)
-            else:
-                hub.alive.add(k)
-            hub.push({"key": "alive", "msg": sorted(hub.alive)})
+            if robot_name(k) is None:
+                hub.count("rejected_names")
+                return
+            with hub.lock:
+                if str(sample.kind).endswith("DELETE"):
+                    hub.alive.discard(k)
+                elif len(hub.alive) < 8 * MAX_ROBOTS:
+                    hub.alive.add(k)
+                alive = sorted(hub.alive)
+            hub.push({"key": "alive", "msg": alive})
 
         sub = s.declare_subscriber(f"{PREFIX}/**", on_sample)
         live = s.liveliness().declare_subscriber(f"{PREFIX}/**", on_alive, history=True)
+        worker = threading.Thread(target=ask_configs, daemon=True)
+        worker.start()
         t = threading.Thread(target=httpd.serve_forever, kwargs={"poll_interval": 0.1}, daemon=True)
         t.start()
         print(f"dashboard on http://{host}:{httpd.server_address[1]}/ (zenoh connect {list(sec.connect)}, "
@@ -173,4 +245,5 @@ def serve(sec: TelemetrySection, host: str, port: int, stop: threading.Event) ->
         httpd.server_close()
         sub.undeclare()
         live.undeclare()
-    return {"samples": hub.samples, "clients": hub.n_clients, "robots": sorted(hub.configs)}
+        worker.join(timeout=1.0)
+    return {"samples": hub.samples, "clients": hub.n_clients, "robots": sorted(hub.configs), **hub.counts}

@@ -34,7 +34,6 @@ from cableloop.jsonio import emit
 __all__ = ["configure", "calibrated_tables", "toml_text"]
 
 PARAMS = ("actuator_mass", "preload", "stiffness", "carriage_friction", "carriage_viscous")
-SENSORS = ("deflection_offset", "deflection_gain")
 SIGMA_DELTA = 2e-3
 """m, the spring sensors' noise the estimator assumes during the experiment (they are not yet calibrated)"""
 AMPLITUDE = 0.5

@@ -89,6 +89,9 @@ def configure_dash(d: argparse.ArgumentParser) -> None:
     """``cableloop dash``."""
     d.add_argument("--port", type=int, default=8050)
     d.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1: this machine only)")
+    d.add_argument("--allow-host", action="append", default=[], metavar="NAME",
+                   help="a host name the page may be opened by besides this machine's own names and IP addresses "
+                        "(requests naming any other Host or Origin are refused: DNS rebinding); repeatable")
     d.add_argument("--config", default=None)
     d.add_argument("--duration", type=float, default=None)
     d.add_argument("--json", action="store_true", help="print a summary object at exit")
@@ -223,6 +226,6 @@ def _dash(args: argparse.Namespace) -> int:
 
     sec = _section(args)
     stop = _until_signal(args.duration)
-    stats = serve(sec, args.host, args.port, stop)
+    stats = serve(sec, args.host, args.port, stop, tuple(args.allow_host))
     emit(stats, args.json, f"dashboard served {stats['samples']} samples to {stats['clients']} client(s)")
     return 0

@@ -1,80 +1,116 @@
 // cableloop dashboard: one card per robot, fed by /events (Server-Sent Events, JSON batches).
+// Everything from the network is data: it reaches the page as text (textContent) or numbers
+// drawn on canvases, never as markup.
 "use strict";
 const robots = {};
 let total = 0;
 const N = 600;  // points per trace (6 s at 100 Hz)
+const MAX_ROBOTS = 32;  // cards kept: a new robot beyond removes the least recently heard of
 const STATE = ["BOOT", "READY", "ENABLED", "FAULT"];
+const ROBOT = /^[A-Za-z0-9_.-]{1,64}$/;
 
-function el(tag, attrs, html) { const e = document.createElement(tag); Object.assign(e, attrs || {}); if (html) e.innerHTML = html; return e; }
+function el(tag, props, ...children) {
+  const e = document.createElement(tag);
+  Object.assign(e, props || {});
+  for (const c of children) e.append(c);  // strings become text nodes
+  return e;
+}
+const num = v => typeof v === "number" && Number.isFinite(v);
+const fix = (v, d) => num(v) ? v.toFixed(d) : "–";
 
 function card(name) {
   const root = document.getElementById("robots");
-  if (!Object.keys(robots).length) root.innerHTML = "";
-  const c = el("div", {className: "robot", id: "robot-" + name});
-  c.innerHTML = `<h2>${name} <span class="kv" id="alive-${name}"></span></h2>
-  <div class="grid">
-    <div class="panel"><h3>end-effector path: plan (grey), estimate (blue), truth (orange), pulleys</h3><canvas id="path-${name}"></canvas></div>
-    <div class="panel"><h3>cable tensions (N), Eq. 10 predicted; zero and margin lines</h3><canvas id="cables-${name}"></canvas></div>
-    <div class="panel"><h3>actuator forces fm (N)</h3><canvas id="forces-${name}"></canvas></div>
-    <div class="panel"><h3>estimator error |p̂ − p_true| (blue) and tracking |p̂ − plan| (orange), µm, log</h3><canvas id="err-${name}"></canvas></div>
-    <div class="panel"><h3>loop timing</h3><div class="kv" id="timing-${name}">–</div>
-      <h3>state</h3><div class="kv" id="state-${name}">–</div>
-      <div>samples <span id="samples-${name}">0</span>, t = <span id="t-${name}">–</span> s</div></div>
-    <div class="panel"><h3>nodes</h3><div id="nodes-${name}">–</div><h3>events</h3><div class="events" id="events-${name}"></div></div>
-  </div>`;
+  if (!Object.keys(robots).length) root.replaceChildren();
+  const canvasPanel = (title, kind) => el("div", {className: "panel"}, el("h3", {}, title),
+                                          el("canvas", {id: `${kind}-${name}`}));
+  const c = el("div", {className: "robot", id: "robot-" + name},
+    el("h2", {}, name, " ", el("span", {className: "kv", id: "alive-" + name})),
+    el("div", {className: "grid"},
+      canvasPanel("end-effector path: plan (grey), estimate (blue), truth (orange), pulleys", "path"),
+      canvasPanel("cable tensions (N), Eq. 10 predicted; zero and margin lines", "cables"),
+      canvasPanel("actuator forces fm (N)", "forces"),
+      canvasPanel("estimator error |p̂ − p_true| (blue) and tracking |p̂ − plan| (orange), µm, log", "err"),
+      el("div", {className: "panel"}, el("h3", {}, "loop timing"), el("div", {className: "kv", id: "timing-" + name}, "–"),
+        el("h3", {}, "state"), el("div", {className: "kv", id: "state-" + name}, "–"),
+        el("div", {}, "samples ", el("span", {id: "samples-" + name}, "0"), ", t = ", el("span", {id: "t-" + name}, "–"), " s")),
+      el("div", {className: "panel"}, el("h3", {}, "nodes"), el("div", {id: "nodes-" + name}, "–"),
+        el("h3", {}, "events"), el("div", {className: "events", id: "events-" + name}))));
   root.appendChild(c);
   return {name, samples: 0, t: 0, plan: [], est: [], truth: [], cables: [], forces: [], err: [], track: [],
-          margin: 0, pulleys: null, lastTruth: null, nodes: {}, dirty: true};
+          margin: 0, pulleys: null, lastTruth: null, nodes: {}, dirty: true, heard: 0};
 }
 
-function robot(name) { return robots[name] || (robots[name] = card(name)); }
+function robot(name) {
+  if (!ROBOT.test(name)) return null;
+  if (!robots[name]) {
+    const names = Object.keys(robots);
+    if (names.length >= MAX_ROBOTS) {  // forget the least recently heard of
+      const old = names.reduce((a, b) => robots[a].heard <= robots[b].heard ? a : b);
+      document.getElementById("robot-" + old).remove();
+      delete robots[old];
+    }
+    robots[name] = card(name);
+  }
+  robots[name].heard = performance.now();
+  return robots[name];
+}
 function push(a, v) { a.push(v); if (a.length > N) a.shift(); }
+const point = v => Array.isArray(v) && v.length >= 2 && v.every(num) ? v : null;
 
 function handle(item) {
   const k = item.key, m = item.msg;
-  if (k === "alive") { showAlive(m); return; }
+  if (typeof k !== "string" || !m || typeof m !== "object") return;
+  if (k === "alive") { if (Array.isArray(m)) showAlive(m); return; }
   const parts = k.split("/");
   const r = robot(parts[1]); const kind = parts.slice(2).join("/");
+  if (!r) return;
   r.samples++; total++; r.dirty = true;
   if (typeof m.t === "number") r.t = Math.max(r.t, m.t);
+  if (!num(m.t)) return;
   if (kind === "state") {
-    push(r.plan, m.p_plan); push(r.est, m.p_est);
-    if (r.lastTruth && m.p_est) push(r.err, [m.t, 1e6 * dist(m.p_est, r.lastTruth)]);
-    if (m.p_est && m.p_plan) push(r.track, [m.t, 1e6 * dist(m.p_est, m.p_plan)]);
+    const plan = point(m.p_plan), est = point(m.p_est);
+    push(r.plan, plan); push(r.est, est);
+    if (r.lastTruth && est) push(r.err, [m.t, 1e6 * dist(est, r.lastTruth)]);
+    if (est && plan) push(r.track, [m.t, 1e6 * dist(est, plan)]);
     r.state = m;
-  } else if (kind === "cables") { push(r.cables, [m.t, m.fa, m.fb]); r.margin = m.margin; }
-  else if (kind.startsWith("actuators/")) { r.nodes[m.node] = m; if (m.node === 1) r._f = {}; (r._f = r._f || {})[m.node] = m.fm;
+  } else if (kind === "cables") { push(r.cables, [m.t, nums(m.fa), nums(m.fb)]); if (num(m.margin)) r.margin = m.margin; }
+  else if (kind.startsWith("actuators/")) {
+    if (!Number.isInteger(m.node) || m.node < 1 || m.node > 3) return;
+    r.nodes[m.node] = m; if (m.node === 1) r._f = {}; (r._f = r._f || {})[m.node] = num(m.fm) ? m.fm : null;
     if (Object.keys(r._f).length === Object.keys(r.nodes).length) push(r.forces, [m.t, Object.values(r._f)]); }
-  else if (kind === "sim/truth") { r.lastTruth = m.p; push(r.truth, m.p); r.truthMsg = m; }
+  else if (kind === "sim/truth") { const p = point(m.p); if (p) { r.lastTruth = p; push(r.truth, p); } r.truthMsg = m; }
   else if (kind === "timing") { r.timing = m; }
   else if (kind === "events") { addEvent(r, m); }
-  else if (kind === "config") { const c = m.config; r.margin = c.control.tension_margin; r.kind = c.mechanism.kind; r.size = c.mechanism.size; r.pulleys = pulleys(c); }
+  else if (kind === "config") { const c = m.config || {}, mech = c.mechanism || {};
+    if (num((c.control || {}).tension_margin)) r.margin = c.control.tension_margin;
+    if (num(mech.size)) r.size = mech.size; r.pulleys = pulleys(mech); }
 }
+const nums = v => Array.isArray(v) ? v.map(x => num(x) ? x : null) : [];
 
 function dist(a, b) { let s = 0; for (let i = 0; i < a.length; i++) s += (a[i] - b[i]) ** 2; return Math.sqrt(s); }
 
-function pulleys(c) {
-  const m = c.mechanism;
-  if (m.pulleys_a && m.pulleys_b) return m.pulleys_a.concat(m.pulleys_b);
+function pulleys(m) {
+  if (Array.isArray(m.pulleys_a) && Array.isArray(m.pulleys_b)) return m.pulleys_a.concat(m.pulleys_b).map(point).filter(p => p);
   const s = m.size;
+  if (!num(s)) return null;
   if (m.kind === "planar") return [[s, s], [-s, s], [-s, -s], [s, -s]];
   return [[s, 0, 0], [-s, 0, 0], [0, s, 0], [0, -s, 0], [0, 0, s], [0, 0, -s]];
 }
 
 function addEvent(r, m) {
   const box = document.getElementById("events-" + r.name);
-  const line = el("div", {className: m.kind === "estop" ? "estop" : ""},
-    `${m.t.toFixed(3)} ${m.kind} ${escapeHtml(JSON.stringify(m.info))}`);
-  box.prepend(line);
+  box.prepend(el("div", {className: m.kind === "estop" ? "estop" : ""},
+                 `${fix(m.t, 3)} ${String(m.kind)} ${JSON.stringify(m.info)}`));
+  while (box.childElementCount > 200) box.lastElementChild.remove();
 }
-function escapeHtml(s) { return s.replace(/[&<>]/g, c => ({"&": "&amp;", "<": "&lt;", ">": "&gt;"}[c])); }
 
 function showAlive(keys) {
+  keys = keys.filter(k => typeof k === "string");
   for (const name of Object.keys(robots)) {
     const mine = keys.filter(k => k.split("/")[1] === name).map(k => k.split("/").slice(2).join("/"));
     document.getElementById("alive-" + name).textContent = mine.length ? "up: " + mine.join(", ") : "(no liveliness)";
   }
-  for (const k of keys) robot(k.split("/")[1]);
+  for (const k of keys) robot(k.split("/")[1]);  // a robot alive before its first sample has its card
 }
 
 function canvas(id) {
@@ -128,6 +164,12 @@ function render() {
   document.getElementById("total").textContent = total + " samples";
   for (const r of Object.values(robots)) {
     if (!r.dirty) continue; r.dirty = false;
+    try { draw(r); } catch (e) { console.warn("robot", r.name, e); }  // one robot's data never stops the page
+  }
+  requestAnimationFrame(render);
+}
+
+function draw(r) {
     drawPath(r);
     series("cables-" + r.name, r.cables, [row => row[1], row => row[2]], {lines: [0, r.margin]});
     series("forces-" + r.name, r.forces, [row => row[1]], {lines: [0]});
@@ -138,20 +180,31 @@ function render() {
     const tm = r.timing;
     if (tm) document.getElementById("timing-" + r.name).textContent =
       `period p50/p99/max ${f0(tm.period_p50_us)}/${f0(tm.period_p99_us)}/${f0(tm.period_max_us)} µs\n` +
-      `compute p50/p99 ${f0(tm.compute_p50_us)}/${f0(tm.compute_p99_us)} µs\nmisses ${tm.misses}, cycles ${tm.cycles}, telemetry dropped ${tm.telemetry_dropped}`;
+      `compute p50/p99 ${f0(tm.compute_p50_us)}/${f0(tm.compute_p99_us)} µs\nmisses ${f0(tm.misses)}, cycles ${f0(tm.cycles)}, telemetry dropped ${f0(tm.telemetry_dropped)}`;
     const st = r.state;
     if (st) document.getElementById("state-" + r.name).textContent =
-      `mode ${["disabled", "force", "hold"][st.mode]}  plan τ ${st.tau.toFixed(3)} s  guard s ${st.guard_s.toFixed(2)}` +
-      (r.truthMsg ? `\ntruth: min tension ${r.truthMsg.min_tension.toFixed(2)} N, slack events ${r.truthMsg.slack_events}` : "");
-    document.getElementById("nodes-" + r.name).innerHTML = Object.values(r.nodes).map(n =>
-      `<span class="badge s${n.state}">node ${n.node} ${STATE[n.state] || n.state}${n.fault ? " fault " + n.fault : ""}</span> lm ${(1e3 * n.lm).toFixed(2)} mm`).join("<br>");
-  }
-  requestAnimationFrame(render);
+      `mode ${["disabled", "force", "hold"][st.mode] || "–"}  plan τ ${fix(st.tau, 3)} s  guard s ${fix(st.guard_s, 2)}` +
+      (r.truthMsg ? `\ntruth: min tension ${fix(r.truthMsg.min_tension, 2)} N, slack events ${f0(r.truthMsg.slack_events)}` : "");
+    const rows = [];
+    for (const n of Object.values(r.nodes)) {
+      const state = Number.isInteger(n.state) && STATE[n.state] ? n.state : null;
+      if (rows.length) rows.push(el("br"));
+      rows.push(el("span", {className: "badge" + (state === null ? "" : " s" + state)},
+                   `node ${n.node} ${state === null ? String(n.state) : STATE[state]}${n.fault ? " fault " + String(n.fault) : ""}`),
+                ` lm ${num(n.lm) ? (1e3 * n.lm).toFixed(2) : "–"} mm`);
+    }
+    document.getElementById("nodes-" + r.name).replaceChildren(...rows);
 }
-function f0(v) { return v == null ? "–" : v.toFixed(0); }
+function f0(v) { return num(v) ? v.toFixed(0) : "–"; }
 
 const es = new EventSource("/events");
 es.onopen = () => document.getElementById("conn").textContent = "live";
 es.onerror = () => document.getElementById("conn").textContent = "disconnected (retrying)";
-es.onmessage = ev => { for (const item of JSON.parse(ev.data)) handle(item); };
+es.onmessage = ev => {
+  let batch;
+  try { batch = JSON.parse(ev.data); } catch (e) { console.warn("batch", e); return; }
+  for (const item of Array.isArray(batch) ? batch : []) {
+    try { handle(item); } catch (e) { console.warn("sample", e); }
+  }
+};
 requestAnimationFrame(render);

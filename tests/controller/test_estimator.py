@@ -148,6 +148,16 @@ def test_elastic_measurement_against_composed_reference(mech):
         delta, lm = inverse(mech, p)
         want = np.concatenate([lm + (fa - fb) / (2 * kc), delta - (fa + fb - mech.fo / 2) / (4 * kc)])
         np.testing.assert_allclose(measure_elastic(pm, p, pd, fm, kc), want, atol=1e-12)
+        # with carriage friction: the force friction takes never reaches the cables
+        coulomb, viscous = np.linspace(0.5, 1.5, mech.n), np.linspace(2.0, 1.0, mech.n)
+        h = 1e-7
+        lmd = (inverse(mech, p + h * pd)[1] - inverse(mech, p - h * pd)[1]) / (2 * h)
+        spent = coulomb * np.tanh(lmd / 1e-3) + viscous * lmd
+        acc = forward_dynamics(mech, p, pd, fm - spent)
+        fa, fb = dynamic_cable_forces(mech, p, acc)
+        want = np.concatenate([lm + (fa - fb) / (2 * kc), delta - (fa + fb - mech.fo / 2) / (4 * kc)])
+        np.testing.assert_allclose(measure_elastic(pm, p, pd, fm, kc, np.vstack([coulomb, viscous])), want,
+                                   atol=1e-9)
 
 
 def _run_bias(mech, disturbance: np.ndarray, bandwidth: float, n: int = 800):

@@ -31,7 +31,7 @@ flipped: ~1 %)"""
 
 TIGHT_SHIPPED = {"planar": 4e-4, "spatial": 6.5e-4}
 """the same with the shipped configs' carriage friction (compensated, its Stribeck breakaway not):
-about three times the achieved truth vs plan RMS (planar 0.010-0.014 %, spatial 0.014-0.022 %)"""
+about three times the achieved truth vs plan RMS (planar 0.011-0.015 %, spatial 0.013-0.024 %)"""
 
 
 @pytest.mark.parametrize("name", ["planar", "spatial"])
@@ -62,6 +62,7 @@ def test_the_shipped_configs_track_through_their_friction(name):
     assert s["completed"] and s["slack_events"] == 0, s["estop"]
     assert TIGHT[name] * traj.amplitude < s["tracking_rms"]["truth"] < TIGHT_SHIPPED[name] * traj.amplitude, \
         s["tracking_rms_rel"]
+    assert s["estimator_rms"] < 0.5 * s["fk_rms"]  # the model's friction reaches the sensor model too
 
 
 def test_above_omega_max_is_refused_without_force():

@@ -16,7 +16,7 @@ from cableloop.app.hil import run_hil
 from cableloop.cli import main
 from cableloop.config import load_config
 from cableloop.mechanism.statics import in_workspace
-from tests.conftest import CONFIGS
+from tests.conftest import CONFIGS, frictionless
 from tests.controller.test_supervision import FAULT_AT, _paper_sinusoid
 
 SENSOR_FAULTS = [
@@ -86,8 +86,9 @@ def _spike(cfg):
 
 
 def test_one_implausible_frame_is_refused_not_fused():
-    """One FB frame 10 mm off with a valid CRC and counter: not fused, the run goes on."""
-    cfg = load_config(CONFIGS / "planar.toml")
+    """One FB frame 10 mm off with a valid CRC and counter: not fused, the run goes on (without
+    carriage friction, whose floor would hide a fused frame's error)."""
+    cfg = frictionless(load_config(CONFIGS / "planar.toml"))
     s = _spike(cfg)
     assert s["completed"] and s["estop"] is None
     assert s["innovation"]["gated_cycles"] == {"1": 1, "2": 0}
@@ -96,7 +97,7 @@ def test_one_implausible_frame_is_refused_not_fused():
 
 def test_without_the_gate_the_same_frame_is_fused():
     """The gate is what protects the run: with it open the frame moves the carriage mm off."""
-    cfg = load_config(CONFIGS / "planar.toml")
+    cfg = frictionless(load_config(CONFIGS / "planar.toml"))
     cfg = dataclasses.replace(cfg, control=dataclasses.replace(cfg.control, innovation_gate=1e300))
     s = _spike(cfg)
     assert s["innovation"]["gated_cycles"] == {"1": 0, "2": 0}
@@ -115,15 +116,16 @@ def test_innovation_cycles_is_the_persistence_of_the_gate():
 
 @pytest.mark.parametrize("config", ["planar.toml", "spatial.toml"])
 def test_no_false_alarm_on_a_plant_that_differs_from_the_model(config, tmp_path):
-    """Masses +20 %, preload -15 %, 1 N more friction per carriage: the readings still fit the model
-    within the gate with room to spare (the innovations are small; the tracking is #18's)."""
-    cfg = load_config(CONFIGS / config)
+    """Masses +20 %, preload -15 %, 1 N friction per carriage: the readings still fit the model
+    within the gate with room to spare (the innovations are small). The configs without their own
+    friction: the plant's 1 N is all the controller does not know."""
+    cfg = frictionless(load_config(CONFIGS / config))
     truth = tmp_path / "truth.toml"
     truth.write_text(TRUTH.format(mp=1.2 * cfg.mechanism.end_effector_mass, mm=1.2 * cfg.mechanism.actuator_mass,
-                                  fo=0.85 * cfg.spring.preload, fc=cfg.sim.carriage_friction + 1.0))
+                                  fo=0.85 * cfg.spring.preload, fc=1.0))
     rig = compose.build(cfg, truth)
     assert rig.plant_mech.mp == pytest.approx(1.2 * rig.mech.mp)
-    assert rig.plant_cfg.sim.carriage_friction == cfg.sim.carriage_friction + 1.0
+    assert rig.plant_cfg.sim.carriage_friction == 1.0
     res, _ = _run(rig)
     s = res.summary
     assert s["completed"] and s["estop"] is None, s["estop"]

@@ -16,11 +16,11 @@ from cableloop.controller.trajectory import Sinusoid
 from cableloop.errors import ConfigError
 from cableloop.mechanism.frequency import default_amplitude, direction_vector, feasible_frequency
 from cableloop.mechanism.geometry import Mechanism
-from tests.conftest import CONFIGS
+from tests.conftest import CONFIGS, frictionless
 
 
 def _run(stall: float, late_sync: float = 0.0):
-    cfg = load_config(CONFIGS / "planar.toml")
+    cfg = frictionless(load_config(CONFIGS / "planar.toml"))  # its error bounds are below friction's floor
     mech = Mechanism.from_sections(cfg.mechanism, cfg.spring)
     e = direction_vector(mech, "centre")
     amp = 0.5 * default_amplitude(mech, "centre")

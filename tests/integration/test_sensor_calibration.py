@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import dataclasses
 
+import pytest
+
 from cableloop.app import compose
 from cableloop.app.hil import run_hil
 from cableloop.config import apply_plant, load_config
@@ -41,16 +43,16 @@ def test_an_uncalibrated_spring_sensor_is_a_named_stop_steered_by_the_encoders()
     assert s["slack_events"] == 0 and s["min_tension"] > 1.0
 
 
-def test_spring_sensors_off_on_a_plant_far_from_its_config_stop_taut():
-    """Per-actuator masses, preloads, springs and Stribeck friction off the config, and spring sensors
-    off in offset and gain: the gate stops the run; the run-down, steered by the encoders, keeps every
-    cable taut (dropping the whole node instead left one encoder for two axes and slackened a cable)."""
-    cfg = load_config(CONFIGS / "planar.toml")
-    rig = compose.with_plant(compose.build(cfg), apply_plant(cfg, {
-        "mechanism": {"end_effector_mass": 0.29, "actuator_mass": [0.56, 0.53]},
-        "spring": {"preload": [17.5, 18.4], "stiffness": [40.0, 30.0]},
-        "sim": {"carriage_friction": [0.6, 1.1], "carriage_breakaway": [0.75, 1.3], "carriage_viscous": [1.2, 2.0],
-                "deflection_offset": [2e-4, -1.5e-4], "deflection_gain": [1.02, 0.97]}}, "far"), "far")
+@pytest.mark.parametrize("name", ["planar", "spatial"])
+def test_spring_sensors_off_on_a_plant_far_from_its_config_stop_taut(name):
+    """The hidden prototypes of the identification test (per-actuator masses, preloads, springs and
+    Stribeck friction off the config, every spring sensor off in offset and gain) under the shipped
+    config: the gate stops the run; the run-down, steered by the encoders, keeps every cable taut
+    (dropping whole nodes instead left fewer encoders than axes and slackened a cable)."""
+    from tests.integration.test_identify import HIDDEN
+
+    cfg = load_config(CONFIGS / f"{name}.toml")
+    rig = compose.with_plant(compose.build(cfg), apply_plant(cfg, HIDDEN[name], "far"), "far")
     traj, _ = _sinusoid(cfg, "centre", 0.5, periods=5)
     s = run_hil(rig, traj).summary
     assert s["estop"]["reason"] == "innovation" and "spring reading" in s["estop"]["detail"], s["estop"]
