@@ -39,6 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from cableloop.config import PerActuator, per_actuator
 from cableloop.errors import ConfigError
 from cableloop.mechanism.geometry import Mechanism
 
@@ -48,9 +49,6 @@ HOLD_STIFFNESS = 2.0e4  # N/m, brake/position-hold servo of a carriage in safe s
 STOP_STIFFNESS = 1.0e5  # N/m, end stops beyond the stroke
 
 
-PerCarriage = float | tuple[float, ...]
-
-
 @dataclass(frozen=True)
 class PlantParams:
     """The plant's own parameters beyond the mechanism (``[sim]``)."""
@@ -58,14 +56,19 @@ class PlantParams:
     cable_ea: float = 2.0e4  # N
     cable_damping: float | None = None  # damping ratio of a segment against the pulley mass (set: used instead)
     pulley_mass: float = 0.01  # kg
-    friction: PerCarriage = 0.0  # N, Coulomb, in motion
-    viscous: PerCarriage = 0.0  # N·s/m
+    friction: PerActuator = 0.0  # N, Coulomb, in motion
+    viscous: PerActuator = 0.0  # N·s/m
     force_max: float = 150.0  # N
     stroke: float = 0.45  # m
     dt: float = 1e-4  # s
     cable_mode_damping: float = 0.03  # damping ratio of the end-effector-on-cable mode
-    breakaway: PerCarriage | None = None  # N, static friction (None: = friction)
+    breakaway: PerActuator | None = None  # N, static friction (None: = friction)
     stribeck_speed: float = 0.01  # m/s
+
+
+def _no_friction(n: int) -> np.ndarray:
+    """A friction table of :func:`_deriv` with none (the Stribeck speed 1, never divided by 0)."""
+    return np.array([np.zeros(n), np.zeros(n), np.ones(n)])
 
 
 @dataclass(frozen=True)
@@ -251,10 +254,10 @@ class Plant:
         self.ks = mech.k_i
         self.kh = HOLD_STIFFNESS
         self.dh = 2.0 * np.sqrt(HOLD_STIFFNESS * self.mm)
-        self.visc = np.broadcast_to(np.asarray(params.viscous, dtype=float), (n,)).copy()
-        coulomb = np.broadcast_to(np.asarray(params.friction, dtype=float), (n,))
-        breakaway = coulomb if params.breakaway is None else np.broadcast_to(np.asarray(params.breakaway, float), (n,))
-        self.fric = np.vstack([coulomb, breakaway, np.full(n, params.stribeck_speed)])
+        self.visc = np.array(per_actuator(params.viscous, n))
+        coulomb = per_actuator(params.friction, n)
+        breakaway = coulomb if params.breakaway is None else per_actuator(params.breakaway, n)
+        self.fric = np.array([coulomb, breakaway, (params.stribeck_speed,) * n])
         """(3, n) per carriage: Coulomb friction (N), breakaway (N), Stribeck speed (m/s)"""
         self.cc = np.zeros(2 * n)  # N·s/m per side: set from the cable modes once settled
         self.l0a = -self.fo / 4 / self.kc[:n]  # natural lengths: tension fo_i/4 at the reference (h = x = 0)
@@ -342,8 +345,7 @@ class Plant:
         q = np.r_[0:d, 2 * d:2 * d + n, 2 * d + 2 * n:2 * d + 3 * n]  # positions p, x, h
         acc = np.r_[d:2 * d, 2 * d + n:2 * d + 2 * n, 2 * d + 3 * n:4 * n + 2 * d]
         y0[acc] = 0.0
-        fric = np.zeros((3, n))
-        fric[2] = 1.0
+        fric = _no_friction(n)
 
         def accel(y: np.ndarray) -> np.ndarray:
             dy = np.empty_like(y)
@@ -428,8 +430,7 @@ class Plant:
         y = np.concatenate([p, np.zeros(d), z[:n], np.zeros(n), z[n:2 * n], np.zeros(n)])
         dy = np.empty_like(y)
         m, pr = self.mech, self.params
-        fric = np.zeros((3, n))
-        fric[2] = 1.0
+        fric = _no_friction(n)
         _deriv(y, dy, n, d, m.a, m.b, m.la0, m.lb0, m.mp, self.mm, pr.pulley_mass, self.fo, self.ks, self.kc,
                self.cc, self.l0a, self.l0b, self.broken, z[2 * n:], np.zeros(n, dtype=np.int64), np.zeros((5, n)),
                0.0, self.dh, fric, np.zeros(n), pr.stroke, STOP_STIFFNESS, self.f_ext, np.empty(n), np.empty(n),

@@ -29,7 +29,7 @@ from cableloop.firmware_iface.frames import parse, signal_range
 from cableloop.firmware_iface.node import NodeLogic
 from cableloop.firmware_iface.states import Fault, State
 from cableloop.hil_sim.faults import FaultSpec
-from cableloop.hil_sim.hardware import plant_params, with_pulley_errors
+from cableloop.hil_sim.hardware import plant_params
 from cableloop.hil_sim.plant import Plant, Truth
 from cableloop.hil_sim.sensors import Sensors
 from cableloop.mechanism.geometry import Mechanism
@@ -66,7 +66,8 @@ class Simulator:
                  clock: Callable[[], float] = time.monotonic,
                  on_truth: Callable[[Truth], None] | None = None, wall_fallback: bool = True,
                  truth_period: float = 0.0, fd: bool = False) -> None:
-        """``period``: the control period T (s), one lockstep CMD's worth of physics;
+        """``mech``: the plant's mechanism, pulleys where they are mounted (``compose.Rig.plant_mech``);
+        ``period``: the control period T (s), one lockstep CMD's worth of physics;
         ``node_ids``: node id of actuator i; ``command_timeout``/``status_period``: the
         nodes' watchdog and STATUS period (s, ``[can]``); ``safe_decel``, ``safe_ramp``: their
         safe state's braking (m/s²) and its build-up time (s, ``[can]``); ``fd``: the nodes send CAN FD frames."""
@@ -77,7 +78,7 @@ class Simulator:
         # controller in another process). Off when the caller pumps the simulator itself.
         self.wall_fallback = wall_fallback
         s = sim
-        self.mech = with_pulley_errors(mech, s)
+        self.mech = mech
         self.plant = Plant(self.mech, plant_params(s), gravity=None if s.gravity is None else np.array(s.gravity))
         self.faults: tuple[FaultSpec, ...] = tuple(faults)
         self.node_ids = list(node_ids)

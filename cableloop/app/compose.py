@@ -31,8 +31,8 @@ if TYPE_CHECKING:
     from cableloop.hil_sim.sim import Simulator
     from cableloop.telemetry.publisher import Telemetry
 
-__all__ = ["Rig", "build", "with_plant", "load", "controller", "simulator", "master", "telemetry", "open_telemetry",
-           "observe", "config_dict"]
+__all__ = ["Rig", "build", "with_plant", "plant_mechanism", "load", "controller", "simulator", "master", "telemetry",
+           "open_telemetry", "observe", "config_dict"]
 
 
 @dataclass(frozen=True)
@@ -57,8 +57,9 @@ class Rig:
 
     @property
     def plant_mech(self) -> Mechanism:
-        """The simulated plant's mechanism (the controller's ``mech`` unless ``--plant``)."""
-        return self.mech if self.plant is None else _plant_mech(self.plant, self.mech)
+        """The simulated plant's mechanism (the controller's ``mech`` unless ``--plant``), its pulleys
+        where ``[sim] pulley_error_a/_b`` mount them."""
+        return plant_mechanism(self)
 
 
 def _plant_mech(plant: Config, mech: Mechanism) -> Mechanism:
@@ -66,6 +67,15 @@ def _plant_mech(plant: Config, mech: Mechanism) -> Mechanism:
     if (pm.kind, pm.n) != (mech.kind, mech.n):
         raise ConfigError(f"mechanism.kind: the plant is {pm.kind}, the controller's config {mech.kind}")
     return pm
+
+
+def plant_mechanism(rig: Rig) -> Mechanism:
+    """:attr:`Rig.plant_mech`; ConfigError where the plant's sections or its pulleys as mounted
+    are not a mechanism of the controller's kind enclosing the reference."""
+    from cableloop.hil_sim.hardware import with_pulley_errors
+
+    base = rig.mech if rig.plant is None else _plant_mech(rig.plant, rig.mech)
+    return with_pulley_errors(base, rig.plant_cfg.sim)
 
 
 def build(cfg: Config, plant: str | Path | None = None) -> Rig:
@@ -83,12 +93,11 @@ def build(cfg: Config, plant: str | Path | None = None) -> Rig:
     if cfg.sim.gravity is not None and len(cfg.sim.gravity) != d:
         raise ConfigError(f"sim.gravity: expected a {d}-vector for a {cfg.mechanism.kind} mechanism")
     _safety_bounds(cfg)
-    from cableloop.hil_sim.hardware import with_pulley_errors
-
-    with_pulley_errors(mech, cfg.sim)  # the pulleys as mounted must still enclose the reference
     faults = parse_faults(cfg.sim.faults)
     check_faults(faults, n)
     rig = Rig(cfg, mech, cfg.control.period, tuple(ids) if ids else tuple(range(1, n + 1)), faults)
+    if plant is None:
+        plant_mechanism(rig)  # the pulleys as mounted must still enclose the reference
     return rig if plant is None else with_plant(rig, plant_config(cfg, plant), str(plant))
 
 
@@ -96,10 +105,8 @@ def with_plant(rig: Rig, plant: Config, label: str) -> Rig:
     """``rig`` driving the simulated hardware ``plant`` (a config from :func:`plant_config` or
     :func:`apply_plant`); ConfigError starting with ``label`` where it cannot be that robot."""
     d = rig.mech.d
-    from cableloop.hil_sim.hardware import with_pulley_errors
-
     try:
-        with_pulley_errors(_plant_mech(plant, rig.mech), plant.sim)
+        plant_mechanism(dataclasses.replace(rig, plant=plant))
     except ConfigError as e:
         raise ConfigError(f"{label}: {e}") from None
     if plant.sim.gravity is not None and len(plant.sim.gravity) != d:

@@ -146,8 +146,8 @@ def draw_plant(base: Config, spread: Spread, seed: int, trial: int) -> dict[str,
         data.setdefault(SPREAD_KEYS[r.key], {})[r.key] = float(rng.uniform(lo, hi))
     fc = data.get("sim", {}).get("carriage_friction")
     if fc is not None and base.sim.carriage_breakaway is not None:  # the breakaway keeps its ratio to Coulomb
-        ratio = float(np.mean(base.sim.carriage_breakaway)) / max(_base(base, "carriage_friction"), 1e-12)
-        data["sim"]["carriage_breakaway"] = fc * ratio if _base(base, "carriage_friction") > 0 else fc
+        fc0 = _base(base, "carriage_friction")
+        data["sim"]["carriage_breakaway"] = fc * float(np.mean(base.sim.carriage_breakaway)) / fc0 if fc0 > 0 else fc
     return data
 
 

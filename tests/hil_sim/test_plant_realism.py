@@ -121,6 +121,24 @@ def test_pulleys_where_they_really_are():
         with_pulley_errors(UNEVEN, SimSection(pulley_error_a=((-0.7, -0.7), (0.0, 0.0))))
 
 
+def test_the_simulator_is_built_on_the_pulleys_as_mounted():
+    """The rig's plant mechanism (what ``compose.simulator`` builds the plant from) has the pulley
+    errors of [sim], of CONFIG or of a plant file; the controller's keeps the config's pulleys."""
+    from cableloop.app import compose
+    from cableloop.config import apply_plant, load_config
+    from tests.conftest import CONFIGS
+
+    cfg = load_config(CONFIGS / "planar.toml")
+    err = ((0.004, -0.002), (0.0, 0.003))
+    own = compose.build(dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, pulley_error_a=err)))
+    np.testing.assert_allclose(own.plant_mech.a - own.mech.a, err)
+    np.testing.assert_allclose(own.plant_mech.b, own.mech.b)
+    filed = compose.with_plant(compose.build(cfg), apply_plant(cfg, {"sim": {"pulley_error_b": [list(e) for e in err]},
+                                                                    "mechanism": {"end_effector_mass": 0.3}}, "f"), "f")
+    np.testing.assert_allclose(filed.plant_mech.b - filed.mech.b, err)
+    assert filed.plant_mech.mp == 0.3 and filed.mech.mp == cfg.mechanism.end_effector_mass
+
+
 def test_plant_params_from_sim_keep_per_carriage_values():
     sim = SimSection(carriage_friction=(0.5, 0.7), carriage_breakaway=(0.6, 0.9), carriage_viscous=1.0)
     p = plant_params(sim)
