@@ -80,14 +80,14 @@ def decode_untrusted(payload: bytes) -> dict[str, Any]:
 class HostCheck:
     """The Host (and Origin, when a browser sends one) a request may carry: this machine's
     loopback names, the bound address, IP literals when bound to every interface (a DNS rebinding
-    needs a name), this machine's own names, and ``allow`` (``--allow-host``)."""
+    needs a name), this machine's host name, and ``allow`` (``--allow-host``)."""
 
     def __init__(self, bind: str, port: int, allow: Iterable[str] = ()) -> None:
         self.port = port
         names = {"localhost", "127.0.0.1", "::1", bind.strip("[]").lower(), *(a.lower() for a in allow)}
         self.any_ip = bind in ("0.0.0.0", "::", "")
-        if self.any_ip:
-            names |= {socket.gethostname().lower(), socket.getfqdn().lower()}
+        if self.any_ip:  # its own name (no resolver query: getfqdn could ask a DNS server)
+            names.add(socket.gethostname().lower())
         self.names = names
 
     def _ok_host(self, host: str) -> bool:

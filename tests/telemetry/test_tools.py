@@ -210,6 +210,8 @@ def test_hostile_keys_and_payloads_run_no_script_and_the_honest_robot_stays_live
     payloads: no script of theirs runs (the globals their payloads would set stay unset), the page
     keeps updating the honest robot, the hostile strings appear only as text, and the server
     counts what it refused."""
+    import zenoh
+
     from cableloop.telemetry.session import open_session
     from tests.telemetry.helpers import connector
 
@@ -217,8 +219,8 @@ def test_hostile_keys_and_payloads_run_no_script_and_the_honest_robot_stays_live
         with open_session(connector(zport)) as s:
             token = s.liveliness().declare_token(f"cableloop/{HOSTILE}/controller")
             for _ in range(3):
-                for k, payload in _hostile_samples():
-                    s.put(k, payload)
+                for k, payload in _hostile_samples():  # blocking: every sample arrives, none is dropped
+                    s.put(k, payload, congestion_control=zenoh.CongestionControl.BLOCK)
                 time.sleep(0.3)
             s1 = int(text("samples-honest"))
             time.sleep(1.5)
