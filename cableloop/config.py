@@ -262,6 +262,10 @@ class SimSection:
     latency_cycles: int = _spec("int", default=0, check=non_negative, doc="sensor readings this many SYNCs old")
     seed: int = _spec("int", default=1, doc="sensor noise seed")
     faults: tuple[str, ...] = _spec("strs", default=(), doc="injected faults, as --fault (docs/hil.md)")
+    node_impl: str = _spec("str", default="python", choices=("python", "c"),
+                           doc="the virtual nodes' protocol logic: python (firmware_iface/node.py) or c "
+                               "(firmware_iface/c/cl_node.c, the firmware's own code, built with the C compiler "
+                               "on first use)")
 
 
 def _endpoint(v: tuple[str, ...]) -> str | None:
@@ -289,6 +293,10 @@ class TelemetrySection:
     connect: tuple[str, ...] = _spec("strs", default=(), check=_endpoint,
                                      doc="zenoh endpoints to connect to (a router, a peer)")
     multicast_scouting: bool = _spec("bool", default=False, doc="zenoh multicast scouting (off: explicit endpoints)")
+    zenoh_config: str | None = _spec(
+        "str", default=None,
+        doc="a zenoh JSON5 config file (TLS certificates, user/password, access control) under the keys above: "
+            "mode and scouting from here, listen/connect only where given (docs/telemetry.md, Lab network)")
     state_rate: float = _spec("float", default=100.0, check=positive, doc="Hz, state/cables/actuators")
     timing_rate: float = _spec("float", default=10.0, check=positive, doc="Hz, loop timing")
     queue: int = _spec("int", default=2048, check=positive, doc="samples buffered before the oldest are dropped")

@@ -11,6 +11,10 @@ Rules:
 - An ESTOP frame (id 0) is obeyed whatever its content: any doubt → safe state.
 - FAULT is left only by NODE_CTRL clear_fault, and then to READY.
 - STATUSn every ``status_period`` and at once on every state change.
+
+Times are compared in whole microseconds (``round(now·1e6)``), as firmware's integer clock
+does: this class and the C logic ``c/cl_node.c`` are one specification (a differential test
+holds them equal), down to the watchdog's boundary.
 """
 
 from __future__ import annotations
@@ -35,9 +39,14 @@ from cableloop.firmware_iface.frames import (
 )
 from cableloop.firmware_iface.states import SAFE_STATES, Event, Fault, Mode, State, next_state
 
-__all__ = ["NodeLogic"]
+__all__ = ["NodeLogic", "NodeParams"]
 
 CONTROLLER_IDS = frozenset((ESTOP_ID, CMD_ID, NODE_CTRL_ID))  # the frames a node obeys
+
+
+def _us(t: float) -> int:
+    """A time in whole microseconds (the clock firmware has)."""
+    return max(0, round(t * 1e6))
 
 
 @dataclass
@@ -58,6 +67,7 @@ class NodeLogic:
     rejects: RejectCounter = field(default_factory=RejectCounter)  # every rejected frame, by reason
     e2e_rejects: int = 0  # frames for this node (CMD, NODE_CTRL, ESTOP) failing E2E: STATUS Rejects
     last_valid_cmd: float | None = None
+    """s, the last valid CMD (or the enable): the watchdog's start"""
     _cmd_counter: CounterCheck = field(default_factory=CounterCheck)
     _ctrl_counter: CounterCheck = field(default_factory=CounterCheck)
     _sync_counter: int = 0
@@ -68,6 +78,8 @@ class NodeLogic:
     # ---------------------------------------------------------------- events
     def __post_init__(self) -> None:
         self._fb_pack = packer(f"FB{self.node}")  # the per-cycle frame: no lookups
+        self._timeout_us = _us(self.command_timeout)
+        self._period_us = _us(self.status_period)
 
     def _event(self, ev: Event, fault: Fault = Fault.NONE) -> None:
         new = next_state(self.state, ev)
@@ -145,7 +157,7 @@ class NodeLogic:
     def tick(self, now: float) -> None:
         """Watchdog: call at least every millisecond."""
         if self.state is State.ENABLED and (self.last_valid_cmd is None
-                                            or now - self.last_valid_cmd > self.command_timeout):
+                                            or _us(now) - _us(self.last_valid_cmd) > self._timeout_us):
             self._event(Event.FAULT, Fault.COMMAND_TIMEOUT)
 
     # ---------------------------------------------------------------- outputs
@@ -166,10 +178,27 @@ class NodeLogic:
                            data=self._fb_pack(self._sync_counter, position, deflection))
 
     def status_due(self, now: float) -> bool:
-        return self._state_changed or self._last_status is None or now - self._last_status >= self.status_period
+        return (self._state_changed or self._last_status is None
+                or _us(now) - _us(self._last_status) >= self._period_us)
 
     def status(self, now: float, force: float, velocity: float) -> can.Message:
-        self._last_status, self._state_changed = now, False
-        self._status_counter = (self._status_counter + 1) & 0xF
-        return make_status(self.node, self._status_counter, self.state, self.fault, force, velocity,
-                           self.e2e_rejects % REJECTS_MODULO)
+        """STATUSn; ValueError (and nothing changed) if force or velocity is outside the DBC range."""
+        counter = (self._status_counter + 1) & 0xF
+        msg = make_status(self.node, counter, self.state, self.fault, force, velocity,
+                          self.e2e_rejects % REJECTS_MODULO)
+        self._last_status, self._state_changed, self._status_counter = now, False, counter
+        return msg
+
+
+@dataclass(frozen=True)
+class NodeParams:
+    """The node parameters of ``[can]`` (s, s, m/s², s)."""
+
+    command_timeout: float
+    status_period: float
+    safe_decel: float
+    safe_ramp: float
+
+    def node(self, node: int) -> NodeLogic:
+        return NodeLogic(node, command_timeout=self.command_timeout, status_period=self.status_period,
+                         safe_decel=self.safe_decel, safe_ramp=self.safe_ramp)

@@ -46,6 +46,9 @@ from cableloop.mechanism.geometry import Mechanism
 __all__ = ["PlantParams", "Plant", "Truth"]
 
 HOLD_STIFFNESS = 2.0e4  # N/m, brake/position-hold servo of a carriage in safe state
+SAFE_EASE = 0.8
+"""the safe state's ease towards rest asks for this fraction of its jerk limit (c/cl_node.c: CL_SAFE_EASE):
+with the whole limit, a stepped profile lags the curve and drops ~30 jerk steps of acceleration at rest"""
 STOP_STIFFNESS = 1.0e5  # N/m, end stops beyond the stroke
 
 
@@ -160,11 +163,12 @@ def _safe_reference(xh, i, dt):
     """One step of carriage ``i``'s safe-state reference ``xh[0..2, i]`` = (x, v, a): from the
     carriage's position, velocity and acceleration at entry, the acceleration moves at most
     ``xh[4, i]`` (jerk, m/s³) per second towards braking at ``xh[3, i]`` (m/s²), eased so that
-    ``v`` and ``a`` reach 0 together (``|a| ≤ √(2·jerk·|v|)``); then rest. No step in the
+    ``v`` and ``a`` reach 0 together (``|a| ≤ √(2·SAFE_EASE·jerk·|v|)``: the ease curve asks for
+    less than the jerk limit, so a discrete step can follow it to rest); then rest. No step in the
     carriage's acceleration: that step is what rings the cable mode into slack."""
     v, a, amax, jerk = xh[1, i], xh[2, i], xh[3, i], xh[4, i]
     sgn = 1.0 if v > 0.0 else (-1.0 if v < 0.0 else (-1.0 if a > 0.0 else 1.0))
-    target = -sgn * min(amax, math.sqrt(2.0 * jerk * abs(v)))
+    target = -sgn * min(amax, math.sqrt(2.0 * SAFE_EASE * jerk * abs(v)))
     da = target - a
     step = jerk * dt
     a_new = a + (step if da > step else (-step if da < -step else da))

@@ -1,7 +1,8 @@
 """The HIL simulator: the plant behind virtual actuator nodes on any CAN bus.
 
-Each node runs ``firmware_iface.node.NodeLogic`` unchanged (protocol, state
-machine, watchdog, e-stop), with the sensors and faults of ``[sim]``.
+Each node runs the firmware's protocol logic unchanged (state machine, watchdog,
+e-stop): ``firmware_iface.node.NodeLogic`` or, with ``[sim] node_impl = "c"``, the C
+``firmware_iface/c/cl_node.c`` itself; with the sensors and faults of ``[sim]``.
 
 Modes:
 - **lockstep**: each valid CMD first advances the physics by one control
@@ -26,7 +27,7 @@ import numpy as np
 from cableloop.config import SimSection
 from cableloop.firmware_iface.codec import CMD_ID, FrameError
 from cableloop.firmware_iface.frames import parse, signal_range
-from cableloop.firmware_iface.node import NodeLogic
+from cableloop.firmware_iface.nodebank import make_bank
 from cableloop.firmware_iface.states import Fault, State
 from cableloop.hil_sim.faults import FaultSpec
 from cableloop.hil_sim.hardware import plant_params
@@ -65,12 +66,13 @@ class Simulator:
                  status_period: float, safe_decel: float = 12.0, safe_ramp: float = 0.05, mode: str = "lockstep",
                  clock: Callable[[], float] = time.monotonic,
                  on_truth: Callable[[Truth], None] | None = None, wall_fallback: bool = True,
-                 truth_period: float = 0.0, fd: bool = False) -> None:
+                 truth_period: float = 0.0, fd: bool = False, node_impl: str | None = None) -> None:
         """``mech``: the plant's mechanism, pulleys where they are mounted (``compose.Rig.plant_mech``);
         ``period``: the control period T (s), one lockstep CMD's worth of physics;
         ``node_ids``: node id of actuator i; ``command_timeout``/``status_period``: the
         nodes' watchdog and STATUS period (s, ``[can]``); ``safe_decel``, ``safe_ramp``: their
-        safe state's braking (m/s²) and its build-up time (s, ``[can]``); ``fd``: the nodes send CAN FD frames."""
+        safe state's braking (m/s²) and its build-up time (s, ``[can]``); ``fd``: the nodes send CAN FD frames;
+        ``node_impl``: the nodes' logic, ``python`` or ``c`` (default ``[sim] node_impl``)."""
         self.fd = fd
         self.bus, self.mode, self.clock = bus, mode, clock
         self.sim_params, self.command_timeout = sim, command_timeout
@@ -82,10 +84,11 @@ class Simulator:
         self.plant = Plant(self.mech, plant_params(s), gravity=None if s.gravity is None else np.array(s.gravity))
         self.faults: tuple[FaultSpec, ...] = tuple(faults)
         self.node_ids = list(node_ids)
-        self.nodes = [NodeLogic(i, command_timeout=command_timeout, status_period=status_period,
-                                safe_decel=safe_decel, safe_ramp=safe_ramp) for i in self.node_ids]
-        for n in self.nodes:
-            n.boot()
+        self.node_impl = s.node_impl if node_impl is None else node_impl
+        self.bank = make_bank(self.node_impl, self.node_ids, command_timeout=command_timeout,
+                              status_period=status_period, safe_decel=safe_decel, safe_ramp=safe_ramp)
+        self.bank.boot()
+        self.nodes = self.bank.nodes  # node i, for what is per node (one list, kept by the bank)
         self.period = period
         self.rng = np.random.default_rng(s.seed)
         self.stats = SimStats()
@@ -199,12 +202,8 @@ class Simulator:
             if f.name == "reboot" and k not in self._rebooted and self.plant.t >= float(f["at"]):
                 self._rebooted.add(k)
                 i = int(f["node"]) - 1
-                old = self.nodes[i]
-                self.nodes[i] = NodeLogic(old.node, command_timeout=old.command_timeout,
-                                          status_period=old.status_period, safe_decel=old.safe_decel,
-                                          safe_ramp=old.safe_ramp)
-                self.nodes[i].boot()
-                log.info("node %d rebooted at %.4f s (fault)", old.node, self.plant.t)
+                self.bank.reboot(i)
+                log.info("node %d rebooted at %.4f s (fault)", self.nodes[i].node, self.plant.t)
 
     def _local_faults(self, yl: list[float]) -> None:
         """Stroke and over-force faults of the nodes (``yl``: the plant state as a list)."""
@@ -221,7 +220,7 @@ class Simulator:
                 n.raise_fault(Fault.STROKE_LIMIT)
             elif n.applies_force and abs(n.force_setpoint) > self._force_limits[i]:
                 n.raise_fault(Fault.OVER_FORCE)
-            if n.state is State.FAULT:  # type: ignore[comparison-overlap]  # raise_fault changed it
+            if n.state is State.FAULT:  # raise_fault changed it
                 self.stats.node_faults[n.node] = n.fault.name
 
     def _now(self) -> float:
@@ -266,11 +265,13 @@ class Simulator:
             now = max(t_rx, self._node_now)  # the nodes' clock stays monotonic
         else:
             now = self._now()
-        try:
-            parsed: object = parse(msg)  # once for all nodes
-        except FrameError as e:
-            parsed = e
-        sampled = [n.on_frame(msg, now, parsed) for n in self.nodes]  # type: ignore[arg-type]
+        parsed: object = None
+        if self.bank.needs_parse:
+            try:
+                parsed = parse(msg)  # once for all nodes
+            except FrameError as e:
+                parsed = e
+        sampled = self.bank.on_frame(msg, now, parsed)
         yl = self.plant.y.tolist()  # the state the nodes see for this frame
         if True in sampled:
             if is_cmd:
@@ -296,12 +297,12 @@ class Simulator:
         self._node_now = max(self._node_now, now)
         if self._timed:
             self._reboots()
-        for n in self.nodes:
-            n.tick(now)
+        self.bank.tick(now)
         self._local_faults(self.plant.y.tolist() if yl is None else yl)
         self._apply_plant_inputs()
-        for i, n in enumerate(self.nodes):
-            if n.status_due(now):
+        for i, due in enumerate(self.bank.status_due(now)):
+            if due:
+                n = self.nodes[i]
                 force = float(self.plant.fm[i]) if n.applies_force else 0.0
                 self._send(n.status(now, min(max(force, FORCE_RANGE[0]), FORCE_RANGE[1]),
                                     min(max(float(self.plant.xd[i]), VELOCITY_RANGE[0]), VELOCITY_RANGE[1])), n.node)

@@ -41,9 +41,9 @@ ROOT = Path(__file__).resolve().parent.parent
 class _Rig:
     """A simulator and a master on two buses of one channel, nodes enabled."""
 
-    def __init__(self, cfg: Config, make_bus: Callable[[], can.BusABC]) -> None:
+    def __init__(self, cfg: Config, make_bus: Callable[[], can.BusABC], node_impl: str = "python") -> None:
         self.b1, self.b2 = make_bus(), make_bus()
-        self.sim = compose.simulator(compose.build(cfg), self.b1)
+        self.sim = compose.simulator(compose.build(cfg), self.b1, node_impl=node_impl)
         self.m = BusMaster(self.b2, [1, 2, 3])
         while not self.m.all_in(State.READY):
             self.sim.step(0.001)
@@ -97,22 +97,28 @@ def main() -> None:
     cfg = load_config(ROOT / "configs/spatial.toml")
     lean = _Rig(cfg, lambda: LeanVirtualBus(channel="bench-lean"))
     stock = _Rig(cfg, lambda: can.Bus(interface="virtual", channel="bench-stock"))
+    lean_c = _Rig(cfg, lambda: LeanVirtualBus(channel="bench-lean-c"), node_impl="c")
     plant_sim = compose.simulator(compose.build(cfg), LeanVirtualBus(channel="bench-plant"))
     rounds = max(1, int(round(a.seconds / a.chunk)))
-    rtf: dict[str, list[float]] = {k: [] for k in ("plant", "sim", "loop", "sim_stock", "loop_stock", "ratio")}
+    rtf: dict[str, list[float]] = {k: [] for k in ("plant", "sim", "loop", "sim_stock", "loop_stock", "ratio",
+                                                   "sim_c", "loop_c", "c_over_python")}
     for r in range(rounds):
         tp = _plant_chunk(plant_sim, a.chunk)
         ts, tl = lean.chunk(a.chunk)
         tss, tls = stock.chunk(a.chunk)
-        for k, t in (("plant", tp), ("sim", ts), ("loop", tl), ("sim_stock", tss), ("loop_stock", tls)):
+        tsc, tlc = lean_c.chunk(a.chunk)
+        for k, t in (("plant", tp), ("sim", ts), ("loop", tl), ("sim_stock", tss), ("loop_stock", tls),
+                     ("sim_c", tsc), ("loop_c", tlc)):
             rtf[k].append(a.chunk / t)
         rtf["ratio"].append(ts / tp)
+        rtf["c_over_python"].append(tsc / ts)
         if not a.json:
             print(f"\r  round {r + 1}/{rounds}", end="", file=sys.stderr, flush=True)
     if not a.json:
         print(file=sys.stderr)
     lean.close()
     stock.close()
+    lean_c.close()
     plant_sim.bus.shutdown()
     out = {"physics_rate_hz": cfg.sim.physics_rate, "simulated_s_each": rounds * a.chunk, "chunk_s": a.chunk,
            "plant_real_time_factor": _pct(rtf["plant"]),
@@ -120,7 +126,10 @@ def main() -> None:
            "loop_with_master_real_time_factor": _pct(rtf["loop"]),
            "simulator_real_time_factor_stock_virtual": _pct(rtf["sim_stock"]),
            "loop_with_master_real_time_factor_stock_virtual": _pct(rtf["loop_stock"]),
-           "simulator_time_over_plant_time": _pct(rtf["ratio"])}
+           "simulator_time_over_plant_time": _pct(rtf["ratio"]),
+           "simulator_real_time_factor_c_nodes": _pct(rtf["sim_c"]),
+           "loop_with_master_real_time_factor_c_nodes": _pct(rtf["loop_c"]),
+           "c_nodes_simulator_time_over_python_nodes": _pct(rtf["c_over_python"])}
     if a.json:
         print(json.dumps(out))
         return
@@ -135,8 +144,12 @@ def main() -> None:
     print(row("  whole loop incl. master", "loop_with_master_real_time_factor"))
     print(row("simulator (stock VirtualBus)", "simulator_real_time_factor_stock_virtual"))
     print(row("  whole loop incl. master", "loop_with_master_real_time_factor_stock_virtual"))
+    print(row("simulator, C nodes (lean bus)", "simulator_real_time_factor_c_nodes"))
+    print(row("  whole loop incl. master", "loop_with_master_real_time_factor_c_nodes"))
     q = out["simulator_time_over_plant_time"]
     print(f"simulator time / plant time:       {q['median']:6.2f}   (p10 {q['p10']:.2f}, p90 {q['p90']:.2f})")
+    q = out["c_nodes_simulator_time_over_python_nodes"]
+    print(f"simulator time, C / Python nodes:  {q['median']:6.2f}   (p10 {q['p10']:.2f}, p90 {q['p90']:.2f})")
 
 
 if __name__ == "__main__":

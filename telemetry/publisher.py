@@ -9,6 +9,12 @@ network at all can only cost dropped telemetry, never a late cycle.
 Decimation to ``state_rate`` / ``timing_rate`` happens on the loop side (the
 controller calls its observers every :attr:`Telemetry.every_state` cycles), so
 at 1 kHz only one cycle in ten pays even the append.
+
+Queries (``status``, ``config``) wait in a ring buffer inside zenoh (``QUERY_RING`` each,
+no Python runs when one arrives); the worker takes them at most ``QUERY_RATE`` per second
+(:class:`ReplyGate`) and answers from bytes encoded beforehand (``status`` is re-encoded when
+it changes). A query flood therefore costs the control loop's interpreter nothing: the
+queries over the rate are overwritten in the ring and end unanswered.
 """
 
 from __future__ import annotations
@@ -27,9 +33,35 @@ from cableloop.telemetry.session import open_session
 if TYPE_CHECKING:
     from cableloop.controller.loop import CycleSnapshot
 
-__all__ = ["Telemetry"]
+__all__ = ["Telemetry", "ReplyGate", "QUERY_RATE", "QUERY_RING"]
 
 log = logging.getLogger(__name__)
+
+QUERY_RATE = 100.0
+"""answers per second per queryable (a dashboard asks once per page; a flood gets this many)"""
+QUERY_RING = 32
+"""queries held per queryable until the worker takes them (the newest; older ones end unanswered)"""
+
+
+class ReplyGate:
+    """Token bucket: ``take()`` is True at most ``rate`` times per second on average, ``burst`` at once."""
+
+    def __init__(self, rate: float = QUERY_RATE, burst: float = 20.0, clock: Any = time.monotonic) -> None:
+        self.rate, self.burst, self.clock = rate, burst, clock
+        self._tokens, self._last = burst, clock()
+
+    def take(self) -> bool:
+        now = self.clock()
+        self._tokens = min(self.burst, self._tokens + (now - self._last) * self.rate)
+        self._last = now
+        if self._tokens >= 1.0:
+            self._tokens -= 1.0
+            return True
+        return False
+
+    def give_back(self) -> None:
+        """Return the token of a ``take()`` that found nothing to answer."""
+        self._tokens = min(self.burst, self._tokens + 1.0)
 
 
 class Telemetry:
@@ -50,7 +82,8 @@ class Telemetry:
         """cycles between two state samples"""
         self.every_timing = max(1, int(round(rate / sec.timing_rate)))
         """cycles between two timing samples"""
-        self._q: deque[tuple[str, float, Any]] = deque(maxlen=sec.queue)
+        self._q: deque[tuple[str, float, Any, float]] = deque(maxlen=sec.queue)
+        """(kind, controller time, payload, wall time of the sample)"""
         self.dropped = 0
         self.published = 0
         self._n_truth = 0
@@ -61,6 +94,12 @@ class Telemetry:
         self._pubs: dict[str, Any] = {}
         self._decl: list[Any] = []
         self._node_tokens: dict[int, Any] = {}
+        self._gates = {"status": ReplyGate(), "config": ReplyGate()}
+        self._queryables: dict[str, Any] = {}
+        self._status_reply = b""
+        self._cfg_reply = b""
+        self._enc: Any = None
+        self.queries_answered = 0
 
     # ------------------------------------------------------------- lifecycle
     def __enter__(self) -> Telemetry:
@@ -93,11 +132,12 @@ class Telemetry:
             self._decl.append(s.liveliness().declare_token(key(r, "alive", "sim")))
         if ctl:
             cfg_payload = encode(message(r, 0.0, config=self.config))
-            self._decl.append(s.declare_queryable(
-                key(r, "config"), lambda q: q.reply(q.key_expr, cfg_payload, encoding=enc)))
-            self._decl.append(s.declare_queryable(key(r, "status"), lambda q: q.reply(
-                q.key_expr, encode(message(r, self._status.get("t", 0.0),
-                                           **{k: v for k, v in self._status.items() if k != "t"})), encoding=enc)))
+            self._encode_status()
+            self._cfg_reply = cfg_payload
+            for name in ("config", "status"):
+                self._queryables[name] = s.declare_queryable(key(r, name), zenoh.handlers.RingChannel(QUERY_RING))
+                self._decl.append(self._queryables[name])
+            self._enc = enc
         self._thread = threading.Thread(target=self._work, name=f"telemetry-{self.role}", daemon=True)
         self._thread.start()
 
@@ -105,6 +145,7 @@ class Telemetry:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
+        self._queryables = {}  # a worker still running (a blocked put) answers no more
         for d in list(self._node_tokens.values()) + self._decl + list(self._pubs.values()):
             try:
                 d.undeclare()
@@ -115,11 +156,34 @@ class Telemetry:
             self._session.close()
             self._session = None
 
+    def _serve_queries(self) -> None:
+        """Answer the waiting queries the gates allow (worker thread)."""
+        for name, qb in list(self._queryables.items()):
+            gate = self._gates[name]
+            while gate.take():
+                try:
+                    q = qb.try_recv()
+                except Exception:  # undeclared by close() meanwhile
+                    return
+                if q is None:
+                    gate.give_back()
+                    break
+                try:
+                    q.reply(q.key_expr, self._status_reply if name == "status" else self._cfg_reply,
+                            encoding=self._enc)
+                    self.queries_answered += 1
+                except Exception as e:  # the querier gone: nothing to answer
+                    log.debug("telemetry: %s query not answered: %s", name, e)
+
+    def _encode_status(self) -> None:
+        st = self._status
+        self._status_reply = encode(message(self.robot, st.get("t", 0.0), **{k: v for k, v in st.items() if k != "t"}))
+
     # ------------------------------------------------------------- loop side
     def _offer(self, kind: str, t: float, payload: Any) -> None:
         if len(self._q) == self._q.maxlen:
             self.dropped += 1
-        self._q.append((kind, t, payload))
+        self._q.append((kind, t, payload, time.time()))  # stamped when taken, not when encoded
 
     def on_cycle(self, snap: CycleSnapshot) -> None:
         """A controller cycle's snapshot (give it every :attr:`every_state` cycles): O(1)."""
@@ -143,6 +207,8 @@ class Telemetry:
     def _work(self) -> None:
         clock = time.perf_counter
         while not self._stop.is_set() or self._q:
+            if self._queryables:
+                self._serve_queries()
             if not self._q:
                 time.sleep(0.01)  # idle: poll at 100 Hz (the dashboard stream rate)
                 continue
@@ -151,9 +217,9 @@ class Telemetry:
             # worker runs in the loop's idle time, in slices short enough not to make it late.
             end = clock() + self.BUDGET
             while self._q and clock() < end:
-                kind, t, payload = self._q.popleft()
+                kind, t, payload, wall = self._q.popleft()
                 try:
-                    self._publish(kind, t, payload)
+                    self._publish(kind, t, payload, wall)
                 except Exception as e:  # never let telemetry take anything else down
                     log.warning("telemetry: %s sample not published: %s", kind, e)
             time.sleep(0)
@@ -164,21 +230,21 @@ class Telemetry:
             p.put(encode(msg))
             self.published += 1
 
-    def _publish(self, kind: str, t: float, payload: Any) -> None:
+    def _publish(self, kind: str, t: float, payload: Any, wall: float | None = None) -> None:
         r = self.robot
         if kind == "ctrl":
             sn: CycleSnapshot = payload
             fm, lm, delta, tens, now = sn.fm, sn.lm, sn.delta, sn.tension, sn.bus_time
             mode = int(sn.mode)
-            self._put("state", message(r, t, tau=sn.tau, mode=mode, p_plan=sn.p_plan, p_est=sn.p_est,
+            self._put("state", message(r, t, wall, tau=sn.tau, mode=mode, p_plan=sn.p_plan, p_est=sn.p_est,
                                        v_est=sn.v_est, guard_s=sn.guard_s))
             n = len(fm)
-            self._put("cables", message(r, t, fa=tens[:n], fb=tens[n:], margin=self.margin,
+            self._put("cables", message(r, t, wall, fa=tens[:n], fb=tens[n:], margin=self.margin,
                                         min=None if tens[0] != tens[0] else float(min(tens))))
             nodes = [(v.node, int(v.state), int(v.fault), v.last_status) for v in sn.nodes]
             cycles = sn.cycle
             for k, (i, st, fault, last) in enumerate(nodes):
-                self._put(f"actuators/{i}", message(r, t, node=i, fm=float(fm[k]), lm=float(lm[k]),
+                self._put(f"actuators/{i}", message(r, t, wall, node=i, fm=float(fm[k]), lm=float(lm[k]),
                                                     delta=float(delta[k]), state=st, fault=fault))
                 fresh = last is not None and now - last <= self.heartbeat_timeout
                 if fresh and i not in self._node_tokens and self._session is not None:
@@ -186,19 +252,22 @@ class Telemetry:
                 elif not fresh and i in self._node_tokens:
                     self._node_tokens.pop(i).undeclare()
             self._status.update(t=t, cycles=cycles, mode=mode, nodes={i: st for i, st, _, _ in nodes})
+            self._encode_status()
         elif kind == "timing":
             st = payload.timing
             summ = st.summary() if st.periods else {}
-            self._put("timing", message(r, t, misses=st.misses, cycles=payload.cycle, window=1000, **summ,
+            self._put("timing", message(r, t, wall, misses=st.misses, cycles=payload.cycle, window=1000, **summ,
                                         telemetry_dropped=self.dropped))
         elif kind == "event":
             k, info = payload
             self._status["last_event"] = k
             if k == "estop":
                 self._status["estop"] = info
-            self._put("events", message(r, t, kind=k, info=info))
+            self._encode_status()
+            self._put("events", message(r, t, wall, kind=k, info=info))
         elif kind == "truth":
             tr = payload
-            self._put("sim/truth", message(r, t, p=tr.p, pdot=tr.v, lm=tr.lm, delta=tr.delta, tension_a=tr.tension_a,
+            self._put("sim/truth", message(r, t, wall, p=tr.p, pdot=tr.v, lm=tr.lm, delta=tr.delta,
+                                           tension_a=tr.tension_a,
                                            tension_b=tr.tension_b, min_tension=tr.min_tension,
                                            slack_events=tr.slack_events))

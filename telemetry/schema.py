@@ -17,7 +17,7 @@ Keys (``<robot>`` = ``[telemetry] robot`` or ``--robot``):
 
 Every message is one JSON object (zenoh encoding ``application/json``) with
 ``"v"`` (schema version), ``"t"`` (s, the publisher's clock: simulated time in
-lockstep HIL, monotonic otherwise), ``"wall"`` (Unix time) and ``"robot"``.
+lockstep HIL, monotonic otherwise), ``"wall"`` (Unix time the sample was taken, not sent) and ``"robot"``.
 JSON because it is readable with ``cableloop echo`` and any zenoh tool and
 native to the browser; at 100 Hz a few hundred bytes per message is far
 below what zenoh moves on loopback (10,000 puts in 44 ms here), so a binary
@@ -47,12 +47,15 @@ def key(robot: str, kind: str, *parts: object) -> str:
 RESERVED = ("v", "t", "wall", "robot")
 
 
-def message(robot: str, t: float, **fields: Any) -> dict[str, Any]:
-    """A message with the common header; a field may not shadow the header."""
+def message(robot: str, t: float, wall: float | None = None, **fields: Any) -> dict[str, Any]:
+    """A message with the common header: ``t`` the sample's time on the controller clock (s),
+    ``wall`` the wall-clock time (Unix s) the sample was taken (default: now); a field may not
+    shadow the header."""
     clash = [k for k in fields if k in RESERVED]
     if clash:
         raise ValueError(f"telemetry field(s) {clash} collide with the message header {RESERVED}")
-    return {"v": SCHEMA_VERSION, "t": float(t), "wall": time.time(), "robot": robot, **fields}
+    return {"v": SCHEMA_VERSION, "t": float(t), "wall": time.time() if wall is None else float(wall), "robot": robot,
+            **fields}
 
 
 def encode(msg: dict[str, Any]) -> bytes:

@@ -47,6 +47,26 @@ def mech(request: pytest.FixtureRequest) -> Mechanism:
     return MECHS[request.param]
 
 
+@pytest.fixture(params=("python", "c"))
+def node_impl(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
+    """Run the test with every simulator's nodes in this implementation of the node logic
+    (``firmware_iface/node.py`` or the firmware's ``c/cl_node.c``); a simulator built with another
+    one fails the test."""
+    from cableloop.hil_sim.sim import Simulator
+
+    impl = request.param
+    init = Simulator.__init__
+    built: list[str] = []
+
+    def patched(self, *args, node_impl=None, **kw):
+        init(self, *args, node_impl=impl if node_impl is None else node_impl, **kw)
+        built.append(self.bank.impl)
+
+    monkeypatch.setattr(Simulator, "__init__", patched)
+    yield impl
+    assert set(built) <= {impl}, f"simulators ran {set(built)}, the test asked for {impl}"
+
+
 @pytest.fixture(autouse=True)
 def _no_leaked_virtual_channels():
     yield

@@ -149,6 +149,17 @@ def _safety_bounds(cfg: Config) -> None:
                           "with 0 a plan may command slack cables")
 
 
+def with_node_impl(rig: Rig, impl: str | None) -> Rig:
+    """``rig`` whose simulated nodes run ``impl`` (``--node-impl``; None: as configured)."""
+    if impl is None:
+        return rig
+
+    def sim_of(c: Config) -> Config:
+        return dataclasses.replace(c, sim=dataclasses.replace(c.sim, node_impl=impl))
+
+    return dataclasses.replace(rig, cfg=sim_of(rig.cfg), plant=None if rig.plant is None else sim_of(rig.plant))
+
+
 def check_faults(faults: tuple[FaultSpec, ...], n: int) -> None:
     """Faults that name an actuator (``node``, 1..n) or a cable the robot has (ConfigError naming it)."""
     cables = {f"{side}{i}" for side in "ab" for i in range(1, n + 1)}

@@ -49,6 +49,9 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=float, default=None, help="s: then run the plan down to a smooth stop (exit 6)")
     p.add_argument("--can-log", default=None, metavar="FILE", help="write every frame (candump .log)")
     p.add_argument("--plot", default=None, metavar="PNG", help="plot plan, estimate (and truth), tensions")
+    p.add_argument("--trace", default=None, metavar="FILE.csv",
+                   help="every control cycle (full rate) as CSV: plan, estimate, readings, forces, Eq. 10 cable "
+                        "forces (and the plant's truth in hil), on the controller clock")
     p.add_argument("--dry-run", action="store_true", help="pre-flight only: print the report and exit")
     p.add_argument("--json", action="store_true", help="one JSON summary object on stdout at the end")
     p.add_argument("--can-log-max-bytes", type=int, default=0, metavar="N",
@@ -75,6 +78,9 @@ def configure_hil(h: argparse.ArgumentParser) -> None:
     h.add_argument("--plant", metavar="TRUTH.toml", default=None,
                    help="simulate hardware that differs from the config: a TOML whose [mechanism], [spring] "
                         "and [sim] keys override the config's for the plant only (the controller keeps CONFIG)")
+    h.add_argument("--node-impl", choices=("python", "c"), default=None,
+                   help="the virtual nodes' protocol logic (default: [sim] node_impl): python, or c, the "
+                        "firmware's own firmware_iface/c/cl_node.c, built with the C compiler on first use")
     m = h.add_argument_group("Monte Carlo robustness (trials on plants drawn around the config)")
     m.add_argument("--plant-spread", action="append", default=[], metavar="SPEC",
                    help="KEY=P%% (uniform ±P %% about the value) or KEY=LO:HI (uniform, the key's unit), "
@@ -95,6 +101,17 @@ def configure_hil(h: argparse.ArgumentParser) -> None:
                         "time AT (s) and sending that cycle's SYNC (the wake is on time, the SYNC late); "
                         "repeatable")
     h.set_defaults(func=_hil)
+
+
+def check_trace(path: str | None) -> None:
+    """``--trace``: a .csv in a directory that exists (ConfigError, exit 2, before anything runs)."""
+    if path is None:
+        return
+    p = Path(path)
+    if p.suffix.lower() != ".csv":
+        raise ConfigError(f"--trace {path}: expected a .csv file (one row per control cycle)")
+    if not p.parent.is_dir():
+        raise ConfigError(f"--trace {path}: directory {p.parent} does not exist")
 
 
 def parse_stalls(items: list[str], option: str = "--stall") -> tuple[tuple[float, float], ...]:
@@ -247,6 +264,7 @@ def _run(args: argparse.Namespace) -> int:
 
     rig = compose.load(args.config)
     cfg = rig.cfg
+    check_trace(args.trace)
     traj = build_trajectory(rig, args)
     if args.dry_run:
         from cableloop.controller.timing import check_rt_config
@@ -266,6 +284,10 @@ def _run(args: argparse.Namespace) -> int:
         plot_run(ctrl.outcome(), None, Path(args.plot), title=_title(rig, traj, s))
     if args.timing_log:
         ctrl.stats.write_csv(args.timing_log)
+    if args.trace:
+        from cableloop.controller.trace import write_trace
+
+        s["trace"] = {"file": args.trace, "rows": write_trace(ctrl.rec, args.trace)}
     emit(s, args.json, _text(s))
     if s["estop"]:
         print(f"cableloop run: e-stop: {s['estop']['reason']}: {s['estop']['detail']}", file=sys.stderr)
@@ -276,8 +298,9 @@ def _hil(args: argparse.Namespace) -> int:
     from cableloop.app.hil import run_hil
     from cableloop.hil_sim.faults import parse_faults
 
-    rig = compose.load(args.config, args.plant)
+    rig = compose.with_node_impl(compose.load(args.config, args.plant), args.node_impl)
     cfg = rig.cfg
+    check_trace(args.trace)
     parse_faults(args.fault)
     stalls = parse_stalls(args.stall)
     late_syncs = parse_stalls(args.late_sync, "--late-sync")
@@ -307,6 +330,10 @@ def _hil(args: argparse.Namespace) -> int:
         from cableloop.controller.plots import plot_run
 
         plot_run(res.controller.outcome(), res.truth_p, Path(args.plot), title=_title(rig, traj, s))
+    if args.trace:
+        from cableloop.controller.trace import write_trace
+
+        s["trace"] = {"file": args.trace, "rows": write_trace(res.controller.rec, args.trace, res.truth_p)}
     emit(s, args.json, _text(s))
     if s["estop"]:
         print(f"cableloop hil: e-stop: {s['estop']['reason']}: {s['estop']['detail']}", file=sys.stderr)

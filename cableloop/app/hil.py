@@ -143,13 +143,14 @@ def run_hil(cfg: Config | compose.Rig, traj: Trajectory, *, force: bool = False,
         s["real_time_factor"] = elapsed / wall if wall > 0 else None
         s["sim"] = {"dropped": sim.stats.dropped, "corrupted": sim.stats.corrupted, "delayed": sim.stats.delayed,
                     "node_faults": dict(sim.stats.node_faults),
-                    "node_states": {n.node: n.state.name for n in sim.nodes}}
+                    "node_states": {n.node: n.state.name for n in sim.nodes}, "node_impl": sim.node_impl}
         s["preflight"] = rep.as_dict()
         s["bus"] = {"interface": iface, "fd": link.fd}
         if can_log is not None:
             s["can_log"] = ctl_bus.log_summary(can_log)
         if tel is not None:
-            s["telemetry"] = {"published": tel.published, "dropped": tel.dropped, "robot": tel.robot}
+            s["telemetry"] = {"published": tel.published, "dropped": tel.dropped, "robot": tel.robot,
+                              "queries_answered": tel.queries_answered}
         return HilResult(s, rep, ctrl, sim, truth)
     finally:
         stack.close()

@@ -16,7 +16,9 @@ Fixtures:
   ``--cableloop-require-vcan`` (a CI runner that must have one).
 
 Options: ``--cableloop-plant TRUTH.toml`` runs every ``cableloop_hil`` session on that plant
-unless the test names its own (one suite, a nominal and a mismatched CI job).
+unless the test names its own (one suite, a nominal and a mismatched CI job);
+``--cableloop-node-impl c`` runs the virtual nodes on the firmware's C node logic
+(``firmware_iface/c/cl_node.c``) unless the test names its own ``node_impl``.
 """
 
 from __future__ import annotations
@@ -36,6 +38,9 @@ def pytest_addoption(parser: pytest.Parser) -> None:
     g = parser.getgroup("cableloop", "cableloop HIL fixtures")
     g.addoption("--cableloop-plant", default=None, metavar="TRUTH.toml",
                 help="the simulated plant of every cableloop_hil session that names none")
+    g.addoption("--cableloop-node-impl", default=None, choices=("python", "c"),
+                help="the virtual nodes' logic of every cableloop_hil session that names none "
+                     "(default: the config's [sim] node_impl)")
     g.addoption("--cableloop-vcan", default="vcan0", metavar="CHANNEL",
                 help="the SocketCAN channel of the cableloop_vcan fixture (default vcan0)")
     g.addoption("--cableloop-require-vcan", action="store_true",
@@ -56,19 +61,27 @@ def _trajectory_args(**kw: Any) -> argparse.Namespace:
 
 @pytest.fixture
 def cableloop_hil(request: pytest.FixtureRequest) -> Callable[..., Any]:
-    """``run(config, *, plant=None, faults=(), force=False, max_cycles=None, **trajectory)``:
-    one lockstep HIL session; ``trajectory`` as ``hil``'s options (``direction``, ``amplitude``,
-    ``omega``, ``periods``, ``ramp_periods``, ``to`` "X,Y[,Z]", ``move_time``, ``csv``). Refused
+    """``run(config, *, plant=None, faults=(), force=False, max_cycles=None, node_impl=None, **trajectory)``:
+    one lockstep HIL session; ``node_impl`` ``"python"`` or ``"c"``; ``trajectory`` as ``hil``'s options
+    (``direction``, ``amplitude``, ``omega``, ``periods``, ``ramp_periods``, ``to`` "X,Y[,Z]", ``move_time``,
+    ``csv``). Refused
     plans raise :class:`~cableloop.errors.InfeasibleError`; bad input ``ConfigError``."""
     default_plant = request.config.getoption("--cableloop-plant")
+    default_impl = request.config.getoption("--cableloop-node-impl")
 
     def run(config: str | Path, *, plant: str | Path | None = None, faults: tuple[str, ...] = (),
-            force: bool = False, max_cycles: int | None = None, **trajectory: Any) -> Any:
+            force: bool = False, max_cycles: int | None = None, node_impl: str | None = None,
+            **trajectory: Any) -> Any:
         from cableloop.app import compose
         from cableloop.app.control import build_trajectory
         from cableloop.app.hil import run_hil
+        from cableloop.errors import ConfigError
 
         rig = compose.load(config, plant if plant is not None else default_plant)
+        impl = node_impl if node_impl is not None else default_impl
+        if impl not in (None, "python", "c"):
+            raise ConfigError(f"cableloop_hil: node_impl: expected 'python' or 'c', got {impl!r}")
+        rig = compose.with_node_impl(rig, impl)
         traj = build_trajectory(rig, _trajectory_args(**trajectory))
         return run_hil(rig, traj, force=force, faults=tuple(faults), max_cycles=max_cycles)
 

@@ -25,6 +25,9 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--plant", metavar="TRUTH.toml", default=None,
                    help="simulate hardware that differs from the config: a TOML whose [mechanism], [spring] "
                         "and [sim] keys override the config's for the plant only")
+    p.add_argument("--node-impl", choices=("python", "c"), default=None,
+                   help="the virtual nodes' protocol logic (default: [sim] node_impl): python, or c, the "
+                        "firmware's own firmware_iface/c/cl_node.c, built with the C compiler on first use")
     p.add_argument("--json", action="store_true", help="print a summary object at exit")
     from cableloop.app.bus_args import add_bus_args
     from cableloop.app.zenoh_args import add_zenoh_args
@@ -39,7 +42,7 @@ def _sim(args: argparse.Namespace) -> int:
     from cableloop.firmware_iface.bus import open_link
     from cableloop.hil_sim.faults import parse_faults
 
-    rig = compose.load(args.config, args.plant)
+    rig = compose.with_node_impl(compose.load(args.config, args.plant), args.node_impl)
     cfg = rig.cfg
     parse_faults(args.fault)  # validated before anything opens
     choice = bus_choice(args)
@@ -66,7 +69,8 @@ def _sim(args: argparse.Namespace) -> int:
     out = {"sim_time": tr.t, "cmds": s.cmds, "frames_in": s.frames_in, "frames_out": s.frames_out,
            "dropped": s.dropped, "corrupted": s.corrupted, "delayed": s.delayed, "slack_events": tr.slack_events,
            "node_states": {n.node: n.state.name for n in sim.nodes},
-           "node_faults": {n.node: n.fault.name for n in sim.nodes}, "p": tr.p.tolist(),
+           "node_faults": {n.node: n.fault.name for n in sim.nodes}, "node_impl": sim.node_impl,
+           "p": tr.p.tolist(),
            "bus": {"interface": link.interface, "channel": link.channel, "fd": link.fd}}
     emit(out, args.json, f"simulated {tr.t:.3f} s, {s.cmds} commands, nodes "
          + ", ".join(f"{n.node}:{n.state.name}/{n.fault.name}" for n in sim.nodes))

@@ -26,7 +26,12 @@ def _section(args: argparse.Namespace) -> TelemetrySection:
     from cableloop.app.zenoh_args import apply_overrides
 
     base = load(args.config).cfg.telemetry if getattr(args, "config", None) else TelemetrySection()
-    return apply_overrides(base, args, enable=True)
+    sec = apply_overrides(base, args, enable=True)
+    if not (sec.listen or sec.connect or sec.zenoh_config or sec.multicast_scouting):
+        log.warning("no zenoh endpoint: this session listens nowhere and connects to nothing, so no robot can "
+                    "reach it. One machine: --zenoh-listen tcp/127.0.0.1:7447 here and --zenoh-connect "
+                    "tcp/127.0.0.1:7447 on the robot; a lab: --zenoh-connect to the router (docs/telemetry.md)")
+    return sec
 
 
 def _until_signal(duration: float | None) -> threading.Event:
@@ -78,7 +83,11 @@ def configure_replay(p: argparse.ArgumentParser) -> None:
 def configure_router(ro: argparse.ArgumentParser) -> None:
     """``cableloop router``."""
     ro.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
-                    help="endpoint(s) to listen on (default tcp/127.0.0.1:7447; use tcp/0.0.0.0:7447 for the lab)")
+                    help="endpoint(s) to listen on (default tcp/127.0.0.1:7447, or the --zenoh-config file's); "
+                         "for a lab network use TLS with access control: --zenoh-config (docs/telemetry.md)")
+    ro.add_argument("--zenoh-config", default=None, metavar="FILE.json5",
+                    help="a zenoh config file: TLS listener, client certificates, access control "
+                         "(scripts/zenoh_certs.sh writes router.json5)")
     ro.add_argument("--duration", type=float, default=None)
     ro.add_argument("--json", action="store_true", help="print a summary object at exit")
     ro.set_defaults(func=_router)
@@ -212,12 +221,20 @@ def _replay(args: argparse.Namespace) -> int:
 def _router(args: argparse.Namespace) -> int:
     from cableloop.telemetry.session import open_session
 
-    sec = TelemetrySection(enabled=True, listen=tuple(args.listen or ["tcp/127.0.0.1:7447"]))
+    if args.zenoh_config is not None and not Path(args.zenoh_config).is_file():
+        raise ConfigError(f"--zenoh-config: {args.zenoh_config}: no such file")
+    default = [] if args.zenoh_config else ["tcp/127.0.0.1:7447"]
+    sec = TelemetrySection(enabled=True, listen=tuple(args.listen or default), zenoh_config=args.zenoh_config)
     stop = _until_signal(args.duration)
     with open_session(sec, mode="router") as s:
-        print(f"zenoh router {s.zid()} listening on {', '.join(sec.listen)}", file=sys.stderr, flush=True)
+        exposed = [e for e in sec.listen if e.startswith("tcp/") and not e.startswith(("tcp/127.", "tcp/[::1]"))]
+        if exposed and not args.zenoh_config:
+            log.warning("listening on %s without TLS or access control: anyone who reaches it can read and "
+                        "spoof every robot's telemetry (docs/telemetry.md, Lab network)", ", ".join(exposed))
+        where = ", ".join(sec.listen) or f"the endpoints of {args.zenoh_config}"
+        print(f"zenoh router {s.zid()} listening on {where}", file=sys.stderr, flush=True)
         stop.wait()
-    emit({"listen": list(sec.listen)}, args.json, "router stopped")
+    emit({"listen": list(sec.listen), "zenoh_config": args.zenoh_config}, args.json, "router stopped")
     return 0
 
 

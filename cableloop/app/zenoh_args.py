@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+from pathlib import Path
 from typing import Any
 
 from cableloop.config import TelemetrySection
@@ -18,6 +19,9 @@ def add_zenoh_args(p: argparse.ArgumentParser, robot: bool = True) -> None:
                    help="listen on this zenoh endpoint, e.g. tcp/127.0.0.1:7447 (repeatable)")
     g.add_argument("--zenoh-connect", action="append", default=None, metavar="ENDPOINT",
                    help="connect to this zenoh endpoint: a router or a peer (repeatable)")
+    g.add_argument("--zenoh-config", default=None, metavar="FILE.json5",
+                   help="a zenoh config file: TLS certificates, user/password, access control (default: "
+                        "[telemetry] zenoh_config); scripts/zenoh_certs.sh writes one per role")
     g.add_argument("--zenoh-mode", choices=("peer", "client"), default=None,
                    help="zenoh session mode (default: [telemetry] mode; client: through a router only)")
     if robot:
@@ -35,7 +39,9 @@ def apply_overrides(sec: TelemetrySection, args: argparse.Namespace, enable: boo
         kw["robot"] = args.robot
     if getattr(args, "zenoh_mode", None):
         kw["mode"] = args.zenoh_mode
-    if kw.get("listen") or kw.get("connect") or enable:
+    if getattr(args, "zenoh_config", None):
+        kw["zenoh_config"] = args.zenoh_config
+    if kw.get("listen") or kw.get("connect") or kw.get("zenoh_config") or enable:
         kw["enabled"] = True
     out = dataclasses.replace(sec, **kw)
     from cableloop.config import _endpoint, _robot_name
@@ -44,6 +50,8 @@ def apply_overrides(sec: TelemetrySection, args: argparse.Namespace, enable: boo
         msg = check(getattr(out, name))
         if msg:
             raise ConfigError(f"--zenoh-{name}: {msg}")
+    if out.zenoh_config is not None and not Path(out.zenoh_config).is_file():
+        raise ConfigError(f"--zenoh-config: {out.zenoh_config}: no such file")
     msg = _robot_name(out.robot)
     if msg:
         raise ConfigError(f"--robot: {msg}, got {out.robot!r}")

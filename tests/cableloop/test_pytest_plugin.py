@@ -73,3 +73,17 @@ def test_unknown_trajectory_option_is_named(pytester):
                 cableloop_hil({PLANAR!r}, omgea=3.0)
     """)
     pytester.runpytest_subprocess("-p", "no:cacheprovider", "-q").assert_outcomes(passed=1)
+
+
+def test_node_impl_option_runs_the_c_node_logic(pytester):
+    """``--cableloop-node-impl c``: the sessions' nodes are the firmware's C logic (a test may still
+    name its own), and the run is the one the Python nodes give."""
+    pytester.makepyfile(f"""
+        def test_c(cableloop_hil):
+            r = cableloop_hil({PLANAR!r}, periods=1, ramp_periods=1)
+            py = cableloop_hil({PLANAR!r}, periods=1, ramp_periods=1, node_impl="python")
+            assert r.summary["sim"]["node_impl"] == "c" and py.summary["sim"]["node_impl"] == "python"
+            assert r.summary["tracking_rms"] == py.summary["tracking_rms"]
+    """)
+    res = pytester.runpytest_subprocess("-p", "no:cacheprovider", "--cableloop-node-impl=c", "-q")
+    res.assert_outcomes(passed=1)

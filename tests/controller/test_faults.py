@@ -24,6 +24,8 @@ from cableloop.mechanism.frequency import direction_vector
 from cableloop.mechanism.geometry import Mechanism
 from tests.conftest import CONFIGS
 
+pytestmark = pytest.mark.usefixtures("node_impl")  # every case with the Python and the C node logic
+
 
 def _traj(cfg, omega=10.0, periods=3):
     mech = Mechanism.from_sections(cfg.mechanism, cfg.spring)

@@ -63,6 +63,7 @@ def _run(cfg, kill_at: int | None, channel: str) -> dict:
                 "faults": {n.fault for n in sim.nodes}, "mech": rig.mech}
 
 
+@pytest.mark.usefixtures("node_impl")
 @pytest.mark.parametrize("config", ["planar.toml", "spatial.toml"])
 def test_killed_at_speed_the_nodes_stop_without_slack(config):
     cfg = load_config(CONFIGS / config)
@@ -85,6 +86,7 @@ def test_an_instant_brake_is_what_slackens_the_cables():
     assert sum(s > 0 for s in slack) >= 3, slack
 
 
+@pytest.mark.usefixtures("node_impl")
 @pytest.mark.parametrize("config", ["planar.toml", "spatial.toml"])
 @pytest.mark.parametrize("fault, reason", [("silent:node=2,at=2.5", "feedback_timeout"),
                                            ("reboot:node=2,at=2.5", "node_state")])

@@ -47,6 +47,7 @@ def cycle(sim, m, forces, k=1):
         pump(sim, m, lambda: all(v.feedback_cycle == m.cycle for v in m.nodes.values()))
 
 
+@pytest.mark.usefixtures("node_impl")
 def test_lockstep_holds_static_pose(bus_factory):
     cfg, sim, m = setup(bus_factory, noise_lm=0.0, noise_delta=0.0)
     enable(sim, m)
@@ -67,6 +68,7 @@ def test_force_moves_the_end_effector(bus_factory):
     assert m.nodes[1].feedback.position == pytest.approx(sim.truth().lm[0], abs=2e-5)
 
 
+@pytest.mark.usefixtures("node_impl")
 def test_dead_controller_trips_watchdog_in_lockstep(bus_factory):
     cfg, sim, m = setup(bus_factory)
     enable(sim, m)
@@ -76,6 +78,7 @@ def test_dead_controller_trips_watchdog_in_lockstep(bus_factory):
     assert all(n.in_safe_state for n in sim.nodes) and all(sim.plant.hold == 1)
 
 
+@pytest.mark.usefixtures("node_impl")
 def test_corrupted_command_is_never_applied(bus_factory):
     cfg, sim, m = setup(bus_factory)
     enable(sim, m)
@@ -89,6 +92,7 @@ def test_corrupted_command_is_never_applied(bus_factory):
     assert sim.nodes[0].rejects["crc"] == 1
 
 
+@pytest.mark.usefixtures("node_impl")
 def test_estop_puts_every_node_in_safe_state(bus_factory):
     cfg, sim, m = setup(bus_factory)
     enable(sim, m)
@@ -98,6 +102,7 @@ def test_estop_puts_every_node_in_safe_state(bus_factory):
     assert all(v.fault is Fault.ESTOP for v in m.nodes.values()) and all(sim.plant.hold == 1)
 
 
+@pytest.mark.usefixtures("node_impl")
 def test_silent_node_is_detected(bus_factory):
     cfg, sim, m = setup(bus_factory, faults=("silent:node=2,at=0.05",))
     enable(sim, m)
@@ -111,6 +116,7 @@ def test_silent_node_is_detected(bus_factory):
     assert m.nodes[1].feedback_cycle == m.cycle
 
 
+@pytest.mark.usefixtures("node_impl")
 def test_broken_cable_goes_slack(bus_factory):
     cfg, sim, m = setup(bus_factory, faults=("break:cable=a1,at=0.02",))
     enable(sim, m)
@@ -155,6 +161,7 @@ def test_delayed_frames_follow_simulated_time_in_lockstep(bus_factory):
     assert sim.stats.delayed > 0 and m.late_feedback > 0
 
 
+@pytest.mark.usefixtures("node_impl")
 def test_stalled_node_sends_its_backlog_in_order_before_anything_newer(bus_factory):
     """``burst`` holds node 1's frames from ``at`` for ``duration`` (simulated time in
     lockstep), then sends them in their order, ahead of the first answer after the stall;

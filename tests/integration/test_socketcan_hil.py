@@ -98,3 +98,39 @@ def test_sim_and_run_processes_over_vcan(vcan, tmp_path):
     # the one before is missing, or their interval is under 0.2·T: an emulated stall of most of
     # a period between one wake and its send). The bound says the echo path works on SocketCAN.
     assert r["sync_timing"]["bus_echo_cycles"] >= 0.5 * r["cycles"], r["sync_timing"]
+
+
+def test_c_port_skeleton_nodes_answer_estop_and_clear_over_vcan(vcan, tmp_path):
+    """The example port (firmware_iface/c/ports/socketcan_node.c: cl_node.c on a Linux board) as
+    three node processes on the kernel bus: heartbeats READY, an FB echoing each SYNC's counter,
+    an ESTOP obeyed (FAULT/ESTOP), and a clear back to READY only."""
+    import can
+
+    from cableloop.firmware_iface.cbuild import C_DIR, NODE_SOURCES, find_compiler
+    from cableloop.firmware_iface.frames import CTRL_CLEAR_FAULT, make_estop
+    from cableloop.firmware_iface.master import BusMaster
+    from cableloop.firmware_iface.states import Fault, Mode, State
+
+    exe = tmp_path / "node"
+    subprocess.run([find_compiler(), "-std=c99", "-O2", f"-I{C_DIR}", str(C_DIR / "ports/socketcan_node.c"),
+                    *(str(C_DIR / s) for s in NODE_SOURCES), "-lm", "-o", str(exe)], check=True)
+    procs = [subprocess.Popen([str(exe), vcan, str(i)]) for i in (1, 2, 3)]
+    try:
+        with can.Bus(interface="socketcan", channel=vcan) as bus:
+            m = BusMaster(bus, [1, 2, 3], heartbeat_timeout=1.0)
+            m.wait_for(lambda: all(v.last_status is not None for v in m.nodes.values()), 30, "STATUS")
+            assert m.all_in(State.READY)
+            for _ in range(5):  # a node answers every valid SYNC, in any state, with its counter
+                m.send_command(m.modes(Mode.DISABLED), [0.0, 0.0, 0.0])
+                m.wait_for(lambda: all(v.feedback_cycle == m.cycle for v in m.nodes.values()), 10, "FB")
+            bus.send(make_estop(1, 0))
+            m.wait_for(lambda: m.all_in(State.FAULT), 10, "FAULT")
+            assert set(m.faults().values()) == {Fault.ESTOP}
+            m.ctrl_until(CTRL_CLEAR_FAULT, 0, lambda: m.all_in(State.READY), 10)
+            assert m.all_in(State.READY)
+        assert all(p.poll() is None for p in procs)
+    finally:
+        for p in procs:
+            p.send_signal(signal.SIGTERM)
+        for p in procs:
+            assert p.wait(timeout=10) == 0

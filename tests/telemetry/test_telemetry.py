@@ -21,7 +21,7 @@ from cableloop.mechanism.geometry import Mechanism  # noqa: E402
 from cableloop.telemetry.publisher import Telemetry  # noqa: E402
 from cableloop.telemetry.schema import SCHEMA_VERSION, decode, encode, key, message  # noqa: E402
 from cableloop.telemetry.session import open_session  # noqa: E402
-from tests.conftest import CONFIGS  # noqa: E402
+from tests.conftest import CONFIGS, ROOT  # noqa: E402
 from tests.telemetry.helpers import connector, free_port, listener, wait_for  # noqa: E402
 
 
@@ -126,3 +126,63 @@ def test_bad_endpoint_is_a_config_error_before_anything_moves(capsys):
 
     assert main(["hil", str(CONFIGS / "planar.toml"), "--zenoh-connect", "127.0.0.1:7447"]) == 2
     assert "--zenoh-connect: expected zenoh endpoints like tcp/" in capsys.readouterr().err
+
+
+def test_reply_gate_allows_its_rate_and_burst_and_counts_the_rest():
+    from cableloop.telemetry.publisher import ReplyGate
+
+    now = [0.0]
+    g = ReplyGate(rate=100.0, burst=20.0, clock=lambda: now[0])
+    assert sum(g.take() for _ in range(50)) == 20  # the burst, then nothing
+    got = 0
+    for _ in range(3000):  # 1 s of 3000 queries/s
+        now[0] += 1 / 3000
+        got += g.take()
+    assert 99 <= got <= 101
+    g.give_back()
+    assert g.take() and not g.take()
+
+
+
+
+def test_a_query_flood_gets_the_rate_and_the_run_does_not_notice():
+    """3,000 status queries/s from another process during a HIL run: answered at QUERY_RATE (the
+    rest end unanswered in zenoh's ring), each answer the latest status the worker encoded; the
+    run is the one without the flood."""
+    import subprocess
+    import sys
+
+    from cableloop.telemetry.publisher import QUERY_RATE
+
+    cfg = load_config(CONFIGS / "planar.toml")
+    port = free_port()
+    with open_session(listener(port), mode="router"):  # the router both connect to
+        sec = dataclasses.replace(connector(port), robot="labF", mode="client")
+        quiet = run_hil(cfg, _traj(cfg, periods=6), telemetry=sec)
+        flood = subprocess.Popen([sys.executable, str(ROOT / "scripts/query_flooder.py"), str(port), "12", "3000",
+                                  "cableloop/labF/status"], stdout=subprocess.PIPE, text=True)
+        time.sleep(1.0)
+        res = run_hil(cfg, _traj(cfg, periods=6), telemetry=sec)
+        out = json.loads(flood.communicate(timeout=60)[0])
+    s_ = res.summary
+    assert s_["completed"] and s_["estop"] is None
+    assert out["asked"] > 10_000  # at least 1,000/s got out (3,000/s asked)
+    answers = out["cycles"]
+    assert 50 < len(answers) <= QUERY_RATE * s_["wall_s"] * 1.2 + 40, (len(answers), s_["wall_s"])
+    assert s_["telemetry"]["queries_answered"] >= len(answers)
+    assert len(set(answers)) > 10 and max(answers) > 100  # the worker's latest status, as it advanced
+    assert s_["tracking_rms"] == quiet.summary["tracking_rms"]  # lockstep: the same run
+    # what the flood costs a real-time loop (misses, compute p99): scripts/bench_query_flood.py
+
+
+def test_messages_carry_the_wall_time_the_sample_was_taken_not_when_it_was_encoded(monkeypatch):
+    tel = Telemetry(listener(free_port()), role="controller", rate=1000.0, node_ids=(1,), tension_margin=1.0,
+                    heartbeat_timeout=0.25)
+    sent: list[dict] = []
+    monkeypatch.setattr(tel, "_put", lambda name, msg: sent.append(msg))
+    before = time.time()
+    tel.event("guard", {"s": 0.5}, t=1.25)
+    after = time.time()
+    time.sleep(0.3)  # the worker gets to it later
+    tel._publish(*tel._q.popleft())
+    assert sent[0]["t"] == 1.25 and before <= sent[0]["wall"] <= after < time.time() - 0.25
