@@ -15,7 +15,7 @@ import can
 from cableloop.firmware_iface.cbuild import build_node_library
 from cableloop.firmware_iface.codec import REJECT_REASONS, FrameError, RejectCounter
 from cableloop.firmware_iface.frames import Frame
-from cableloop.firmware_iface.node import NodeParams
+from cableloop.firmware_iface.node import NodeParams, to_micros
 from cableloop.firmware_iface.states import SAFE_STATES, Fault, Mode, State
 
 __all__ = ["CNodeLogic", "CNodeBank", "library", "CFrame"]
@@ -83,10 +83,6 @@ def library() -> ctypes.CDLL:
     return lib
 
 
-def _us(t: float) -> int:
-    return max(0, round(t * 1e6))
-
-
 class CNodeLogic:
     """One node whose protocol logic is the C ``cl_node_t`` (same interface as ``NodeLogic``)."""
 
@@ -97,7 +93,7 @@ class CNodeLogic:
         self.node, self.command_timeout, self.status_period = node, command_timeout, status_period
         self.safe_decel, self.safe_ramp = safe_decel, safe_ramp
         self._n = _Node() if storage is None else storage
-        cfg = _Config(node, _us(command_timeout), _us(status_period), safe_decel, safe_ramp)
+        cfg = _Config(node, to_micros(command_timeout), to_micros(status_period), safe_decel, safe_ramp)
         if lib.cl_node_init(ctypes.byref(self._n), ctypes.byref(cfg)) != 0:
             raise ValueError(f"cl_node_init refused node={node}, command_timeout={command_timeout}, "
                              f"safe_decel={safe_decel}, safe_ramp={safe_ramp}")
@@ -169,10 +165,10 @@ class CNodeLogic:
         f.flags = _flags(msg)
         if n:
             ctypes.memmove(f.data, bytes(data), n)
-        return bool(self._on_frame(self._ref, self._in_ref, _us(now)))
+        return bool(self._on_frame(self._ref, self._in_ref, to_micros(now)))
 
     def tick(self, now: float) -> None:
-        self._tick(self._ref, _us(now))
+        self._tick(self._ref, to_micros(now))
 
     # -------------------------------------------------------------- outputs
     def _frame_out(self) -> can.Message:
@@ -185,10 +181,10 @@ class CNodeLogic:
         return self._frame_out()
 
     def status_due(self, now: float) -> bool:
-        return bool(self._due(self._ref, _us(now)))
+        return bool(self._due(self._ref, to_micros(now)))
 
     def status(self, now: float, force: float, velocity: float) -> can.Message:
-        if self._lib.cl_node_status(self._ref, _us(now), force, velocity, self._out_ref) != 0:
+        if self._lib.cl_node_status(self._ref, to_micros(now), force, velocity, self._out_ref) != 0:
             raise ValueError(f"STATUS{self.node}: force {force!r} or velocity {velocity!r} outside the DBC range")
         return self._frame_out()
 
@@ -239,12 +235,12 @@ class CNodeBank:
         plain = not (msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame or msg.is_fd)
         mask = self._bank_frame(self._c_ptr, self._c_count, ctypes.c_uint32(msg.arbitration_id),
                                 0 if plain else _flags(msg), bytes(data), len(data) if len(data) <= 64 else 64,
-                                ctypes.c_uint64(_us(now)))
+                                ctypes.c_uint64(to_micros(now)))
         return [mask & b != 0 for b in self._bits]
 
     def tick(self, now: float) -> None:
-        self._bank_tick(self._c_ptr, self._c_count, ctypes.c_uint64(_us(now)))
+        self._bank_tick(self._c_ptr, self._c_count, ctypes.c_uint64(to_micros(now)))
 
     def status_due(self, now: float) -> list[bool]:
-        mask = self._bank_due(self._c_ptr, self._c_count, ctypes.c_uint64(_us(now)))
+        mask = self._bank_due(self._c_ptr, self._c_count, ctypes.c_uint64(to_micros(now)))
         return [mask & b != 0 for b in self._bits]

@@ -39,12 +39,12 @@ from cableloop.firmware_iface.frames import (
 )
 from cableloop.firmware_iface.states import SAFE_STATES, Event, Fault, Mode, State, next_state
 
-__all__ = ["NodeLogic", "NodeParams"]
+__all__ = ["NodeLogic", "NodeParams", "to_micros"]
 
 CONTROLLER_IDS = frozenset((ESTOP_ID, CMD_ID, NODE_CTRL_ID))  # the frames a node obeys
 
 
-def _us(t: float) -> int:
+def to_micros(t: float) -> int:
     """A time in whole microseconds (the clock firmware has)."""
     return max(0, round(t * 1e6))
 
@@ -78,8 +78,8 @@ class NodeLogic:
     # ---------------------------------------------------------------- events
     def __post_init__(self) -> None:
         self._fb_pack = packer(f"FB{self.node}")  # the per-cycle frame: no lookups
-        self._timeout_us = _us(self.command_timeout)
-        self._period_us = _us(self.status_period)
+        self._timeout_us = to_micros(self.command_timeout)
+        self._period_us = to_micros(self.status_period)
 
     def _event(self, ev: Event, fault: Fault = Fault.NONE) -> None:
         new = next_state(self.state, ev)
@@ -157,7 +157,7 @@ class NodeLogic:
     def tick(self, now: float) -> None:
         """Watchdog: call at least every millisecond."""
         if self.state is State.ENABLED and (self.last_valid_cmd is None
-                                            or _us(now) - _us(self.last_valid_cmd) > self._timeout_us):
+                                            or to_micros(now) - to_micros(self.last_valid_cmd) > self._timeout_us):
             self._event(Event.FAULT, Fault.COMMAND_TIMEOUT)
 
     # ---------------------------------------------------------------- outputs
@@ -179,7 +179,7 @@ class NodeLogic:
 
     def status_due(self, now: float) -> bool:
         return (self._state_changed or self._last_status is None
-                or _us(now) - _us(self._last_status) >= self._period_us)
+                or to_micros(now) - to_micros(self._last_status) >= self._period_us)
 
     def status(self, now: float, force: float, velocity: float) -> can.Message:
         """STATUSn; ValueError (and nothing changed) if force or velocity is outside the DBC range."""

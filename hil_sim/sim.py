@@ -84,9 +84,9 @@ class Simulator:
         self.plant = Plant(self.mech, plant_params(s), gravity=None if s.gravity is None else np.array(s.gravity))
         self.faults: tuple[FaultSpec, ...] = tuple(faults)
         self.node_ids = list(node_ids)
-        self.node_impl = s.node_impl if node_impl is None else node_impl
-        self.bank = make_bank(self.node_impl, self.node_ids, command_timeout=command_timeout,
-                              status_period=status_period, safe_decel=safe_decel, safe_ramp=safe_ramp)
+        self.bank = make_bank(s.node_impl if node_impl is None else node_impl, self.node_ids,
+                              command_timeout=command_timeout, status_period=status_period, safe_decel=safe_decel,
+                              safe_ramp=safe_ramp)
         self.bank.boot()
         self.nodes = self.bank.nodes  # node i, for what is per node (one list, kept by the bank)
         self.period = period
@@ -195,6 +195,11 @@ class Simulator:
             c = str(f["cable"])
             k = (0 if c[0] == "a" else self.mech.n) + int(c[1]) - 1
             self.plant.broken[k] = 1
+
+    @property
+    def node_impl(self) -> str:
+        """The nodes' logic: ``python`` or ``c``."""
+        return self.bank.impl
 
     def _reboots(self) -> None:
         """``reboot`` faults: the node's logic starts afresh (BOOT, self-test, READY), once."""

@@ -12,8 +12,8 @@ at 1 kHz only one cycle in ten pays even the append.
 
 Queries (``status``, ``config``) wait in a ring buffer inside zenoh (``QUERY_RING`` each,
 no Python runs when one arrives); the worker takes them at most ``QUERY_RATE`` per second
-(:class:`ReplyGate`) and answers from bytes encoded beforehand (``status`` is re-encoded when
-it changes). A query flood therefore costs the control loop's interpreter nothing: the
+(:class:`ReplyGate`) and answers from bytes encoded once (``status`` again after it changed,
+when next asked for). A query flood therefore costs the control loop's interpreter nothing: the
 queries over the rate are overwritten in the ring and end unanswered.
 """
 
@@ -97,6 +97,7 @@ class Telemetry:
         self._gates = {"status": ReplyGate(), "config": ReplyGate()}
         self._queryables: dict[str, Any] = {}
         self._status_reply = b""
+        self._status_dirty = True  # _status changed since _status_reply was encoded
         self._cfg_reply = b""
         self._enc: Any = None
         self.queries_answered = 0
@@ -132,7 +133,6 @@ class Telemetry:
             self._decl.append(s.liveliness().declare_token(key(r, "alive", "sim")))
         if ctl:
             cfg_payload = encode(message(r, 0.0, config=self.config))
-            self._encode_status()
             self._cfg_reply = cfg_payload
             for name in ("config", "status"):
                 self._queryables[name] = s.declare_queryable(key(r, name), zenoh.handlers.RingChannel(QUERY_RING))
@@ -152,6 +152,7 @@ class Telemetry:
             except Exception:  # pragma: no cover - already gone with the session
                 pass
         self._node_tokens.clear()
+        self._decl, self._pubs = [], {}  # a second close() has nothing left to undeclare
         if self._session is not None:
             self._session.close()
             self._session = None
@@ -169,15 +170,21 @@ class Telemetry:
                     gate.give_back()
                     break
                 try:
-                    q.reply(q.key_expr, self._status_reply if name == "status" else self._cfg_reply,
+                    q.reply(q.key_expr, self._status_payload() if name == "status" else self._cfg_reply,
                             encoding=self._enc)
                     self.queries_answered += 1
                 except Exception as e:  # the querier gone: nothing to answer
                     log.debug("telemetry: %s query not answered: %s", name, e)
 
-    def _encode_status(self) -> None:
-        st = self._status
-        self._status_reply = encode(message(self.robot, st.get("t", 0.0), **{k: v for k, v in st.items() if k != "t"}))
+    def _status_payload(self) -> bytes:
+        """The status answer, encoded once per change and only when asked for (worker thread, which
+        also updates ``_status``)."""
+        if self._status_dirty:
+            st = self._status
+            self._status_reply = encode(message(self.robot, st.get("t", 0.0),
+                                                **{k: v for k, v in st.items() if k != "t"}))
+            self._status_dirty = False
+        return self._status_reply
 
     # ------------------------------------------------------------- loop side
     def _offer(self, kind: str, t: float, payload: Any) -> None:
@@ -252,7 +259,7 @@ class Telemetry:
                 elif not fresh and i in self._node_tokens:
                     self._node_tokens.pop(i).undeclare()
             self._status.update(t=t, cycles=cycles, mode=mode, nodes={i: st for i, st, _, _ in nodes})
-            self._encode_status()
+            self._status_dirty = True
         elif kind == "timing":
             st = payload.timing
             summ = st.summary() if st.periods else {}
@@ -263,7 +270,7 @@ class Telemetry:
             self._status["last_event"] = k
             if k == "estop":
                 self._status["estop"] = info
-            self._encode_status()
+            self._status_dirty = True
             self._put("events", message(r, t, wall, kind=k, info=info))
         elif kind == "truth":
             tr = payload

@@ -219,10 +219,10 @@ def _replay(args: argparse.Namespace) -> int:
 
 
 def _router(args: argparse.Namespace) -> int:
+    from cableloop.app.zenoh_args import check_zenoh_config
     from cableloop.telemetry.session import open_session
 
-    if args.zenoh_config is not None and not Path(args.zenoh_config).is_file():
-        raise ConfigError(f"--zenoh-config: {args.zenoh_config}: no such file")
+    check_zenoh_config(args.zenoh_config)
     default = [] if args.zenoh_config else ["tcp/127.0.0.1:7447"]
     sec = TelemetrySection(enabled=True, listen=tuple(args.listen or default), zenoh_config=args.zenoh_config)
     stop = _until_signal(args.duration)

@@ -10,7 +10,7 @@ from typing import Any
 from cableloop.config import TelemetrySection
 from cableloop.errors import ConfigError
 
-__all__ = ["add_zenoh_args", "apply_overrides"]
+__all__ = ["add_zenoh_args", "apply_overrides", "check_zenoh_config"]
 
 
 def add_zenoh_args(p: argparse.ArgumentParser, robot: bool = True) -> None:
@@ -50,9 +50,14 @@ def apply_overrides(sec: TelemetrySection, args: argparse.Namespace, enable: boo
         msg = check(getattr(out, name))
         if msg:
             raise ConfigError(f"--zenoh-{name}: {msg}")
-    if out.zenoh_config is not None and not Path(out.zenoh_config).is_file():
-        raise ConfigError(f"--zenoh-config: {out.zenoh_config}: no such file")
+    check_zenoh_config(out.zenoh_config)
     msg = _robot_name(out.robot)
     if msg:
         raise ConfigError(f"--robot: {msg}, got {out.robot!r}")
     return out
+
+
+def check_zenoh_config(path: str | None) -> None:
+    """``--zenoh-config``: a file that exists (ConfigError, exit 2; zenoh parses it when the session opens)."""
+    if path is not None and not Path(path).is_file():
+        raise ConfigError(f"--zenoh-config: {path}: no such file")
