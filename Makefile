@@ -10,7 +10,7 @@ $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	@# setuptools warns that ./cableloop shadows the package: it is the package (editable install)
-	PYTHONWARNINGS=ignore $(BIN)/python -m pip install -q -e '.[test,telemetry,vm]'
+	PYTHONWARNINGS=ignore $(BIN)/python -m pip install -q -e '.[test,telemetry,foxglove,vm]'
 	@touch $@
 
 # Main job: a HIL run on the embedded default (in-process virtual CAN, lockstep).

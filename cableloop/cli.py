@@ -45,13 +45,15 @@ COMMANDS: tuple[Command, ...] = (
     Command("identify", "measure the robot's masses, preloads, stiffness and friction; write a calibrated config",
             "cableloop.app.identify:configure"),
     Command("echo", "print decoded telemetry for a key expression", "cableloop.app.telemetry:configure_echo"),
-    Command("record", "store telemetry (JSON lines) for replay and the dashboard",
+    Command("record", "store telemetry (MCAP or JSON lines) for replay, Foxglove and PlotJuggler",
             "cableloop.app.telemetry:configure_record"),
     Command("replay", "publish a recording again, with its timing (e.g. into the dashboard)",
             "cableloop.app.telemetry:configure_replay"),
     Command("router", "a zenoh router (interchangeable with zenohd)", "cableloop.app.telemetry:configure_router"),
     Command("dash", "live web dashboard (served on 127.0.0.1) of every robot on zenoh",
             "cableloop.app.telemetry:configure_dash"),
+    Command("foxglove", "a Foxglove WebSocket server (Foxglove, PlotJuggler) of every robot on zenoh",
+            "cableloop.app.telemetry:configure_foxglove"),
 )
 
 

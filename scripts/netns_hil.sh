@@ -24,18 +24,23 @@ faults=()
 [ "$mode" = burst ] && faults=(--fault burst:node=1,at=3.5,duration=0.03)
 "$bin" sim "$cfg" --interface udp_multicast --mode realtime --duration 60 --json "${faults[@]}" > "$out/sim.json" 2> "$out/sim.err" &
 sim=$!
-sleep 1.5   # the simulator's first STATUS frames are what `run` waits for
+py="$(dirname "$bin")/python"
+[ -x "$py" ] || py=python3
+# Readiness from the bus itself, never a fixed sleep: the simulator's heartbeats (STATUS 0x701-2),
+# then the controller's SYNCs (CMD 0x010) before a fault is injected into a running loop.
+wait_for() { "$py" "$here/scripts/wait_frames.py" --interface udp_multicast "$@"; }
+wait_for --ids 0x701,0x702 --timeout 120
 if [ "$mode" = kill ]; then
   "$bin" run "$cfg" --can udp_multicast --periods 20 --json > "$out/run.json" 2> "$out/run.err" &
   run=$!
-  sleep 3
+  wait_for --ids 0x010 --count 2000 --timeout 120
   kill -KILL $run
   wait $run || true
   sleep 0.5
 elif [ "$mode" = stall ]; then
   "$bin" run "$cfg" --can udp_multicast --periods 20 --json > "$out/run.json" 2> "$out/run.err" &
   run=$!
-  sleep 4
+  wait_for --ids 0x010 --count 2000 --timeout 120
   kill -STOP $run
   sleep 0.2
   kill -CONT $run
@@ -47,7 +52,7 @@ elif [ "$mode" = simstall ]; then
   "$bin" run "$cfg" --can udp_multicast --periods 2 --ramp-periods 1 --json --can-log "$out/run.log" \
       > "$out/run.json" 2> "$out/run.err" &
   run=$!
-  sleep 2.5
+  wait_for --ids 0x010 --count 1500 --timeout 120
   kill -STOP $sim
   sleep 0.025
   kill -CONT $sim

@@ -39,6 +39,14 @@ MAX_CLIENTS = 16
 """pages served at once: a new one beyond ends the oldest's stream"""
 MAX_ROBOTS = 32
 """robots followed at once: a new name beyond forgets the least recently heard of"""
+HISTORY_S = 10.0
+"""s of each robot's stream a page opened later is sent first (its plots start filled)"""
+HISTORY_ITEMS = 8000
+"""samples of history kept per robot at most (10 s of a 1 kHz loop's decimated streams is ~6000)"""
+CLIENT_QUEUE = 20000
+"""samples waiting for one page at most (the oldest beyond are dropped for that page)"""
+HISTORY_SENT = 15000
+"""history samples a page is sent when it opens, shared evenly by the robots (each its newest)"""
 
 
 class Hub:
@@ -54,12 +62,13 @@ class Hub:
         self.configs: dict[str, Any] = {}
         self.alive: set[str] = set()
         self.robots: OrderedDict[str, None] = OrderedDict()  # least recently heard of first
-        self.history: deque = deque(maxlen=200)  # events and the latest timing, for late-joining pages
+        self.history: deque = deque(maxlen=200)  # events, for late-joining pages
+        self.recent: dict[str, deque] = {}  # robot → its last HISTORY_S of stream samples
         self.counts = {"rejected_names": 0, "rejected_payloads": 0, "rejected_requests": 0,
                        "evicted_clients": 0, "evicted_robots": 0}
 
     def add_client(self) -> deque:
-        q: deque = deque(maxlen=5000)
+        q: deque = deque(maxlen=CLIENT_QUEUE)
         with self.lock:
             while len(self.clients) >= self.max_clients:
                 old = self.clients.pop(0)
@@ -70,6 +79,9 @@ class Hub:
             for robot, cfg in self.configs.items():
                 q.append({"key": f"{PREFIX}/{robot}/config", "msg": cfg})
             q.append({"key": "alive", "msg": sorted(self.alive)})
+            share = HISTORY_SENT // max(1, len(self.recent))
+            for items in self.recent.values():  # streams first: an event (a stop, the summary) is newer
+                q.extend(list(items)[-share:])
             q.extend(self.history)
         return q
 
@@ -88,6 +100,7 @@ class Hub:
             while len(self.robots) > self.max_robots:
                 old, _ = self.robots.popitem(last=False)
                 self.configs.pop(old, None)
+                self.recent.pop(old, None)
                 self.counts["evicted_robots"] += 1
             return new
 
@@ -95,16 +108,26 @@ class Hub:
         with self.lock:
             self.counts[what] += 1
 
-    def push(self, item: dict[str, Any]) -> None:
+    def push(self, item: dict[str, Any], robot: str | None = None) -> None:
+        """Fan ``item`` out; a stream sample of ``robot`` is also kept for pages opened later."""
         with self.lock:
             self.samples += 1
             if item["key"].endswith("/events"):
                 self.history.append(item)
+            elif robot is not None and robot in self.robots and not item["key"].endswith("/config"):
+                items = self.recent.setdefault(robot, deque(maxlen=HISTORY_ITEMS))
+                items.append(item)
+                t = item["msg"].get("t")
+                while isinstance(t, int | float) and len(items) > 1:
+                    t0 = items[0]["msg"].get("t")
+                    if isinstance(t0, int | float) and 0 <= t - t0 <= HISTORY_S:  # t < t0: a new run
+                        break
+                    items.popleft()
             for q in self.clients:
                 q.append(item)
 
 
-def _handler(hub: Hub, stop: threading.Event, hosts: HostCheck):
+def _handler(hub: Hub, stop: threading.Event, hosts: HostCheck, zenoh_desc: str = ""):
     class H(BaseHTTPRequestHandler):
         def log_message(self, fmt: str, *a: Any) -> None:  # quiet
             log.debug(fmt, *a)
@@ -136,6 +159,7 @@ def _handler(hub: Hub, stop: threading.Event, hosts: HostCheck):
                 with hub.lock:
                     body = json.dumps({"samples": hub.samples, "robots": sorted(hub.configs), "heard": list(hub.robots),
                                        "alive": sorted(hub.alive), "clients": len(hub.clients),
+                                       "zenoh": zenoh_desc,
                                        **hub.counts}).encode()
                 self.send_response(200)
                 self.send_header("Content-Type", "application/json")
@@ -172,6 +196,17 @@ def _handler(hub: Hub, stop: threading.Event, hosts: HostCheck):
     return H
 
 
+def _describe(sec: TelemetrySection) -> str:
+    """Where this dashboard's zenoh session waits for robots, in words for the page."""
+    parts = [f"listening on {', '.join(sec.listen)}" if sec.listen else "",
+             f"connected to {', '.join(sec.connect)}" if sec.connect else "",
+             f"config {sec.zenoh_config}" if sec.zenoh_config else "",
+             "multicast scouting" if sec.multicast_scouting else ""]
+    said = "; ".join(p for p in parts if p)
+    return said or ("no endpoint (no robot can reach it: start with --zenoh-listen tcp/127.0.0.1:7447 and run "
+                    "the robot with --zenoh-connect tcp/127.0.0.1:7447)")
+
+
 def serve(sec: TelemetrySection, host: str, port: int, stop: threading.Event,
           allow_hosts: tuple[str, ...] = ()) -> dict[str, Any]:
     """Serve until ``stop`` is set; returns {samples, clients, robots, and the refusal counts}.
@@ -179,7 +214,7 @@ def serve(sec: TelemetrySection, host: str, port: int, stop: threading.Event,
     hub = Hub()
     hosts = HostCheck(host, port, allow_hosts)
     try:
-        httpd = ThreadingHTTPServer((host, port), _handler(hub, stop, hosts))
+        httpd = ThreadingHTTPServer((host, port), _handler(hub, stop, hosts, _describe(sec)))
     except OSError as e:
         raise ConfigError(f"--port: cannot serve on {host}:{port}: {e}") from None
     hosts.port = httpd.server_address[1]
@@ -217,7 +252,7 @@ def serve(sec: TelemetrySection, host: str, port: int, stop: threading.Event,
                     asks.put_nowait(robot)
                 except queue.Full:
                     pass
-            hub.push({"key": k, "msg": msg})
+            hub.push({"key": k, "msg": msg}, robot)
 
         def on_alive(sample) -> None:
             k = str(sample.key_expr)

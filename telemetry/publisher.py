@@ -33,7 +33,7 @@ from cableloop.telemetry.session import open_session
 if TYPE_CHECKING:
     from cableloop.controller.loop import CycleSnapshot
 
-__all__ = ["Telemetry", "ReplyGate", "QUERY_RATE", "QUERY_RING"]
+__all__ = ["Telemetry", "ReplyGate", "QUERY_RATE", "QUERY_RING", "SUMMARY_KEYS", "run_summary"]
 
 log = logging.getLogger(__name__)
 
@@ -41,6 +41,18 @@ QUERY_RATE = 100.0
 """answers per second per queryable (a dashboard asks once per page; a flood gets this many)"""
 QUERY_RING = 32
 """queries held per queryable until the worker takes them (the newest; older ones end unanswered)"""
+
+
+SUMMARY_KEYS = ("completed", "interrupted", "estop", "node_states", "node_faults", "tracking_rms", "tracking_rms_rel",
+                "tracking_max", "estimator_rms", "min_tension", "min_predicted_tension", "slack_events",
+                "deadline_misses", "cycles", "simulated_s", "wall_s", "real_time_factor", "mode")
+"""the run summary's entries the ``summary`` event carries (the whole summary is the command's ``--json``)"""
+
+
+def run_summary(s: Mapping[str, Any]) -> dict[str, Any]:
+    """The ``summary`` event's info: :data:`SUMMARY_KEYS` of a run's summary (``estop`` without its
+    long detail cut)."""
+    return {k: s[k] for k in SUMMARY_KEYS if k in s}
 
 
 class ReplyGate:
@@ -203,6 +215,12 @@ class Telemetry:
     def event(self, kind: str, info: dict[str, Any], t: float = 0.0) -> None:
         self._offer("event", t, (kind, dict(info)))
 
+    def summary(self, s: Mapping[str, Any], t: float) -> None:
+        """The run's end: a ``summary`` event (:func:`run_summary`) with the nodes' final states, so a
+        viewer shows how the run ended and not the last sample before it; also the ``status`` answer."""
+        info = run_summary(s)
+        self._offer("event", t, ("summary", info))
+
     def truth_tap(self, tr: Any) -> None:
         self._n_truth += 1
         if self._n_truth % self.every_state == 0:
@@ -270,6 +288,8 @@ class Telemetry:
             self._status["last_event"] = k
             if k == "estop":
                 self._status["estop"] = info
+            elif k == "summary":
+                self._status.update(ended=True, summary=info)
             self._status_dirty = True
             self._put("events", message(r, t, wall, kind=k, info=info))
         elif kind == "truth":

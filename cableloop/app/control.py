@@ -49,9 +49,9 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=float, default=None, help="s: then run the plan down to a smooth stop (exit 6)")
     p.add_argument("--can-log", default=None, metavar="FILE", help="write every frame (candump .log)")
     p.add_argument("--plot", default=None, metavar="PNG", help="plot plan, estimate (and truth), tensions")
-    p.add_argument("--trace", default=None, metavar="FILE.csv",
-                   help="every control cycle (full rate) as CSV: plan, estimate, readings, forces, Eq. 10 cable "
-                        "forces (and the plant's truth in hil), on the controller clock")
+    p.add_argument("--trace", default=None, metavar="FILE.csv|FILE.mcap",
+                   help="every control cycle (full rate) as CSV or MCAP (by suffix): plan, estimate, readings, "
+                        "forces, Eq. 10 cable forces (and the plant's truth in hil), on the controller clock")
     p.add_argument("--dry-run", action="store_true", help="pre-flight only: print the report and exit")
     p.add_argument("--json", action="store_true", help="one JSON summary object on stdout at the end")
     p.add_argument("--can-log-max-bytes", type=int, default=0, metavar="N",
@@ -104,12 +104,16 @@ def configure_hil(h: argparse.ArgumentParser) -> None:
 
 
 def check_trace(path: str | None) -> None:
-    """``--trace``: a .csv in a directory that exists (ConfigError, exit 2, before anything runs)."""
+    """``--trace``: a .csv or .mcap in a directory that exists (ConfigError, exit 2, before anything runs)."""
     if path is None:
         return
     p = Path(path)
-    if p.suffix.lower() != ".csv":
-        raise ConfigError(f"--trace {path}: expected a .csv file (one row per control cycle)")
+    if p.suffix.lower() not in (".csv", ".mcap"):
+        raise ConfigError(f"--trace {path}: expected a .csv or .mcap file (one row or message per control cycle)")
+    if p.suffix.lower() == ".mcap":
+        from cableloop.telemetry.recording import need_mcap
+
+        need_mcap()
     if not p.parent.is_dir():
         raise ConfigError(f"--trace {path}: directory {p.parent} does not exist")
 
@@ -287,7 +291,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.trace:
         from cableloop.controller.trace import write_trace
 
-        s["trace"] = {"file": args.trace, "rows": write_trace(ctrl.rec, args.trace)}
+        s["trace"] = {"file": args.trace, "rows": write_trace(ctrl.rec, args.trace, robot=tel.robot)}
     emit(s, args.json, _text(s))
     if s["estop"]:
         print(f"cableloop run: e-stop: {s['estop']['reason']}: {s['estop']['detail']}", file=sys.stderr)
@@ -333,7 +337,8 @@ def _hil(args: argparse.Namespace) -> int:
     if args.trace:
         from cableloop.controller.trace import write_trace
 
-        s["trace"] = {"file": args.trace, "rows": write_trace(res.controller.rec, args.trace, res.truth_p)}
+        s["trace"] = {"file": args.trace, "rows": write_trace(res.controller.rec, args.trace, res.truth_p,
+                                                                    robot=tel.robot)}
     emit(s, args.json, _text(s))
     if s["estop"]:
         print(f"cableloop hil: e-stop: {s['estop']['reason']}: {s['estop']['detail']}", file=sys.stderr)

@@ -149,6 +149,7 @@ def run_hil(cfg: Config | compose.Rig, traj: Trajectory, *, force: bool = False,
         if can_log is not None:
             s["can_log"] = ctl_bus.log_summary(can_log)
         if tel is not None:
+            tel.summary(s, sim.now)
             tel.close()  # the queue drained and no query answered after the counts are read
             s["telemetry"] = {"published": tel.published, "dropped": tel.dropped, "robot": tel.robot,
                               "queries_answered": tel.queries_answered}

@@ -94,6 +94,7 @@ def run_realtime(cfg: Config | compose.Rig, traj: Trajectory, *, force: bool = F
         if can_log is not None:
             s["can_log"] = bus.log_summary(can_log)
         if tel is not None:
+            tel.summary(s, time.perf_counter())
             tel.close()  # the queue drained and no query answered after the counts are read
             s["telemetry"] = {"published": tel.published, "dropped": tel.dropped, "robot": tel.robot,
                               "queries_answered": tel.queries_answered}

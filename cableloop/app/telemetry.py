@@ -17,7 +17,8 @@ from cableloop.config import TelemetrySection
 from cableloop.errors import ConfigError
 from cableloop.jsonio import emit
 
-__all__ = ["configure_echo", "configure_record", "configure_replay", "configure_router", "configure_dash"]
+__all__ = ["configure_echo", "configure_record", "configure_replay", "configure_router", "configure_dash",
+           "configure_foxglove"]
 
 log = logging.getLogger(__name__)
 
@@ -59,7 +60,8 @@ def configure_echo(e: argparse.ArgumentParser) -> None:
 
 def configure_record(r: argparse.ArgumentParser) -> None:
     """``cableloop record``."""
-    r.add_argument("out", help="output file (.jsonl)")
+    r.add_argument("out", help="output file: .mcap (MCAP, a JSON-schema channel per key; Foxglove and PlotJuggler "
+                               "open it) or .jsonl (one {rx, key, payload} per line)")
     r.add_argument("--keyexpr", default="cableloop/**")
     r.add_argument("--config", default=None)
     r.add_argument("--duration", type=float, default=None)
@@ -71,7 +73,7 @@ def configure_record(r: argparse.ArgumentParser) -> None:
 
 def configure_replay(p: argparse.ArgumentParser) -> None:
     """``cableloop replay``."""
-    p.add_argument("recording", help="a file written by `cableloop record`")
+    p.add_argument("recording", help="a file written by `cableloop record` (.jsonl or .mcap)")
     p.add_argument("--speed", type=float, default=1.0, help="time scale (2 = twice as fast)")
     p.add_argument("--robot", default=None, help="publish under this robot name instead")
     p.add_argument("--json", action="store_true", help="print a summary object at exit")
@@ -108,6 +110,17 @@ def configure_dash(d: argparse.ArgumentParser) -> None:
     d.set_defaults(func=_dash)
 
 
+def configure_foxglove(f: argparse.ArgumentParser) -> None:
+    """``cableloop foxglove``."""
+    f.add_argument("--port", type=int, default=8765, help="WebSocket port (default 8765, Foxglove's; 0: any free)")
+    f.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1: this machine only)")
+    f.add_argument("--config", default=None, help="take [telemetry] endpoints from this config")
+    f.add_argument("--duration", type=float, default=None, help="s, then exit (default: until Ctrl-C)")
+    f.add_argument("--json", action="store_true", help="print a summary object at exit")
+    add_zenoh_args(f, robot=False)
+    f.set_defaults(func=_foxglove)
+
+
 def _echo(args: argparse.Namespace) -> int:
     from cableloop.telemetry.schema import decode
     from cableloop.telemetry.session import open_session
@@ -137,28 +150,25 @@ def _echo(args: argparse.Namespace) -> int:
 
 
 def _record(args: argparse.Namespace) -> int:
+    from cableloop.telemetry.recording import open_writer
     from cableloop.telemetry.session import open_session
 
     sec = _section(args)
+    out = open_writer(args.out)  # exit 2 before any session if it cannot be written
     stop = _until_signal(args.duration)
     n = [0]
     dropped = [0]
     failure: list[str] = []
     lock = threading.Lock()
-    try:
-        out = open(args.out, "w", buffering=1)  # line-buffered: a full disk shows at the sample that hit it
-    except OSError as e:
-        raise ConfigError(f"{args.out}: cannot write the recording ({e.strerror})") from None
 
     def on(sample) -> None:
-        line = json.dumps({"rx": time.time(), "key": str(sample.key_expr),
-                           "payload": sample.payload.to_bytes().decode("utf-8", "replace")})
+        k, payload = str(sample.key_expr), sample.payload.to_bytes()
         with lock:
             if failure:
                 dropped[0] += 1
                 return
             try:
-                out.write(line + "\n")
+                out.write(k, payload)
                 n[0] += 1
             except OSError as e:  # disk full or gone: stop writing, say so, keep the session
                 failure.append(f"{args.out}: {e.strerror or e}")
@@ -171,12 +181,14 @@ def _record(args: argparse.Namespace) -> int:
             stop.wait()
             sub.undeclare()
     finally:
-        try:
-            out.close()
-        except OSError as e:
-            failure.append(f"{args.out}: {e.strerror or e}")
+        with lock:
+            try:
+                out.close()
+            except OSError as e:
+                failure.append(f"{args.out}: {e.strerror or e}")
     err = failure[0] if failure else None
-    emit({"recorded": n[0], "file": args.out, "dropped": dropped[0], "error": err}, args.json,
+    emit({"recorded": n[0], "file": args.out, "format": Path(args.out).suffix.lower().lstrip(".") or "jsonl",
+          "dropped": dropped[0], "error": err}, args.json,
          f"recorded {n[0]} samples to {args.out}" + (f"; stopped: {err}, {dropped[0]} samples not written" if err
                                                       else ""))
     return 0
@@ -185,26 +197,24 @@ def _record(args: argparse.Namespace) -> int:
 def _replay(args: argparse.Namespace) -> int:
     import zenoh
 
+    from cableloop.telemetry.recording import read_recording
     from cableloop.telemetry.session import open_session
 
     if not args.speed > 0:
         raise ConfigError(f"--speed: expected a positive factor, got {args.speed}")
-    try:
-        rows = [json.loads(line) for line in Path(args.recording).read_text().splitlines() if line.strip()]
-    except (OSError, json.JSONDecodeError) as e:
-        raise ConfigError(f"replay: cannot read {args.recording}: {e}") from None
+    rows = list(read_recording(args.recording))
     sec = _section(args)
     stop = _until_signal(None)
     with open_session(sec) as s:
         time.sleep(0.5)  # let subscribers connect
-        t0, w0 = (rows[0]["rx"] if rows else 0.0), time.time()
+        t0, w0 = (rows[0].rx if rows else 0.0), time.time()
         for row in rows:
             if stop.is_set():
                 break
-            delay = (row["rx"] - t0) / args.speed - (time.time() - w0)
+            delay = (row.rx - t0) / args.speed - (time.time() - w0)
             if delay > 0:
                 time.sleep(delay)
-            k, payload = row["key"], row["payload"]
+            k, payload = row.key, row.payload
             if args.robot:
                 parts = k.split("/")
                 if len(parts) > 2:
@@ -212,7 +222,7 @@ def _replay(args: argparse.Namespace) -> int:
                     k = "/".join(parts)
                     m = json.loads(payload)
                     m["robot"] = args.robot
-                    payload = json.dumps(m)
+                    payload = json.dumps(m).encode()
             s.put(k, payload, encoding=zenoh.Encoding.APPLICATION_JSON)
     emit({"replayed": len(rows)}, args.json, f"replayed {len(rows)} samples")
     return 0
@@ -245,4 +255,18 @@ def _dash(args: argparse.Namespace) -> int:
     stop = _until_signal(args.duration)
     stats = serve(sec, args.host, args.port, stop, tuple(args.allow_host))
     emit(stats, args.json, f"dashboard served {stats['samples']} samples to {stats['clients']} client(s)")
+    return 0
+
+
+def _foxglove(args: argparse.Namespace) -> int:
+    from cableloop.telemetry.foxglove_bridge import need_foxglove, serve
+
+    need_foxglove()
+    if not 0 <= args.port <= 65535:
+        raise ConfigError(f"--port: expected 0..65535, got {args.port}")
+    sec = _section(args)
+    stop = _until_signal(args.duration)
+    stats = serve(sec, args.host, args.port, stop)
+    emit(stats, args.json, f"foxglove bridge forwarded {stats['forwarded']} samples of {len(stats['robots'])} "
+                           f"robot(s)")
     return 0

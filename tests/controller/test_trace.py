@@ -39,7 +39,7 @@ def test_trace_has_every_cycle_and_reproduces_the_summarys_tracking(tmp_path):
     assert np.sqrt(np.mean(est ** 2)) == pytest.approx(s["estimator_rms"], rel=1e-9)
 
 
-def test_trace_that_is_not_csv_is_exit_2_before_anything_runs(tmp_path):
-    r = subprocess.run([BIN, "hil", str(CONFIGS / "planar.toml"), "--trace", str(tmp_path / "t.mcap"), "--json"],
+def test_trace_that_is_neither_csv_nor_mcap_is_exit_2_before_anything_runs(tmp_path):
+    r = subprocess.run([BIN, "hil", str(CONFIGS / "planar.toml"), "--trace", str(tmp_path / "t.txt"), "--json"],
                        capture_output=True, text=True, timeout=120)
-    assert r.returncode == 2 and "--trace" in json.loads(r.stdout)["error"] and not (tmp_path / "t.mcap").exists()
+    assert r.returncode == 2 and "--trace" in json.loads(r.stdout)["error"] and not (tmp_path / "t.txt").exists()

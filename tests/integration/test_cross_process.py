@@ -130,15 +130,12 @@ def test_simulator_stall_is_caught_up_like_hardware(tmp_path):
     """The simulator process stopped 25 ms mid-run (the VM does this): the SYNCs that reach
     its socket meanwhile are handled at their RX instants on resume, so the plant is what
     hardware would have done, and the controller, 25 cycles without feedback, tracks on.
-    Before: when the stall landed in an idle wait that then returned nothing, the physics
-    ran to the resume instant first (the plant coasting the whole stall on the last
-    forces): 1.4-6.7 % RMS of the amplitude and 10-267 slack events in 5 runs; after:
-    0.02-0.14 %, none, in 7. Where the wait returns a frame the old code was right too, so
-    this end-to-end check caught that defect in about half its runs, and the VM's own
-    stalls of the controller process make as much error now and then (2.35 % once, in a
-    CI run, against 0.006-0.2 % in 13 others): so here the bounds are the two-process
-    run's (below), and the deterministic test is tests/hil_sim/test_sim.py (stall inside an
-    idle wait)."""
+    A plant that instead ran the physics to the resume instant on the last forces (coasting
+    through the stall) shows 1.4-6.7 % RMS of the amplitude and slack events; handled at their
+    RX instants it is 0.02-0.14 % and none. This end-to-end check sees the difference only when
+    the stall lands in an idle wait, and the VM's own stalls of the controller process make as
+    much error now and then, so the bounds here are the two-process run's (below); the
+    deterministic test is tests/hil_sim/test_sim.py (a stall inside an idle wait)."""
     out = _run(tmp_path, "simstall")
     run = json.loads((out / "run.json").read_text())
     sim = json.loads((out / "sim.json").read_text())

@@ -9,7 +9,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -19,7 +18,7 @@ from cableloop.config import load_config
 from cableloop.controller.trajectory import Sinusoid
 from cableloop.mechanism.frequency import direction_vector
 from cableloop.mechanism.geometry import Mechanism
-from tests.conftest import CONFIGS, SOCKETCAN
+from tests.conftest import CONFIGS, ROOT, SOCKETCAN
 
 REQUIRED = os.environ.get("CABLELOOP_REQUIRE_SOCKETCAN") == "1"
 BIN = Path(sys.executable).with_name("cableloop")
@@ -75,7 +74,10 @@ def test_sim_and_run_processes_over_vcan(vcan, tmp_path):
     sim = subprocess.Popen([str(BIN), "sim", str(cfg), "--interface", "socketcan", "--channel", vcan,
                             "--mode", "realtime", "--json"], stdout=subprocess.PIPE, text=True)
     try:
-        time.sleep(3.0)
+        ready = subprocess.run([sys.executable, str(ROOT / "scripts" / "wait_frames.py"), "--interface", "socketcan",
+                                "--channel", vcan, "--ids", "0x701,0x702", "--timeout", "120"],
+                               capture_output=True, text=True, timeout=180)
+        assert ready.returncode == 0, ready.stderr  # the simulator's heartbeats: it is up
         run = subprocess.run([str(BIN), "run", str(cfg), "--can", f"socketcan:{vcan}", "--omega", "6",
                               "--amplitude", "0.05", "--periods", "1", "--ramp-periods", "1", "--json"],
                              capture_output=True, text=True, timeout=300)

@@ -52,3 +52,30 @@ def test_clients_and_robots_are_bounded_oldest_first():
     hub.configs["r2"] = {"x": 1}
     assert hub.heard("r3")  # r2 was the least recently heard of
     assert list(hub.robots) == ["r1", "r3"] and "r2" not in hub.configs and hub.counts["evicted_robots"] == 1
+
+
+def test_a_page_opened_later_gets_each_robots_last_seconds_then_the_events():
+    from cableloop.telemetry import dash
+
+    hub = Hub()
+    robots = ("r1", "r2", "r3", "r4")
+    kinds = ("state", "cables", "timing", "sim/truth", "actuators/1", "actuators/2")
+    for r in robots:
+        hub.heard(r)
+        hub.configs[r] = {"config": {}}
+    for k in range(2000):  # 20 s at 100 Hz of 4 robots' six streams: more than a page is ever sent
+        for r in robots:
+            for kind in kinds:
+                hub.push({"key": f"cableloop/{r}/{kind}", "msg": {"t": k / 100}}, r)
+    hub.push({"key": "cableloop/r1/events", "msg": {"t": 19.99, "kind": "summary"}}, "r1")
+    q = list(hub.add_client())
+    assert [x["key"] for x in q[:4]] == [f"cableloop/{r}/config" for r in robots]  # configs survive
+    assert q[-1]["msg"]["kind"] == "summary"  # events after the streams
+    for r in robots:
+        ts = [x["msg"]["t"] for x in q if x["key"] == f"cableloop/{r}/state"]
+        assert ts == sorted(ts) and ts[-1] == 19.99  # each robot's newest, in order
+        assert 19.99 - ts[0] <= dash.HISTORY_S + 1e-9 and len(ts) >= 600
+    assert len(q) <= dash.CLIENT_QUEUE
+    # A robot that starts a new run (its clock back at 0) drops the old run's history.
+    hub.push({"key": "cableloop/r1/state", "msg": {"t": 0.01}}, "r1")
+    assert [x["msg"]["t"] for x in hub.recent["r1"]] == [0.01]

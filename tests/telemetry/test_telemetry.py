@@ -78,7 +78,12 @@ def test_hil_publishes_every_key_with_config_status_and_liveliness():
     ts = [m["t"] for m in got["cableloop/labX/state"]]
     assert all(b >= a for a, b in zip(ts, ts[1:]))
     kinds = [m["kind"] for m in got["cableloop/labX/events"]]
-    assert kinds[:2] == ["enable", "force"] and kinds[-1] == "disable"
+    assert kinds[:2] == ["enable", "force"] and kinds[-2:] == ["disable", "summary"]
+    # the run's end as the nodes (the simulator's own state machines) ended it, and its figures
+    end = got["cableloop/labX/events"][-1]
+    assert end["info"]["node_states"] == {str(k): v for k, v in s_["sim"]["node_states"].items()}
+    assert end["info"]["completed"] is True and end["info"]["cycles"] == s_["cycles"]
+    assert end["t"] >= got["cableloop/labX/events"][-2]["t"]
     cfg_msg = seen_during["config"][0]
     assert cfg_msg["config"]["mechanism"]["kind"] == "spatial"
     assert 100 < seen_during["status"][0]["cycles"] <= 1500  # the latest the worker published
