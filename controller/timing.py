@@ -44,9 +44,20 @@ from cableloop.errors import ConfigError
 if TYPE_CHECKING:
     from cableloop.config import ControlSection
 
-__all__ = ["Pacer", "CycleStats", "CpuLatencyHold", "apply_realtime", "hold_cpu_latency", "percentiles_us",
-           "rt_share", "spin_limit", "check_rt_budget", "check_rt_config", "normal_priority_wait",
+__all__ = ["Pacer", "CycleStats", "run_queue_wait", "CpuLatencyHold", "apply_realtime", "hold_cpu_latency",
+           "percentiles_us", "rt_share", "spin_limit", "check_rt_budget", "check_rt_config", "normal_priority_wait",
            "FIFO_PRIORITY"]
+
+
+def run_queue_wait() -> float | None:
+    """Seconds the calling thread has spent runnable but waiting for a CPU since it started (the
+    kernel's accounting, ``/proc/thread-self/schedstat``); None where the kernel does not say.
+    Over a run it tells host overload (the loop wanted the CPU and did not get it) from a loop
+    that is slow by itself (it computed or slept too long, waiting for nothing)."""
+    try:
+        return int(Path("/proc/thread-self/schedstat").read_text().split()[1]) / 1e9
+    except (OSError, ValueError, IndexError):
+        return None
 
 
 def percentiles_us(x: np.ndarray | list[float]) -> dict[str, float]:

@@ -33,17 +33,17 @@ wait_for --ids 0x701,0x702 --timeout 120
 if [ "$mode" = kill ]; then
   "$bin" run "$cfg" --can udp_multicast --periods 20 --json > "$out/run.json" 2> "$out/run.err" &
   run=$!
-  wait_for --ids 0x010 --count 2000 --timeout 120
-  kill -KILL $run
+  wait_for --ids 0x010 --count 1000 --timeout 120 --while-pid $run || true   # a run that ended first: the test judges it
+  kill -KILL $run 2>/dev/null || true
   wait $run || true
   sleep 0.5
 elif [ "$mode" = stall ]; then
   "$bin" run "$cfg" --can udp_multicast --periods 20 --json > "$out/run.json" 2> "$out/run.err" &
   run=$!
-  wait_for --ids 0x010 --count 2000 --timeout 120
-  kill -STOP $run
+  wait_for --ids 0x010 --count 1000 --timeout 120 --while-pid $run || true   # a run that ended first: the test judges it
+  kill -STOP $run 2>/dev/null || true
   sleep 0.2
-  kill -CONT $run
+  kill -CONT $run 2>/dev/null || true
   set +e
   wait $run
   echo $? > "$out/run.rc"
@@ -52,7 +52,7 @@ elif [ "$mode" = simstall ]; then
   "$bin" run "$cfg" --can udp_multicast --periods 2 --ramp-periods 1 --json --can-log "$out/run.log" \
       > "$out/run.json" 2> "$out/run.err" &
   run=$!
-  wait_for --ids 0x010 --count 1500 --timeout 120
+  wait_for --ids 0x010 --count 300 --timeout 120 --while-pid $run || true
   kill -STOP $sim
   sleep 0.025
   kill -CONT $sim
@@ -67,5 +67,5 @@ else
   echo $? > "$out/run.rc"
   set -e
 fi
-kill -TERM $sim
+kill -TERM $sim 2>/dev/null || true
 wait $sim || true

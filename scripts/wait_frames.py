@@ -4,13 +4,14 @@ and tests (the simulator's STATUS heartbeats, a controller's SYNCs) instead of a
 
     wait_frames.py --interface udp_multicast --ids 0x701,0x702 [--count 1] [--timeout 60]
 
-Every listed id must be seen ``--count`` times. Exit 0 when they are, 1 on timeout (with what was
-seen on stderr), 2 on bad arguments.
+Every listed id must be seen ``--count`` times. Exit 0 when they are, 1 on timeout or when the
+``--while-pid`` process has ended (with what was seen on stderr), 2 on bad arguments.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 
@@ -22,6 +23,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--ids", required=True, help="comma-separated CAN ids (0x… or decimal)")
     p.add_argument("--count", type=int, default=1, help="frames of each id to see (default 1)")
     p.add_argument("--timeout", type=float, default=60.0, help="s (default 60)")
+    p.add_argument("--while-pid", type=int, default=None, metavar="PID",
+                   help="give up (exit 1) as soon as this process has ended")
     a = p.parse_args(argv)
     try:
         ids = {int(x, 0) for x in a.ids.split(",") if x.strip()}
@@ -43,6 +46,9 @@ def main(argv: list[str] | None = None) -> int:
     end = time.monotonic() + a.timeout
     with can.Bus(interface=a.interface, receive_own_messages=False, **kw) as bus:
         while time.monotonic() < end:
+            if a.while_pid is not None and not os.path.exists(f"/proc/{a.while_pid}"):
+                print(f"wait_frames: process {a.while_pid} ended first", file=sys.stderr)
+                return 1
             m = bus.recv(timeout=0.2)
             if m is not None and m.arbitration_id in seen:
                 seen[m.arbitration_id] += 1

@@ -14,6 +14,7 @@ from cableloop.app import compose
 from cableloop.app.checks import checked_preflight
 from cableloop.app.lockstep import fan_out_events
 from cableloop.config import Config, TelemetrySection
+from cableloop.controller import timing as rt_timing
 from cableloop.controller.loop import Controller
 from cableloop.controller.preflight import require_feasible
 from cableloop.controller.session import RealtimeDriver, run_session
@@ -79,15 +80,19 @@ def run_realtime(cfg: Config | compose.Rig, traj: Trajectory, *, force: bool = F
         gc.freeze()
         gc.disable()
         t0 = time.perf_counter()
+        wait0 = rt_timing.run_queue_wait()
         try:
             run_session(ctrl, driver, stop_requested=lambda: len(stop), max_cycles=max_cycles)
         finally:
             gc.enable()
         elapsed = time.perf_counter() - t0
+        wait1 = rt_timing.run_queue_wait()
         s = summarise(ctrl.outcome(), None, None, None, bus.bits, elapsed, cfg.can.bitrate,
                       amplitude=traj.amplitude if isinstance(traj, Sinusoid) else None)
         s["mode"] = "realtime"
         s["realtime_measures"] = rt
+        # the loop's time runnable without a CPU: a busy host's share of any deadline misses
+        s["run_queue_wait_s"] = None if wait0 is None or wait1 is None else wait1 - wait0
         s["interrupted"] = bool(stop)
         s["preflight"] = rep.as_dict()
         s["bus"] = {"channel_info": str(getattr(raw, "channel_info", "")), "fd": link.fd}

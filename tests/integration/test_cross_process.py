@@ -12,6 +12,7 @@ import pytest
 
 from cableloop.config import load_config
 from tests.conftest import CONFIGS, ROOT
+from tests.support.stallprobe import StallProbe, Stalls, host_explains
 
 SCRIPT = ROOT / "scripts" / "netns_hil.sh"
 BIN = Path(sys.executable).with_name("cableloop")
@@ -27,43 +28,88 @@ def _netns_ok() -> bool:
 pytestmark = pytest.mark.skipif(not _netns_ok(), reason="needs `unshare -n` (root or user namespaces)")
 
 
-def _run(tmp_path: Path, *extra: str) -> Path:
+def _run(tmp_path: Path, *extra: str, env: dict[str, str] | None = None) -> tuple[Path, Stalls]:
+    """The two-process run of ``scripts/netns_hil.sh`` (its outputs' directory) and the host's
+    stalls while it ran (tests/support/stallprobe.py)."""
     out = tmp_path / "out"
-    env = {"PATH": "/usr/sbin:/usr/bin:/sbin:/bin", "CABLELOOP_BIN": str(BIN)}
-    p = subprocess.run(["unshare", "-n", "bash", str(SCRIPT), str(out), str(CONFIGS / "planar.toml"), *extra],
-                       capture_output=True, text=True, timeout=180, env=env)
+    env = {"PATH": "/usr/sbin:/usr/bin:/sbin:/bin", "CABLELOOP_BIN": str(BIN), **(env or {})}
+    with StallProbe() as probe:
+        p = subprocess.run(["unshare", "-n", "bash", str(SCRIPT), str(out), str(CONFIGS / "planar.toml"), *extra],
+                           capture_output=True, text=True, timeout=180, env=env)
     assert p.returncode == 0, p.stderr
-    return out
+    assert probe.stalls is not None
+    print(probe.stalls.summary())
+    return out, probe.stalls
+
+
+HOST_STOPS = ("deadline_misses", "feedback_timeout", "node_fault")
+"""the e-stops a host that takes the CPU away can cause (the watchdog only as COMMAND_TIMEOUT)"""
+
+
+def _host_stop_unexplained(run: dict, sim: dict, stalls: Stalls) -> str | None:
+    """Why ``run``'s e-stop is not the host's doing, or None if host stalls explain it: the probe saw
+    the host stall, and the loops waited for a CPU at least as long as the stop implies they lost
+    (every deadline miss 2·T; a feedback timeout its cycles of the simulator's or the controller's
+    time; a watchdog stop the node's command_timeout)."""
+    cfg = load_config(CONFIGS / "planar.toml")
+    est, wait_run, wait_sim = run["estop"], run["run_queue_wait_s"], sim["run_queue_wait_s"]
+    why = (f"{est['reason']}: {stalls.summary()}; run-queue wait run {wait_run} s, sim {wait_sim} s; "
+           f"{run['deadline_misses']} misses in {run['cycles']} cycles; timing {json.dumps(run.get('timing'))}")
+    if est["reason"] not in HOST_STOPS or est["reason"] == "node_fault" and "COMMAND_TIMEOUT" not in est["detail"]:
+        return f"not a stop a host causes: {est}"
+    if not host_explains(stalls, wait_run, run["deadline_misses"] * 2e-3):
+        return f"misses the host does not explain: {why}"
+    if est["reason"] == "feedback_timeout" and not host_explains(
+            stalls, max(wait_run, wait_sim or 0.0), cfg.control.feedback_timeout_cycles / cfg.control.rate):
+        return f"a feedback timeout the host does not explain: {why}"
+    if est["reason"] == "node_fault" and not host_explains(stalls, wait_run, cfg.can.command_timeout):
+        return f"a watchdog stop the host does not explain: {why}"
+    return None
 
 
 def test_sim_and_run_as_two_processes(tmp_path):
-    out = _run(tmp_path)
+    out, stalls = _run(tmp_path)
+    _check_two_process_run(out, stalls)
+
+
+def _check_two_process_run(out: Path, stalls: Stalls) -> None:
+    """What a two-process run must show in every outcome; a safe stop is accepted only where host
+    stalls explain it."""
     run = json.loads((out / "run.json").read_text())
     sim = json.loads((out / "sim.json").read_text())
     rc = (out / "run.rc").read_text().strip()
-    watchdog = load_config(CONFIGS / "planar.toml").can.command_timeout
-    if run.get("estop") and run["timing"]["period_max_us"] * 1e-6 >= watchdog:
-        # A shared host stalls every process now and then (60-100 ms seen): a stall
-        # longer than the node watchdog must end in the nodes' safe state, and nothing else.
-        assert rc == "5" and run["estop"]["reason"] == "node_fault", run["estop"]
-        assert "COMMAND_TIMEOUT" in run["estop"]["detail"], run["estop"]
-        assert set(sim["node_states"].values()) == {"FAULT"}, sim["node_states"]
-        assert "COMMAND_TIMEOUT" in set(sim["node_faults"].values()), sim["node_faults"]
+    why = (f"{stalls.summary()}; run-queue wait run {run.get('run_queue_wait_s')} s, "
+           f"sim {sim.get('run_queue_wait_s')} s; run timing {json.dumps(run.get('timing'))}")
+    if run.get("estop"):
+        # A busy host stalls every process now and then: beyond the node watchdog the nodes must
+        # end in their safe state (node_fault, COMMAND_TIMEOUT); deadline misses end in a stop to
+        # rest; a simulator starved of the CPU leaves the controller without feedback. Each only
+        # when host stalls explain it (tests/support/stallprobe.py).
+        assert rc == "5", why
+        unexplained = _host_stop_unexplained(run, sim, stalls)
+        assert unexplained is None, unexplained
+        assert set(sim["node_states"].values()) <= {"FAULT", "READY"}, sim["node_states"]
+        if run["estop"]["reason"] == "node_fault":
+            assert set(sim["node_states"].values()) == {"FAULT"}, sim["node_states"]
+            assert "COMMAND_TIMEOUT" in set(sim["node_faults"].values()), sim["node_faults"]
+        assert sim["slack_events"] == 0 or run["timing"]["period_max_us"] > 3000.0, why
         return
-    # 0: completed; 6: a process stall on this shared VM made the tension guard (correctly,
-    # conservatively) run the plan down to a stop. Either way: no e-stop, nodes back in READY.
-    assert rc in ("0", "6"), (out / "run.err").read_text() + json.dumps(run.get("timing"))
+    # 0: completed; 6: a process stall made the tension guard (correctly, conservatively) run the
+    # plan down to a stop. Either way: no e-stop, nodes back in READY.
+    assert rc in ("0", "6"), (out / "run.err").read_text() + why
     assert run["estop"] is None and (run["completed"] or run["guard"]["stopped"])
     assert run["cycles"] == sim["cmds"]  # every SYNC crossed the process boundary and was applied
     # the plant's dt from the kernel's time stamps of our own CMDs coming back (the instant the
-    # simulator's nodes sample at), every cycle after the first
-    assert run["sync_timing"]["bus_echo_cycles"] >= 0.99 * run["cycles"], run["sync_timing"]
+    # simulator's nodes sample at), every cycle after the first but those a stall of the sender
+    # between wake and send leaves without a usable echo interval (under 0.2·T): 1 %, or up to a
+    # quarter of the cycles when the probe saw the host stall
+    st = run["sync_timing"]
+    assert st["clock_cycles"] <= (0.25 if stalls.over(2000) else 0.01) * run["cycles"], (st, why)
     assert set(sim["node_states"].values()) == {"READY"} and set(sim["node_faults"].values()) == {"NONE"}
     # Real time over UDP between two Python processes (the simulator in --mode realtime) on a
-    # shared 2-core VM: 5-17 µm RMS (0.003-0.012 % of the amplitude) in 6 runs once the SYNCs
-    # were timed by the bus, 17-73 µm before; sessions before saw up to ~6 % when the machine
-    # was busy. The bound says it tracked the motion at all; the 1 % tracking requirement is
-    # checked in lockstep (tests/controller/test_hil.py).
+    # shared 2-core VM: 5-17 µm RMS (0.003-0.012 % of the amplitude) in quiet runs, up to ~6 %
+    # when the machine is busy. The bound says it tracked the motion at all; the 1 % tracking
+    # requirement is checked in lockstep (tests/controller/test_hil.py).
     if run["completed"]:
         assert run["tracking_rms_rel"]["estimate"] < 0.10
     # Slack at half ω_max only where the loop demonstrably stalled (a period over 3·T: forces
@@ -80,12 +126,14 @@ def test_sim_and_run_as_two_processes(tmp_path):
     assert len(cmds) == run["cycles"] and not any(m.is_rx for m in cmds)
     # Bus load as the traffic of the run predicts it (independent of the tap's counting):
     # per cycle one CMD (8 B) and an FB (6 B) per node, each node's STATUS (8 B) every
-    # status_period; worst-case stuffing. Counting the echoes too made it 0.50 against 0.37.
+    # status_period; worst-case stuffing; the echoes of our own frames are not bus traffic. The
+    # cycle rate as the log's CMD stamps give it (a busy host stretches periods beyond T).
     from cableloop.firmware_iface.busload import frame_bits
 
     cfg = load_config(CONFIGS / "planar.toml")
-    bits = frame_bits(8) + 2 * frame_bits(6) + 2 * frame_bits(8) / (cfg.can.status_period * cfg.control.rate)
-    expected = bits * cfg.control.rate / cfg.can.bitrate
+    rate = (len(cmds) - 1) / (cmds[-1].timestamp - cmds[0].timestamp)
+    bits = frame_bits(8) + 2 * frame_bits(6) + 2 * frame_bits(8) / (cfg.can.status_period * rate)
+    expected = bits * rate / cfg.can.bitrate
     assert run["bus_load"] == pytest.approx(expected, rel=0.1), (run["bus_load"], expected)
     # --timing-log: one row per cycle; its periods give the summary's percentiles again.
     import csv
@@ -101,8 +149,49 @@ def test_sim_and_run_as_two_processes(tmp_path):
     assert all(float(r["sync_send_s"]) > 0 for r in rows)
 
 
+SABOTAGE = """import os, time
+from cableloop.controller import loop
+_compute = loop.Controller.compute
+def _slow(self):
+    time.sleep(float(os.environ["CABLELOOP_TEST_CYCLE_SLEEP"]))
+    _compute(self)
+loop.Controller.compute = _slow
+"""
+
+
+def test_a_controller_that_is_itself_slow_fails_the_two_process_checks(tmp_path):
+    """The checks above accept a safe stop only when the host explains it: a controller that
+    sleeps 2 ms in every cycle misses its deadlines asleep, not waiting for a CPU, and the checks
+    fail."""
+    site = tmp_path / "site"
+    site.mkdir()
+    (site / "sitecustomize.py").write_text(SABOTAGE)
+    out, stalls = _run(tmp_path, env={"PYTHONPATH": str(site), "CABLELOOP_TEST_CYCLE_SLEEP": "0.002"})
+    run = json.loads((out / "run.json").read_text())
+    print(run["estop"], run["cycles"], run["deadline_misses"], run["run_queue_wait_s"], stalls.summary())
+    assert run["estop"] is not None, "the sabotage did not slow the controller down"
+    with pytest.raises(AssertionError, match="the host does not explain|not a stop a host causes"):
+        _check_two_process_run(out, stalls)
+
+
+def _stopped_before_the_fault(out: Path, stalls: Stalls) -> bool:
+    """A run that e-stopped by itself before the test's fault came (a busy host): accepted only
+    as a safe end the host explains; True if so (the fault's own checks then do not apply)."""
+    text = (out / "run.json").read_text().strip() if (out / "run.json").exists() else ""
+    run = json.loads(text) if text else {}
+    if not run.get("estop") or run["estop"]["reason"] == "node_fault" and "COMMAND_TIMEOUT" in run["estop"]["detail"]:
+        return False
+    sim = json.loads((out / "sim.json").read_text())
+    unexplained = _host_stop_unexplained(run, sim, stalls)
+    assert unexplained is None, unexplained
+    assert set(sim["node_states"].values()) <= {"FAULT", "READY"} and sim["slack_events"] == 0, sim
+    return True
+
+
 def test_killed_controller_leaves_nodes_in_watchdog_safe_state(tmp_path):
-    out = _run(tmp_path, "kill")
+    out, stalls = _run(tmp_path, "kill")
+    if _stopped_before_the_fault(out, stalls):
+        return
     sim = json.loads((out / "sim.json").read_text())
     assert sim["cmds"] > 100  # it was running
     assert set(sim["node_states"].values()) == {"FAULT"}
@@ -112,7 +201,9 @@ def test_killed_controller_leaves_nodes_in_watchdog_safe_state(tmp_path):
 def test_controller_stall_beyond_the_watchdog_ends_in_the_safe_state(tmp_path):
     """The controller process stopped for 0.2 s (4× the node watchdog) mid-run: the nodes
     fault on their own, the controller sees it on resuming and e-stops, exit 5."""
-    out = _run(tmp_path, "stall")
+    out, stalls = _run(tmp_path, "stall")
+    if _stopped_before_the_fault(out, stalls):
+        return
     run = json.loads((out / "run.json").read_text())
     sim = json.loads((out / "sim.json").read_text())
     assert (out / "run.rc").read_text().strip() == "5", (out / "run.err").read_text()
@@ -136,12 +227,15 @@ def test_simulator_stall_is_caught_up_like_hardware(tmp_path):
     the stall lands in an idle wait, and the VM's own stalls of the controller process make as
     much error now and then, so the bounds here are the two-process run's (below); the
     deterministic test is tests/hil_sim/test_sim.py (a stall inside an idle wait)."""
-    out = _run(tmp_path, "simstall")
+    out, stalls = _run(tmp_path, "simstall")
     run = json.loads((out / "run.json").read_text())
     sim = json.loads((out / "sim.json").read_text())
     if not run["completed"]:
-        # a VM stall on top of ours beyond the feedback timeout or the watchdog: the safe end
-        assert run["estop"]["reason"] in ("feedback_timeout", "node_fault"), run["estop"]
+        # a host stall on top of ours: beyond the feedback timeout or the watchdog, the safe end;
+        # deadline misses only as many as the host's stalls explain
+        unexplained = _host_stop_unexplained(run, sim, stalls)
+        assert unexplained is None, unexplained
+        assert sim["slack_events"] == 0 or run["timing"]["period_max_us"] > 3000.0, run["timing"]
         return
     if run["timing"]["period_max_us"] > 20e3:
         pytest.skip(f"the controller itself stalled {run['timing']['period_max_us'] / 1e3:.0f} ms as well")

@@ -210,3 +210,9 @@ def test_replay_of_a_truncated_mcap_is_exit_2(tmp_path):
     bad.write_bytes(b"\x89MCAP0\r\n" + b"\x01" * 40)
     r = subprocess.run([BIN, "replay", str(bad), "--json"], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "bad.mcap" in json.loads(r.stdout)["error"]
+
+
+def test_foxglove_with_a_bad_port_is_exit_2_naming_it():
+    r = subprocess.run([BIN, "foxglove", "--port", "70000", "--duration", "1", "--json"], capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 2 and "--port" in json.loads(r.stdout)["error"] and "Traceback" not in r.stderr
