@@ -6,6 +6,7 @@ and each cycle's physics runs when the CMD (the SYNC) reaches the simulated node
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Callable, Iterable
 from typing import Any
@@ -41,7 +42,8 @@ class LockstepDriver:
         self.on_truth: Callable[[object], None] | None = None
 
     def wait_next(self) -> float | None:
-        time.sleep(0)  # between cycles: other threads (telemetry's worker) run here, not mid-cycle
+        if threading.active_count() > 1:
+            time.sleep(0)  # between cycles: other threads (telemetry's worker) run here, not mid-cycle
         while self.stalls and self.sim.now >= self.stalls[0][0]:
             self.sim.idle_step(self.stalls.pop(0)[1])
         if self.late_syncs and self.sim.now >= self.late_syncs[0][0]:
