@@ -187,7 +187,7 @@ def _record(args: argparse.Namespace) -> int:
             except OSError as e:
                 failure.append(f"{args.out}: {e.strerror or e}")
     err = failure[0] if failure else None
-    emit({"recorded": n[0], "file": args.out, "format": Path(args.out).suffix.lower().lstrip(".") or "jsonl",
+    emit({"recorded": n[0], "file": args.out, "format": "mcap" if Path(args.out).suffix.lower() == ".mcap" else "jsonl",
           "dropped": dropped[0], "error": err}, args.json,
          f"recorded {n[0]} samples to {args.out}" + (f"; stopped: {err}, {dropped[0]} samples not written" if err
                                                       else ""))
@@ -220,9 +220,12 @@ def _replay(args: argparse.Namespace) -> int:
                 if len(parts) > 2:
                     parts[1] = args.robot
                     k = "/".join(parts)
-                    m = json.loads(payload)
-                    m["robot"] = args.robot
-                    payload = json.dumps(m).encode()
+                    try:
+                        m = json.loads(payload)
+                        m["robot"] = args.robot
+                        payload = json.dumps(m).encode()
+                    except (ValueError, TypeError):  # not a cableloop message: replayed as recorded
+                        pass
             s.put(k, payload, encoding=zenoh.Encoding.APPLICATION_JSON)
     emit({"replayed": len(rows)}, args.json, f"replayed {len(rows)} samples")
     return 0
