@@ -36,15 +36,15 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     import can
 
-    kw: dict = {"channel": a.channel} if a.channel else {}
-    if a.interface == "udp_multicast":  # as cableloop opens it: IPv4 group, never past this host
-        from can.interfaces.udp_multicast import UdpMulticastBus
+    from cableloop.config import CanSection
+    from cableloop.firmware_iface.bus import bus_kwargs
 
-        kw.setdefault("channel", UdpMulticastBus.DEFAULT_GROUP_IPv4)
-        kw["hop_limit"] = 0
+    # the bus as cableloop opens it (udp_multicast: its IPv4 group, never past this host)
+    kw = bus_kwargs(CanSection(), a.interface, a.channel, use_python_can_config=False)
     seen = dict.fromkeys(ids, 0)
     end = time.monotonic() + a.timeout
-    with can.Bus(interface=a.interface, receive_own_messages=False, **kw) as bus:
+    kw["receive_own_messages"] = False
+    with can.Bus(**kw) as bus:
         while time.monotonic() < end:
             if a.while_pid is not None and not os.path.exists(f"/proc/{a.while_pid}"):
                 print(f"wait_frames: process {a.while_pid} ended first", file=sys.stderr)

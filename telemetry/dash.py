@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import json
 import logging
-import queue
 import threading
 import time
 from collections import OrderedDict, deque
@@ -25,6 +24,7 @@ from typing import Any
 
 from cableloop.config import TelemetrySection
 from cableloop.errors import ConfigError
+from cableloop.telemetry.configs import ConfigAsker
 from cableloop.telemetry.guard import HostCheck, decode_untrusted, robot_name
 from cableloop.telemetry.schema import PREFIX
 from cableloop.telemetry.session import open_session
@@ -219,22 +219,12 @@ def serve(sec: TelemetrySection, host: str, port: int, stop: threading.Event,
         raise ConfigError(f"--port: cannot serve on {host}:{port}: {e}") from None
     hosts.port = httpd.server_address[1]
     httpd.daemon_threads = True
-    asks: queue.Queue[str] = queue.Queue(maxsize=MAX_ROBOTS)
     with open_session(sec) as s:
-        def ask_configs() -> None:
-            while not stop.is_set():
-                try:
-                    robot = asks.get(timeout=0.2)
-                except queue.Empty:
-                    continue
-                try:
-                    for rep in s.get(f"{PREFIX}/{robot}/config", timeout=2.0):
-                        if rep.ok is not None:
-                            msg = decode_untrusted(rep.ok.payload.to_bytes())
-                            hub.configs[robot] = msg
-                            hub.push({"key": f"{PREFIX}/{robot}/config", "msg": msg})
-                except Exception as e:  # a robot without a queryable (a bare simulator): no workspace drawn
-                    log.info("no config from %s: %s", robot, e)
+        def on_config(robot: str, msg: dict[str, Any]) -> None:
+            hub.configs[robot] = msg
+            hub.push({"key": f"{PREFIX}/{robot}/config", "msg": msg})
+
+        asker = ConfigAsker(s, on_config, stop, MAX_ROBOTS)
 
         def on_sample(sample) -> None:
             k = str(sample.key_expr)
@@ -248,10 +238,7 @@ def serve(sec: TelemetrySection, host: str, port: int, stop: threading.Event,
                 hub.count("rejected_payloads")
                 return
             if hub.heard(robot):
-                try:
-                    asks.put_nowait(robot)
-                except queue.Full:
-                    pass
+                asker.ask(robot)
             hub.push({"key": k, "msg": msg}, robot)
 
         def on_alive(sample) -> None:
@@ -269,8 +256,7 @@ def serve(sec: TelemetrySection, host: str, port: int, stop: threading.Event,
 
         sub = s.declare_subscriber(f"{PREFIX}/**", on_sample)
         live = s.liveliness().declare_subscriber(f"{PREFIX}/**", on_alive, history=True)
-        worker = threading.Thread(target=ask_configs, daemon=True)
-        worker.start()
+        asker.start()
         t = threading.Thread(target=httpd.serve_forever, kwargs={"poll_interval": 0.1}, daemon=True)
         t.start()
         print(f"dashboard on http://{host}:{httpd.server_address[1]}/ (zenoh connect {list(sec.connect)}, "
@@ -280,5 +266,5 @@ def serve(sec: TelemetrySection, host: str, port: int, stop: threading.Event,
         httpd.server_close()
         sub.undeclare()
         live.undeclare()
-        worker.join(timeout=1.0)
+        asker.join()
     return {"samples": hub.samples, "clients": hub.n_clients, "robots": sorted(hub.configs), **hub.counts}

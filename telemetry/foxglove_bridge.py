@@ -19,7 +19,6 @@ dashboard (:mod:`telemetry.guard`).
 from __future__ import annotations
 
 import logging
-import queue
 import threading
 import time
 from collections import OrderedDict
@@ -28,6 +27,7 @@ from typing import Any
 
 from cableloop.config import TelemetrySection
 from cableloop.errors import ConfigError
+from cableloop.telemetry.configs import ConfigAsker
 from cableloop.telemetry.guard import decode_untrusted, robot_name
 from cableloop.telemetry.jsonschema import kind_of, schema_for
 from cableloop.telemetry.schema import PREFIX
@@ -67,12 +67,7 @@ def pulleys_of(config: dict[str, Any]) -> tuple[list[list[float]], list[list[flo
             a = [[r, 0, 0], [0, r, 0], [0, 0, r]]
             b = [[-x for x in p] for p in a]
 
-    def p3(p: Any) -> list[float] | None:
-        if not isinstance(p, list) or not 2 <= len(p) <= 3 or not all(isinstance(x, int | float) for x in p):
-            return None
-        return [float(x) for x in p] + [0.0] * (3 - len(p))
-
-    pa, pb = [p3(p) for p in a], [p3(p) for p in b]
+    pa, pb = [_p3(p) for p in a], [_p3(p) for p in b]
     if any(p is None for p in pa + pb) or len(pa) != len(pb):
         return None
     return pa, pb  # type: ignore[return-value]
@@ -246,38 +241,22 @@ def serve(sec: TelemetrySection, host: str, port: int, stop: threading.Event) ->
     from cableloop.telemetry.session import open_session
 
     served = server.port
-    asks: queue.Queue[str] = queue.Queue(maxsize=MAX_ROBOTS)
     try:
         with open_session(sec) as s:
+            asker = ConfigAsker(s, bridge.on_config, stop, MAX_ROBOTS)
+
             def on_sample(sample: Any) -> None:
                 new = bridge.on_sample(str(sample.key_expr), sample.payload.to_bytes())
                 if new is not None:
-                    try:
-                        asks.put_nowait(new)
-                    except queue.Full:
-                        pass
-
-            def ask_configs() -> None:
-                while not stop.is_set():
-                    try:
-                        robot = asks.get(timeout=0.2)
-                    except queue.Empty:
-                        continue
-                    try:
-                        for rep in s.get(f"{PREFIX}/{robot}/config", timeout=2.0):
-                            if rep.ok is not None:
-                                bridge.on_config(robot, decode_untrusted(rep.ok.payload.to_bytes()))
-                    except Exception as e:  # no queryable (a bare simulator): no pulleys drawn
-                        log.info("no config from %s: %s", robot, e)
+                    asker.ask(new)
 
             sub = s.declare_subscriber(f"{PREFIX}/**", on_sample)
-            worker = threading.Thread(target=ask_configs, daemon=True)
-            worker.start()
+            asker.start()
             print(f"foxglove websocket on ws://{host}:{served} (zenoh connect {list(sec.connect)}, "
                   f"listen {list(sec.listen)})", flush=True)
             stop.wait()
             sub.undeclare()
-            worker.join(timeout=1.0)
+            asker.join()
     finally:
         server.stop()
     with bridge.lock:

@@ -104,16 +104,19 @@ class McapWriter:
 
     def add(self, channel: int, log_time_ns: int, payload: bytes, publish_time_ns: int | None = None) -> None:
         with self._lock:
-            self._last = max(self._last, log_time_ns)  # log times never go back within the file
-            seq = self._seq.get(channel, 0) + 1
-            self._seq[channel] = seq
-            self._w.add_message(channel, self._last, payload,
-                                self._last if publish_time_ns is None else publish_time_ns, seq)
+            self._add(channel, log_time_ns, payload, publish_time_ns)
+
+    def _add(self, channel: int, log_time_ns: int, payload: bytes, publish_time_ns: int | None) -> None:
+        self._last = max(self._last, log_time_ns)  # log times never go back within the file
+        seq = self._seq.get(channel, 0) + 1
+        self._seq[channel] = seq
+        self._w.add_message(channel, self._last, payload, self._last if publish_time_ns is None else publish_time_ns,
+                            seq)
 
     def write(self, key: str, payload: bytes) -> None:
+        wall = _wall_ns(payload)  # parsed outside the lock
         with self._lock:
-            ch = self.channel(key, kind_of(key))
-        self.add(ch, time.time_ns(), payload, _wall_ns(payload))
+            self._add(self.channel(key, kind_of(key)), time.time_ns(), payload, wall)
 
     def close(self) -> None:
         with self._lock:
