@@ -57,7 +57,17 @@ COMMANDS: tuple[Command, ...] = (
 )
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _chosen(argv: Sequence[str] | None) -> str | None:
+    """The subcommand named on the command line (the first word that is not an option: the
+    global options take no values), or None."""
+    words = sys.argv[1:] if argv is None else list(argv)
+    first = next((w for w in words if not w.startswith("-")), None)
+    return first if any(c.name == first for c in COMMANDS) else None
+
+
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The whole parser; with ``only``, every subcommand is listed but only that one gets its
+    options (its module imported): the others' imports are most of a run's start-up."""
     parser = argparse.ArgumentParser(prog="cableloop", description=(__doc__ or "").splitlines()[0])
     parser.add_argument("--version", action="version", version=f"cableloop {__version__}")
     parser.add_argument("-v", "--verbose", action="count", default=0,
@@ -68,7 +78,8 @@ def build_parser() -> argparse.ArgumentParser:
     for cmd in COMMANDS:
         modname, _, func = cmd.configure.partition(":")
         p = sub.add_parser(cmd.name, help=cmd.help, description=cmd.help)
-        getattr(importlib.import_module(modname), func)(p)
+        if only is None or cmd.name == only:
+            getattr(importlib.import_module(modname), func)(p)
     return parser
 
 
@@ -82,7 +93,7 @@ def _logging(verbose: int, can_debug: bool) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    parser = build_parser(_chosen(argv))
     args = parser.parse_args(argv)
     _logging(args.verbose, args.can_debug)
     try:

@@ -36,10 +36,9 @@ Two backends of the same filter (``[control] estimator``):
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
-from filterpy.kalman import ExtendedKalmanFilter
 from numba import njit
 
 from cableloop.mechanism.fast import PointModel, k_forward_accel, k_friction, k_inv, k_mat, k_measure, k_mv, k_terms
@@ -246,26 +245,48 @@ class EkfStep(NamedTuple):
     """(2, n) the carriages' Coulomb (N) and viscous (N·s/m) friction the model takes off ``fm``"""
 
 
-class _EKF(ExtendedKalmanFilter):
-    """filterpy's EKF with the nonlinear process model (its documented extension point)."""
-
-    x: np.ndarray
+class _KernelState:
+    """The compiled backend's filter state: the attributes of filterpy's ``ExtendedKalmanFilter``
+    that :func:`ekf_step_kernel` reads and writes, without importing filterpy (whose package
+    import pulls in scipy.stats and scipy.ndimage: ~0.8 s of every start-up)."""
 
     def __init__(self, dim_x: int, dim_z: int, model: PointModel, dt: float) -> None:
-        super().__init__(dim_x, dim_z)
+        self.dim_x, self.dim_z = dim_x, dim_z
         self.model, self.dt = model, dt
+        self.x = np.zeros(dim_x)
+        self.P = np.eye(dim_x)
+        self.R = np.eye(dim_z)
+        self.F = np.eye(dim_x)
+        self.Q = np.eye(dim_x)
         self.bias = np.zeros(3 * (dim_x // 2))
         self.friction = np.zeros((2, dim_z // 2))
 
-    def predict_x(self, u: np.ndarray | int = 0) -> None:
-        d = self.dim_x // 2
-        p, v = self.x[:d], self.x[d:]
-        fm = np.zeros(d) if isinstance(u, int) else u
-        dt, b, fr, m = self.dt, self.bias[:d], self.friction, self.model
-        a1 = m.forward_accel(p, v, fm - m.friction(p, v, fr)) + b
-        p2, v2 = p + v * dt + 0.5 * a1 * dt ** 2, v + a1 * dt
-        a2 = m.forward_accel(p2, v2, fm - m.friction(p2, v2, fr)) + b
-        self.x = np.concatenate([p + v * dt + (2 * a1 + a2) * dt ** 2 / 6, v + 0.5 * (a1 + a2) * dt])
+
+def _filterpy_ekf(dim_x: int, dim_z: int, model: PointModel, dt: float) -> Any:
+    """filterpy's EKF with the nonlinear process model (its documented extension point); filterpy
+    is imported here, for the ``filterpy`` backend only."""
+    from filterpy.kalman import ExtendedKalmanFilter
+
+    class _EKF(ExtendedKalmanFilter):
+        x: np.ndarray
+
+        def __init__(self) -> None:
+            super().__init__(dim_x, dim_z)
+            self.model, self.dt = model, dt
+            self.bias = np.zeros(3 * (dim_x // 2))
+            self.friction = np.zeros((2, dim_z // 2))
+
+        def predict_x(self, u: np.ndarray | int = 0) -> None:
+            d = self.dim_x // 2
+            p, v = self.x[:d], self.x[d:]
+            fm = np.zeros(d) if isinstance(u, int) else u
+            dt, b, fr, m = self.dt, self.bias[:d], self.friction, self.model
+            a1 = m.forward_accel(p, v, fm - m.friction(p, v, fr)) + b
+            p2, v2 = p + v * dt + 0.5 * a1 * dt ** 2, v + a1 * dt
+            a2 = m.forward_accel(p2, v2, fm - m.friction(p2, v2, fr)) + b
+            self.x = np.concatenate([p + v * dt + (2 * a1 + a2) * dt ** 2 / 6, v + 0.5 * (a1 + a2) * dt])
+
+    return _EKF()
 
 
 BACKENDS = ("compiled", "filterpy")
@@ -294,7 +315,7 @@ class CableEKF:
         self.model = model or PointModel(mech)
         d, n = mech.d, mech.n
         self.d, self.n = d, n
-        self.kf = _EKF(2 * d, 2 * n, self.model, dt)
+        self.kf: Any = (_KernelState if backend == "compiled" else _filterpy_ekf)(2 * d, 2 * n, self.model, dt)
         fr = np.asarray(friction, dtype=float)
         self.kf.friction[:] = fr[:, None] if fr.ndim == 1 else fr
         self.friction = self.kf.friction

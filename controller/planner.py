@@ -34,7 +34,6 @@ import numpy as np
 import toppra
 import toppra.algorithm
 import toppra.constraint
-from scipy.interpolate import CubicSpline
 from toppra.interpolator import AbstractGeometricPath
 
 from cableloop.config import ControlSection
@@ -89,6 +88,7 @@ class GeometricPath(AbstractGeometricPath):
             if closed:
                 pts = pts.copy()
                 pts[-1] = pts[0]
+            from scipy.interpolate import CubicSpline
             self._spl = CubicSpline(self.knots, pts, bc_type="periodic" if closed else "not-a-knot")
 
     @property

@@ -44,7 +44,8 @@ from cableloop.errors import ConfigError
 if TYPE_CHECKING:
     from cableloop.config import ControlSection
 
-__all__ = ["Pacer", "CycleStats", "run_queue_wait", "CpuLatencyHold", "apply_realtime", "hold_cpu_latency",
+__all__ = ["Pacer", "CycleStats", "run_queue_wait", "process_age", "CpuLatencyHold", "apply_realtime",
+           "hold_cpu_latency",
            "percentiles_us", "rt_share", "spin_limit", "check_rt_budget", "check_rt_config", "normal_priority_wait",
            "FIFO_PRIORITY"]
 
@@ -57,6 +58,18 @@ def run_queue_wait() -> float | None:
     try:
         return int(Path("/proc/thread-self/schedstat").read_text().split()[1]) / 1e9
     except (OSError, ValueError, IndexError):
+        return None
+
+
+def process_age() -> float | None:
+    """Seconds since this process started (the kernel's start time in ``/proc/self/stat``
+    against ``CLOCK_BOOTTIME``, so interpreter start-up and imports count); None where the
+    kernel does not say."""
+    try:
+        stat = Path("/proc/self/stat").read_text()
+        ticks = int(stat[stat.rindex(")") + 2:].split()[19])  # field 22, starttime
+        return time.clock_gettime(time.CLOCK_BOOTTIME) - ticks / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError, AttributeError):
         return None
 
 

@@ -24,7 +24,6 @@ from typing import Protocol
 
 import numpy as np
 from numba import njit
-from scipy.interpolate import make_interp_spline
 
 from cableloop.errors import ConfigError
 from cableloop.textio import read_csv_numbers
@@ -248,6 +247,7 @@ class Waypoints:
         self._q = None
         zero = np.zeros(self.dim)
         bc = ([(1, zero), (2, zero)], [(1, zero), (2, zero)])
+        from scipy.interpolate import make_interp_spline
         self._spl = make_interp_spline(tt, pts, k=5, bc_type=bc)
 
     def sample(self, t: np.ndarray | float) -> Sample:

@@ -15,7 +15,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import minimize_scalar
 
 from cableloop.errors import WorkspaceError
 from cableloop.mechanism.dynamics import actuator_force
@@ -104,6 +103,8 @@ def feasible_frequency(mech: Mechanism, direction: np.ndarray, amplitude: float,
 
     Raises :class:`WorkspaceError` if the path leaves the static workspace.
     """
+    from scipy.optimize import minimize_scalar  # here, not at module level: ~0.6 s to import
+
     e = np.asarray(direction, dtype=float)
     e = e / np.linalg.norm(e)
     _path_check(mech, e, amplitude, margin)
@@ -133,6 +134,8 @@ def feasible_frequency(mech: Mechanism, direction: np.ndarray, amplitude: float,
 def max_actuator_force(mech: Mechanism, direction: np.ndarray, amplitude: float, omega: float,
                        grid: int = 4001) -> float:
     """``max_t max_i |fm_i(t)|`` (N) of Eq. 11 along ``p = A sin(ωt) e``."""
+    from scipy.optimize import minimize_scalar
+
     e = np.asarray(direction, dtype=float) / np.linalg.norm(direction)
 
     def fm_abs(theta: np.ndarray) -> np.ndarray:

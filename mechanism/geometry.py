@@ -10,11 +10,13 @@ The reference position ``p_o`` is the origin.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from cableloop.errors import ConfigError
+from cableloop.mechanism import hull
 
 if TYPE_CHECKING:
     from cableloop.config import MechanismSection, SpringSection
@@ -152,15 +154,12 @@ class Mechanism:
     def check_encloses_reference(self) -> None:
         """The reference position must lie strictly inside the pulleys' convex hull
         and ``Sba = Sb - Sa`` must be invertible there (Eq. 10's assumption)."""
-        from scipy.spatial import Delaunay, QhullError
-
-        pts = np.vstack([self.a, self.b])
-        try:
-            tri = Delaunay(pts)
-        except QhullError:
+        eq = self.hull_facets
+        if eq is None:
             raise ConfigError("mechanism.pulleys_a/pulleys_b: pulleys are degenerate "
-                              "(collinear/coplanar), expected them to enclose the reference position") from None
-        if tri.find_simplex(self.p_ref) < 0 or np.min(self.la0) < 1e-9 or np.min(self.lb0) < 1e-9:
+                              "(collinear/coplanar), expected them to enclose the reference position")
+        if (not hull.inside(eq, self.p_ref, -hull.TOL * self.size)
+                or np.min(self.la0) < 1e-9 or np.min(self.lb0) < 1e-9):
             raise ConfigError("mechanism.pulleys_a/pulleys_b: pulleys do not enclose the reference "
                               f"position {self.p_ref.tolist()} (expected it strictly inside their convex hull)")
         # Sa, Sb at the reference (columns: unit vectors towards A_i, B_i; kinematics.unit_vectors)
@@ -173,9 +172,13 @@ class Mechanism:
     def contains(self, p: np.ndarray, margin: float = 0.0) -> np.ndarray:
         """True where ``p`` (..., d) is inside the pulleys' convex hull, shrunk by
         ``margin`` (m) along each face normal."""
-        from scipy.spatial import ConvexHull
+        eq = self.hull_facets
+        if eq is None:
+            raise ConfigError("mechanism.pulleys_a/pulleys_b: pulleys are degenerate (collinear/coplanar)")
+        return hull.inside(eq, p, margin)
 
-        hull = ConvexHull(np.vstack([self.a, self.b]))
-        eq = hull.equations  # normal·x + offset <= 0 inside
-        p = np.asarray(p, dtype=float)
-        return np.all(p @ eq[:, :-1].T + eq[:, -1] <= -margin, axis=-1)
+    @cached_property
+    def hull_facets(self) -> np.ndarray | None:
+        """The pulleys' convex hull as rows ``[unit outward normal, offset]``
+        (:func:`cableloop.mechanism.hull.facets`); None if the pulleys are degenerate."""
+        return hull.facets(np.vstack([self.a, self.b]))

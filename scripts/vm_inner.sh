@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs inside the VM (see vm_lane.sh): vcan0, then pytest over SocketCAN.
-OUT=$1; shift
+OUT=$1; VMC=$2; shift 2
 cd "$(dirname "$0")/.."
 {
   modprobe vcan && ip link add dev vcan0 type vcan && ip link set vcan0 mtu 72 && ip link set up vcan0  # mtu 72: CAN FD
@@ -9,10 +9,14 @@ cd "$(dirname "$0")/.."
 } >"$OUT/setup.log" 2>&1
 export CABLELOOP_REQUIRE_SOCKETCAN=1 CABLELOOP_SOCKETCAN=vcan0 PYTHONDONTWRITEBYTECODE=1
 export HYPOTHESIS_STORAGE_DIRECTORY="$OUT/hypothesis"
-export NUMBA_CACHE_DIR="$OUT/numba"  # the host tree is read-only in the VM
+# The kernels compiled by vm_lane.sh on the host for the generic target (the host tree is
+# read-only in the VM; the cache directory is shared read-write).
+export NUMBA_CACHE_DIR="$VMC" NUMBA_CPU_NAME=generic NUMBA_CPU_FEATURES=""
 cat "$OUT/setup.log" >"$OUT/pytest.log"
-# The kernels compiled once before any timed test: the cache starts empty here (and a host's
-# cache would not fit the emulated CPU), and a cold compile under TCG takes minutes.
+# Any kernel the host did not compile is compiled here once before the timed tests (a cold
+# compile under TCG takes minutes); with the host's cache this run only loads it.
+t0=$SECONDS
 .venv/bin/cableloop hil configs/planar.toml --periods 1 --ramp-periods 1 --json >"$OUT/warmup.json" 2>>"$OUT/pytest.log"
-.venv/bin/python -m pytest -v -p no:cacheprovider --basetemp="$OUT/tmp" "$@" >>"$OUT/pytest.log" 2>&1
+echo "vm_inner: warm-up run in $((SECONDS - t0)) s" >>"$OUT/pytest.log"
+.venv/bin/python -m pytest -v --durations=12 -p no:cacheprovider --basetemp="$OUT/tmp" "$@" >>"$OUT/pytest.log" 2>&1
 echo $? >"$OUT/rc"

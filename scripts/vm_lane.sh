@@ -4,7 +4,14 @@
 # kernel has no CAN (this CI machine, WSL2, containers). On a host that has
 # vcan0 already, `CABLELOOP_REQUIRE_SOCKETCAN=1 pytest tests/firmware_iface` does the same directly.
 #
-# usage: scripts/vm_lane.sh [pytest args...]   (default: the bus tests)
+# usage: scripts/vm_lane.sh [pytest args...]   (default: the bus tests' SocketCAN cases; the
+#        virtual-bus cases of the same files run in the host suite)
+#
+# Compiled kernels: a cold numba compile under TCG takes ~10 min, so the kernels are compiled
+# on the host for numba's "generic" x86-64 target (the same code the emulated CPU runs; numba
+# keys its cache on the CPU name and features, both pinned here) into a cache kept between runs
+# under ${XDG_CACHE_HOME:-~/.cache}/cableloop/vm-numba, keyed on the package source like every
+# cableloop cache (cableloop/_numba_cache.py). CABLELOOP_VM_CACHE overrides the place.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ROOT=$PWD
@@ -28,11 +35,21 @@ fi
 KERNEL=$(ls -1 /boot/vmlinuz-* | sort -V | tail -n 1)
 OUT=$(mktemp -d /tmp/cableloop-vm.XXXXXX)
 chmod 777 "$OUT"
-ARGS=${*:-tests/firmware_iface/test_bus.py tests/integration/test_socketcan_hil.py}
+ARGS=${*:-tests/firmware_iface/test_bus.py tests/integration/test_socketcan_hil.py -k socketcan}
+VMC=${CABLELOOP_VM_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/cableloop/vm-numba}
+mkdir -p "$VMC"
+export NUMBA_CPU_NAME=generic NUMBA_CPU_FEATURES=""
+echo "vm_lane: compiling the kernels for the VM on the host (generic x86-64, cached in $VMC)" >&2
+t0=$SECONDS
+for cfg in configs/planar.toml configs/spatial.toml; do
+  NUMBA_CACHE_DIR=$VMC "$ROOT/.venv/bin/cableloop" hil "$cfg" --periods 1 --ramp-periods 1 --json \
+    >"$OUT/host_warmup.json" 2>>"$OUT/host_warmup.log" || { echo "vm_lane: host warm-up failed:" >&2; cat "$OUT/host_warmup.log" >&2; exit 1; }
+done
+echo "vm_lane: kernels ready in $((SECONDS - t0)) s" >&2
 echo "vm_lane: booting $KERNEL (TCG, this takes ~30-60 s)" >&2
 set +e
-timeout 1800 "$VNG" --disable-kvm -r "$KERNEL" --memory 2G --cpus 2 --rwdir "$OUT" \
-  --exec "bash $ROOT/scripts/vm_inner.sh $OUT $ARGS" </dev/null >"$OUT/vng.log" 2>&1
+timeout 1800 "$VNG" --disable-kvm -r "$KERNEL" --memory 2G --cpus 2 --rwdir "$OUT" --rwdir "$VMC" \
+  --exec "bash $ROOT/scripts/vm_inner.sh $OUT $VMC $ARGS" </dev/null >"$OUT/vng.log" 2>&1
 vrc=$?
 set -e
 cat "$OUT/pytest.log" 2>/dev/null || { echo "vm_lane: no pytest log; VM output:" >&2; tail -50 "$OUT/vng.log" >&2; }

@@ -42,6 +42,32 @@ MECHS = {
 }
 
 
+# Modules whose tests time real processes, sockets or the wall clock, or share the one kernel
+# vcan bus: under pytest-xdist (scripts/test.sh runs `-n auto --dist loadgroup`) they run one at
+# a time on one worker, beside the other worker's CPU-bound tests, never beside each other.
+SERIAL_MODULES = frozenset({
+    "controller/test_bench_neighbour.py", "controller/test_bench_stats.py",
+    "controller/test_rt_budget.py", "controller/test_stall.py", "controller/test_supervision.py",
+    "controller/test_timing.py", "firmware_iface/test_bus.py", "firmware_iface/test_can_nodes.py",
+    "hil_sim/test_safe_state.py", "integration/test_cross_process.py",
+    "integration/test_socketcan_hil.py", "telemetry/test_dash_ux.py",
+    "telemetry/test_foxglove_mcap.py", "telemetry/test_guard.py", "telemetry/test_telemetry.py",
+    "telemetry/test_tools.py", "telemetry/test_zenoh_security.py",
+})
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Put the tests of :data:`SERIAL_MODULES` in one xdist group (a no-op without xdist)."""
+    here = Path(__file__).resolve().parent
+    for item in items:
+        try:
+            rel = item.path.resolve().relative_to(here).as_posix()
+        except ValueError:
+            continue
+        if rel in SERIAL_MODULES:
+            item.add_marker(pytest.mark.xdist_group("serial"))
+
+
 @pytest.fixture(params=sorted(MECHS))
 def mech(request: pytest.FixtureRequest) -> Mechanism:
     return MECHS[request.param]

@@ -29,6 +29,7 @@ from cableloop.controller.loop import Controller
 from cableloop.controller.preflight import PreflightReport, require_feasible
 from cableloop.controller.session import run_session
 from cableloop.controller.summary import summarise
+from cableloop.controller.timing import process_age
 from cableloop.controller.trajectory import Sinusoid, Trajectory
 from cableloop.firmware_iface.bus import BusChoice, bus_kwargs, open_link
 from cableloop.firmware_iface.canlog import TapBus
@@ -120,6 +121,7 @@ def run_hil(cfg: Config | compose.Rig, traj: Trajectory, *, force: bool = False,
             driver.on_truth = _on_truth
         t0 = sim.now
         wall0 = time.perf_counter()
+        startup = process_age()
         stop: list[int] = []
         old = {}
         if threading.current_thread() is threading.main_thread():  # Ctrl-C/SIGTERM: a smooth stop
@@ -141,6 +143,7 @@ def run_hil(cfg: Config | compose.Rig, traj: Trajectory, *, force: bool = False,
         s["simulated_s"] = elapsed
         s["wall_s"] = wall
         s["real_time_factor"] = elapsed / wall if wall > 0 else None
+        s["startup_s"] = startup
         s["sim"] = {"dropped": sim.stats.dropped, "corrupted": sim.stats.corrupted, "delayed": sim.stats.delayed,
                     "node_faults": dict(sim.stats.node_faults),
                     "node_states": {n.node: n.state.name for n in sim.nodes}, "node_impl": sim.node_impl}

@@ -85,3 +85,21 @@ def test_run_without_nodes_refuses_before_moving(capsys):
     # nobody on this private virtual channel: the nodes never become READY
     rc = main(["run", str(CONFIGS / "planar.toml"), "--can", "virtual:nobody-here", "--periods", "1"])
     assert rc == 4 and "not READY" in capsys.readouterr().err
+
+
+def test_startup_is_the_process_age_at_the_first_cycle():
+    """``startup_s`` against the parent's own clock: between 0 and the process's whole wall time
+    less its loop; under a run started 0.3 s later than the parent's stamp it grows by that."""
+    import subprocess
+    import sys
+    import time
+
+    t0 = time.monotonic()
+    r = subprocess.run([sys.executable, "-c", "import time; time.sleep(0.3); from cableloop.cli import main; "
+                        f"raise SystemExit(main(['hil', {str(CONFIGS / 'planar.toml')!r}, '--periods', '1', "
+                        "'--ramp-periods', '1', '--omega', '10', '--json']))"],
+                       capture_output=True, text=True, timeout=600)
+    whole = time.monotonic() - t0
+    assert r.returncode == 0, r.stderr[-2000:]
+    out = json.loads(r.stdout)
+    assert 0.3 < out["startup_s"] < whole - out["wall_s"], (out["startup_s"], whole, out["wall_s"])
