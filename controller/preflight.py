@@ -71,15 +71,18 @@ NYQUIST_POLE_MIN = -0.9  # estimator poles below this (towards -1) are flagged
 def estimator_gain(T: float, process_accel: float, sigma: float) -> np.ndarray:
     """Steady-state Kalman gain ``[α, β/T]`` of the EKF's per-axis model: constant
     velocity with white-noise acceleration (Q = q [[T⁴/4, T³/2], [T³/2, T²]],
-    q = process_accel²) and position measurements of noise ``sigma``, from the
-    discrete Riccati equation."""
-    from scipy.linalg import solve_discrete_are
+    q = process_accel²) and position measurements of noise ``sigma``.
 
-    A = np.array([[1.0, T], [0.0, 1.0]])
-    H = np.array([[1.0, 0.0]])
-    Q = process_accel ** 2 * np.array([[T ** 4 / 4, T ** 3 / 2], [T ** 3 / 2, T ** 2]])
-    P = solve_discrete_are(A.T, H.T, Q, np.array([[sigma ** 2]]))  # prior covariance
-    return (P @ H.T / (H @ P @ H.T + sigma ** 2)).ravel()
+    The discrete Riccati equation of this model has a closed form in the tracking index
+    ``λ = process_accel·T²/sigma`` (Kalata 1984; Bar-Shalom, Li & Kirubarajan, *Estimation
+    with Applications to Tracking and Navigation*, §6.5): ``α = -(λ² + 8λ - (λ + 4)√(λ² + 8λ))/8``,
+    ``β = (λ² + 4λ - λ√(λ² + 8λ))/4``. ``tests/controller/test_preflight.py`` checks it against
+    scipy's ``solve_discrete_are``."""
+    lam = process_accel * T * T / sigma
+    r = math.sqrt(lam * lam + 8.0 * lam)
+    alpha = -(lam * lam + 8.0 * lam - (lam + 4.0) * r) / 8.0
+    beta = (lam * lam + 4.0 * lam - lam * r) / 4.0
+    return np.array([alpha, beta / T])
 
 
 def estimator_poles(T: float, process_accel: float, sigma: float) -> np.ndarray:

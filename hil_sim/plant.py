@@ -34,6 +34,7 @@ well inside its stability limit for these stiffnesses (checked at start-up).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -235,6 +236,41 @@ def _advance(y, steps, dt, n, d, A, B, la0, lb0, mp, mm, mh, fo, ks, kc, cc, l0a
     _tensions(y, n, d, A, B, la0, lb0, kc, cc, l0a, l0b, broken, ta, tb, sa, sb)
     _tension_stats(ta, tb, n, broken, taut, stats)
 
+
+
+def _newton(f: Callable[[np.ndarray], np.ndarray], z0: np.ndarray, tol: float = 1e-13,
+            iterations: int = 60) -> np.ndarray | None:
+    """A root of ``f`` (scaled to order 1) by Newton's method with a forward-difference
+    Jacobian and a halving line search; None when it does not reach ``max|f| ≤ tol`` (the
+    caller falls back to MINPACK). The static equilibrium is a smooth 3n-unknown system that
+    converges in a few steps from the inextensible guess."""
+    z = np.array(z0, dtype=float)
+    r = f(z)
+    m = z.size
+    for _ in range(iterations):
+        if float(np.max(np.abs(r))) <= tol:
+            return z
+        J = np.empty((m, m))
+        for k in range(m):
+            h = 1e-7 * max(1.0, abs(z[k]))
+            dz = np.zeros(m)
+            dz[k] = h
+            J[:, k] = (f(z + dz) - r) / h
+        try:
+            step = np.linalg.solve(J, -r)
+        except np.linalg.LinAlgError:
+            return None
+        t, norm = 1.0, float(r @ r)
+        while True:
+            zn = z + t * step
+            rn = f(zn)
+            if float(rn @ rn) < norm or t < 1e-6:
+                break
+            t *= 0.5
+        if not float(rn @ rn) < norm:
+            return z if float(np.max(np.abs(r))) <= 1e3 * tol else None
+        z, r = zn, rn
+    return z if float(np.max(np.abs(r))) <= tol else None
 
 
 class Plant:
@@ -445,8 +481,6 @@ class Plant:
     def settle(self, p: np.ndarray | None = None) -> np.ndarray:
         """Put the plant at rest in static equilibrium with the end-effector at ``p``
         (default: reference), carriages holding. Returns the actuator forces that hold it."""
-        from scipy.optimize import fsolve
-
         n, d = self.n, self.d
         p = self.mech.p_ref if p is None else np.asarray(p, dtype=float)
         # Initial guess from the inextensible geometry: x = (nb - na)/2, h = (na + nb)/4.
@@ -455,7 +489,14 @@ class Plant:
         fo = self.mech.fo_mean
         scale = np.concatenate([np.full(2 * n, self.mech.size), np.full(n, fo)])
         z0 = np.concatenate([(nb - na) / 2, (na + nb) / 4, np.zeros(n)]) / scale
-        zs, info, ok, msg = fsolve(lambda q: self._residual(q * scale, p) / fo, z0, full_output=True, xtol=1e-14)
+        def scaled(q: np.ndarray) -> np.ndarray:
+            return self._residual(q * scale, p) / fo
+
+        zs, msg = _newton(scaled, z0), "Newton did not converge"
+        if zs is None:  # MINPACK's hybrid method, the robust (and slower to import) fallback
+            from scipy.optimize import fsolve
+
+            zs, _, _, msg = fsolve(scaled, z0, full_output=True, xtol=1e-14)
         z = zs * scale
         if np.max(np.abs(self._residual(z, p))) > 1e-6 * fo:  # judged by the residual itself
             raise ConfigError(f"plant: no static equilibrium at p = {p.tolist()} ({msg})")

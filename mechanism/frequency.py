@@ -12,6 +12,8 @@ found on a dense grid and refined with a bounded scalar minimiser.
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,6 +26,29 @@ from cableloop.mechanism.statics import static_cable_forces
 
 __all__ = ["FrequencyLimit", "direction_vector", "default_amplitude", "feasible_frequency",
            "max_actuator_force"]
+
+
+GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
+
+
+def _bounded_min(f: Callable[[float], float], lo: float, hi: float, xatol: float = 1e-12) -> tuple[float, float]:
+    """Golden-section search for the minimum of ``f`` on ``[lo, hi]`` (a bracket one grid step
+    either side of the grid's best point, where ``f`` is unimodal) to ``xatol``: ``(x, f(x))``,
+    the best point evaluated. The refinement needs nothing more (a scipy.optimize import costs
+    more start-up than every refinement of a run)."""
+    a, b = float(lo), float(hi)
+    c, d = b - GOLDEN * (b - a), a + GOLDEN * (b - a)
+    fc, fd = f(c), f(d)
+    while b - a > xatol:
+        if fc <= fd:
+            b, d, fd = d, c, fc
+            c = b - GOLDEN * (b - a)
+            fc = f(c)
+        else:
+            a, c, fc = c, d, fd
+            d = a + GOLDEN * (b - a)
+            fd = f(d)
+    return (c, fc) if fc <= fd else (d, fd)
 
 
 @dataclass(frozen=True)
@@ -103,8 +128,6 @@ def feasible_frequency(mech: Mechanism, direction: np.ndarray, amplitude: float,
 
     Raises :class:`WorkspaceError` if the path leaves the static workspace.
     """
-    from scipy.optimize import minimize_scalar  # here, not at module level: ~0.6 s to import
-
     e = np.asarray(direction, dtype=float)
     e = e / np.linalg.norm(e)
     _path_check(mech, e, amplitude, margin)
@@ -119,9 +142,8 @@ def feasible_frequency(mech: Mechanism, direction: np.ndarray, amplitude: float,
             continue
         i = int(np.argmin(col))
         lo, hi = max(-1.0, s[i] - ds), min(1.0, s[i] + ds)
-        res = minimize_scalar(lambda x: float(_ratios(mech, e, amplitude, np.array(x), margin)[j]),
-                              bounds=(lo, hi), method="bounded", options={"xatol": 1e-12})
-        val, x = (float(res.fun), float(res.x)) if res.fun < col[i] else (float(col[i]), float(s[i]))
+        x, fx = _bounded_min(lambda x: float(_ratios(mech, e, amplitude, np.array(x), margin)[j]), lo, hi)
+        val, x = (fx, x) if fx < col[i] else (float(col[i]), float(s[i]))
         if val < best:
             best, best_s, best_j = val, x, j
     n = mech.n
@@ -134,8 +156,6 @@ def feasible_frequency(mech: Mechanism, direction: np.ndarray, amplitude: float,
 def max_actuator_force(mech: Mechanism, direction: np.ndarray, amplitude: float, omega: float,
                        grid: int = 4001) -> float:
     """``max_t max_i |fm_i(t)|`` (N) of Eq. 11 along ``p = A sin(ωt) e``."""
-    from scipy.optimize import minimize_scalar
-
     e = np.asarray(direction, dtype=float) / np.linalg.norm(direction)
 
     def fm_abs(theta: np.ndarray) -> np.ndarray:
@@ -151,7 +171,6 @@ def max_actuator_force(mech: Mechanism, direction: np.ndarray, amplitude: float,
     dth = th[1] - th[0]
     for j in range(vals.shape[1]):
         i = int(np.argmax(vals[:, j]))
-        res = minimize_scalar(lambda x: -float(fm_abs(np.array(x))[j]), bounds=(th[i] - dth, th[i] + dth),
-                              method="bounded", options={"xatol": 1e-12})
-        best = max(best, -float(res.fun))
+        _, fx = _bounded_min(lambda x: -float(fm_abs(np.array(x))[j]), th[i] - dth, th[i] + dth)
+        best = max(best, -fx)
     return best

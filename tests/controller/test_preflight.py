@@ -163,22 +163,25 @@ def test_kd_limit_is_where_the_hil_loop_starts_to_oscillate(kd, grows):
     assert (growth > 5.0) == grows, growth
 
 
-@pytest.mark.parametrize("T, q, sigma", [(0.02, 5.0, 2e-6), (0.02, 5.0, 5e-5), (0.001, 5.0, 2e-6), (0.005, 1.0, 1e-5)])
-def test_estimator_gain_is_kalatas_alpha_beta(T, q, sigma):
-    """The Riccati solution against the closed form of the steady-state α-β filter for
-    white-noise acceleration (Kalata 1984): tracking index Λ = q T²/σ,
-    α = -(Λ² + 8Λ - (Λ+4)√(Λ²+8Λ))/8, β = (Λ² + 4Λ - Λ√(Λ²+8Λ))/4."""
+@pytest.mark.parametrize("T, q, sigma", [(0.02, 5.0, 2e-6), (0.02, 5.0, 5e-5), (0.001, 5.0, 2e-6), (0.005, 1.0, 1e-5),
+                                         (0.001, 50.0, 1e-7), (0.01, 0.1, 1e-3)])
+def test_estimator_gain_solves_the_riccati_equation(T, q, sigma):
+    """The closed-form α-β gain against scipy's discrete Riccati solver on the same model
+    (constant velocity, white-noise acceleration, position measured), and its poles against
+    eig((I - L H) A) of that solution."""
+    from scipy.linalg import solve_discrete_are
+
     from cableloop.controller.preflight import estimator_gain, estimator_poles
 
-    lam = q * T * T / sigma
-    r = math.sqrt(lam * lam + 8 * lam)
-    alpha = -(lam * lam + 8 * lam - (lam + 4) * r) / 8
-    beta = (lam * lam + 4 * lam - lam * r) / 4
+    A = np.array([[1.0, T], [0.0, 1.0]])
+    H = np.array([[1.0, 0.0]])
+    Q = q * q * np.array([[T ** 4 / 4, T ** 3 / 2], [T ** 3 / 2, T ** 2]])
+    P = solve_discrete_are(A.T, H.T, Q, np.array([[sigma ** 2]]))
+    ref = (P @ H.T / (H @ P @ H.T + sigma ** 2)).ravel()
     L = estimator_gain(T, q, sigma)
-    assert L[0] == pytest.approx(alpha, rel=1e-6) and L[1] * T == pytest.approx(beta, rel=1e-6)
-    # the poles: roots of z² - (2 - α - β) z + (1 - α)
-    ref = np.sort_complex(np.roots([1.0, -(2 - alpha - beta), 1 - alpha]))
-    np.testing.assert_allclose(np.sort_complex(estimator_poles(T, q, sigma)), ref, atol=1e-6)
+    np.testing.assert_allclose(L, ref, rtol=1e-6)
+    poles = np.linalg.eigvals((np.eye(2) - ref[:, None] @ H) @ A)
+    np.testing.assert_allclose(np.sort_complex(estimator_poles(T, q, sigma)), np.sort_complex(poles), atol=1e-6)
 
 
 def test_ringing_estimator_is_flagged_at_low_rate_only():

@@ -116,3 +116,29 @@ def test_small_oscillations_have_the_natural_frequencies(mech):
         freqs = 2 * np.pi * np.fft.rfftfreq(16 * len(xs), dt)
         assert 2 * np.pi / T < freqs[np.argmax(spec)]  # the peak is a real oscillation
         assert freqs[np.argmax(spec)] == pytest.approx(w, rel=0.02)
+
+
+@pytest.mark.parametrize("mech", [PLANAR, PLANAR_K, SPATIAL, UNEVEN, UNEVEN_3D],
+                         ids=["planar", "planar_k", "spatial", "planar_uneven", "spatial_uneven"])
+def test_settle_finds_minpacks_equilibrium(mech, monkeypatch):
+    """The Newton settle against MINPACK's fsolve (the fallback path, with Newton made to fail)
+    from the same start, at the reference and off it: the same state, and both residuals at
+    rounding level."""
+    import cableloop.hil_sim.plant as plant_mod
+
+    rng = np.random.default_rng(5)
+    n, d, fo = mech.n, mech.d, mech.fo_mean
+    for p in [mech.p_ref, mech.p_ref + 0.2 * mech.size * rng.uniform(-1, 1, d)]:
+        pl = Plant(mech, STIFF)
+        with monkeypatch.context() as m:  # Newton alone: no fallback
+            m.setattr("scipy.optimize.fsolve", lambda *a, **k: pytest.fail("Newton fell back to fsolve"))
+            fm = pl.settle(p)
+        x, h = pl.y[2 * d: 2 * d + n].copy(), pl.y[2 * d + 2 * n: 2 * d + 3 * n].copy()
+        with monkeypatch.context() as m:
+            m.setattr(plant_mod, "_newton", lambda f, z0: None)
+            ref = Plant(mech, STIFF)
+            fm_ref = ref.settle(p)
+        np.testing.assert_allclose(fm, fm_ref, rtol=1e-8, atol=1e-9 * fo)
+        np.testing.assert_allclose(x, ref.y[2 * d: 2 * d + n], atol=1e-12)
+        np.testing.assert_allclose(h, ref.y[2 * d + 2 * n: 2 * d + 3 * n], atol=1e-12)
+        assert np.max(np.abs(pl._residual(np.concatenate([x, h, fm]), p))) < 1e-9 * fo

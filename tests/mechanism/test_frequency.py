@@ -55,3 +55,23 @@ def test_amplitude_leaving_workspace_is_refused(mech):
         feasible_frequency(mech, direction_vector(mech, "diagonal"), 1.5 * mech.size)
     with pytest.raises(WorkspaceError, match="direction"):
         direction_vector(mech, "sideways")
+
+
+def test_the_bracket_refinement_finds_scipys_minimum():
+    """The golden-section refinement against scipy's bounded Brent on unimodal brackets."""
+    from scipy.optimize import minimize_scalar
+
+    from cableloop.mechanism.frequency import _bounded_min
+
+    rng = np.random.default_rng(3)
+    for _ in range(40):
+        c, k, w = rng.normal(), rng.uniform(0.1, 10.0), rng.uniform(0.01, 0.2)
+        f = lambda x: k * (x - c) ** 2 + 0.1 * k * (x - c) ** 4  # noqa: E731
+        lo, hi = c - rng.uniform(0.0, w), c + rng.uniform(0.0, w)
+        x, fx = _bounded_min(f, lo, hi)
+        ref = minimize_scalar(f, bounds=(lo, hi), method="bounded", options={"xatol": 1e-12})
+        assert abs(x - ref.x) < 1e-7 and fx <= ref.fun + 1e-15
+        assert lo <= x <= hi
+    # a minimum at the bracket's edge (monotone f) is found at that edge
+    x, _ = _bounded_min(lambda x: x, 0.5, 0.7)
+    assert abs(x - 0.5) < 1e-11
