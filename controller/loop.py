@@ -182,6 +182,11 @@ class Controller:
                         np.zeros(self.mech.n), self.T, (z, z, z), (z, z, z), 1.0, 0.0, 0.0, 0.0)
         self.guard = TensionGuard(c.tension_margin, c.guard_decel, c.guard_cycles)
         self.stats = CycleStats(self.T, c.deadline_factor)
+        self.run_queue: Callable[[], float | None] | None = None
+        """the loop thread's run-queue wait (s, cumulative; ``RunQueueMeter.read``), read at every
+        SYNC to attribute deadline misses; None: not metered"""
+        self._wait_mark: float | None = None
+        self._period_wait: float | None = None
         self._misses = WindowCount(c.deadline_miss_window)
         self._e2e = WindowCount(c.e2e_error_window)
         self._rejects_seen = self._e2e_seen = 0  # the master's totals, as of the last cycle
@@ -244,6 +249,10 @@ class Controller:
         self.stats.starts.append(now)
         self._period = None if self._last_wake is None else now - self._last_wake
         self._last_wake = now
+        if self.run_queue is not None:  # the loop's run-queue wait over the period just ended
+            w = self.run_queue()
+            self._period_wait = None if w is None or self._wait_mark is None else w - self._wait_mark
+            self._wait_mark = w
         self.fm_prev, self.fm_applied = self.fm_applied, self.fm_next.copy()
         forces = [0.0] * 3
         for k, i in enumerate(self.node_ids):
@@ -353,7 +362,7 @@ class Controller:
                 self.stats.wake_to_compute_max = inside
         answered, lm_list = self._measure()  # scalar checks in Python: numpy reductions cost µs each
         valid = self._valid = np.array(answered)
-        if self.stats.add_period(self._period):
+        if self.stats.add_period(self._period, self._period_wait):
             self._misses.add(self.cycles)
         # The time between the last two SYNCs sent, within [0.2 T, the node watchdog]: a stall
         # is integrated as long as it was (the plant kept moving), a glitch in the clock is not

@@ -44,7 +44,7 @@ from cableloop.errors import ConfigError
 if TYPE_CHECKING:
     from cableloop.config import ControlSection
 
-__all__ = ["Pacer", "CycleStats", "run_queue_wait", "process_age", "CpuLatencyHold", "apply_realtime",
+__all__ = ["Pacer", "CycleStats", "run_queue_wait", "RunQueueMeter", "process_age", "CpuLatencyHold", "apply_realtime",
            "hold_cpu_latency",
            "percentiles_us", "rt_share", "spin_limit", "check_rt_budget", "check_rt_config", "normal_priority_wait",
            "FIFO_PRIORITY"]
@@ -59,6 +59,32 @@ def run_queue_wait() -> float | None:
         return int(Path("/proc/thread-self/schedstat").read_text().split()[1]) / 1e9
     except (OSError, ValueError, IndexError):
         return None
+
+
+class RunQueueMeter:
+    """:func:`run_queue_wait` of the thread that made it, cheap enough to read every cycle (one
+    ``pread`` of a descriptor kept open, ~2 µs): what attributes each deadline miss to the host
+    (the loop was runnable and waited for a CPU) or to the loop itself (it slept or computed)."""
+
+    def __init__(self) -> None:
+        try:
+            self._fd: int | None = os.open("/proc/thread-self/schedstat", os.O_RDONLY)
+        except OSError:
+            self._fd = None
+
+    def read(self) -> float | None:
+        """s runnable without a CPU since the thread started; None where the kernel does not say."""
+        if self._fd is None:
+            return None
+        try:
+            return int(os.pread(self._fd, 128, 0).split()[1]) / 1e9
+        except (OSError, ValueError, IndexError):
+            return None
+
+    def close(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
 
 
 def process_age() -> float | None:
@@ -93,19 +119,28 @@ class CycleStats:
     sends: list[float] = field(default_factory=list)  # cycle start → CMD handed to the bus (wall)
     starts: list[float] = field(default_factory=list)  # each cycle's start on the controller's clock (s)
     misses: int = 0
+    miss_excess: float = 0.0
+    """s, Σ (period - T) over the missed periods: the time the misses lost"""
+    miss_wait: float | None = None
+    """s, the loop's run-queue wait within the missed periods (None: not metered,
+    :class:`RunQueueMeter`): the host's share of :attr:`miss_excess`"""
     late_feedback: int = 0
     # longest wake-up → compute start (s, the controller's clock): a stall inside a cycle (in the
     # send or the feedback wait) that ends the run before the next wake-up shows in no period.
     # Over the whole run, in the windowed summary too (one running max, no per-cycle list).
     wake_to_compute_max: float = 0.0
 
-    def add_period(self, period: float | None) -> bool:
-        """Record one cycle's period (None: the first); True if it missed its deadline."""
+    def add_period(self, period: float | None, wait: float | None = None) -> bool:
+        """Record one cycle's period (None: the first) and the loop's run-queue wait within it
+        (None: not metered); True if it missed its deadline."""
         if period is None:
             return False
         self.periods.append(period)
         if period > self.deadline_factor * self.period:
             self.misses += 1
+            self.miss_excess += period - self.period
+            if wait is not None:
+                self.miss_wait = (self.miss_wait or 0.0) + wait
             return True
         return False
 

@@ -81,10 +81,14 @@ def run_realtime(cfg: Config | compose.Rig, traj: Trajectory, *, force: bool = F
         gc.disable()
         t0 = time.perf_counter()
         wait0 = rt_timing.run_queue_wait()
+        meter = rt_timing.RunQueueMeter()  # opened here: by the loop's own thread
+        ctrl.run_queue = meter.read
         try:
             run_session(ctrl, driver, stop_requested=lambda: len(stop), max_cycles=max_cycles)
         finally:
             gc.enable()
+            meter.close()
+            ctrl.run_queue = None
         elapsed = time.perf_counter() - t0
         wait1 = rt_timing.run_queue_wait()
         s = summarise(ctrl.outcome(), None, None, None, bus.bits, elapsed, cfg.can.bitrate,
@@ -93,6 +97,9 @@ def run_realtime(cfg: Config | compose.Rig, traj: Trajectory, *, force: bool = F
         s["realtime_measures"] = rt
         # the loop's time runnable without a CPU: a busy host's share of any deadline misses
         s["run_queue_wait_s"] = None if wait0 is None or wait1 is None else wait1 - wait0
+        # what the deadline misses lost (Σ period - T) and how much of it the loop waited for a CPU
+        s["deadline_miss_excess_s"] = ctrl.stats.miss_excess
+        s["deadline_miss_wait_s"] = ctrl.stats.miss_wait
         s["interrupted"] = bool(stop)
         s["preflight"] = rep.as_dict()
         s["bus"] = {"channel_info": str(getattr(raw, "channel_info", "")), "fd": link.fd}

@@ -170,7 +170,7 @@ def test_controller_killed_node_watchdogs_reach_safe_state_in_time():
         t_last = sim.plant.t
         fault_t = {}
         while len(fault_t) < 3 and sim.plant.t - t_last < 1.0:
-            sim.step(0.0005)
+            sim.idle_step(0.0005)  # simulated time: the watchdogs are timed on it, not on this host
             for n in sim.nodes:
                 if n.state is State.FAULT and n.node not in fault_t:
                     fault_t[n.node] = sim.plant.t

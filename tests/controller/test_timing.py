@@ -117,3 +117,32 @@ def test_pacer_grid_phase_puts_wakeups_at_k_plus_phase_periods(phase, monkeypatc
 def test_pacer_refuses_a_phase_outside_0_1():
     with pytest.raises(ValueError, match="grid_phase"):
         Pacer(1e-3, "spin", phase=1.5)
+
+
+def test_missed_periods_carry_their_lost_time_and_their_wait():
+    from cableloop.controller.timing import CycleStats
+
+    st = CycleStats(1e-3, 3.0)
+    for period, wait in [(None, None), (1e-3, 0.0), (5e-3, 4e-3), (2.9e-3, 1e-3), (3.5e-3, None), (1.1e-3, 0.0)]:
+        st.add_period(period, wait)
+    assert st.misses == 2
+    assert st.miss_excess == pytest.approx(4e-3 + 2.5e-3, abs=1e-15)
+    assert st.miss_wait == pytest.approx(4e-3)  # the unmetered miss adds no wait
+    assert CycleStats(1e-3, 3.0).miss_wait is None
+
+
+def test_run_queue_meter_reads_what_the_kernel_says():
+    """The kept-open descriptor against a fresh read of the same file, from the same thread."""
+    from cableloop.controller.timing import RunQueueMeter, run_queue_wait
+
+    m = RunQueueMeter()
+    try:
+        a = m.read()
+        b = run_queue_wait()
+        c = m.read()
+    finally:
+        m.close()
+    if b is None:
+        pytest.skip("no /proc/thread-self/schedstat here")
+    assert a is not None and c is not None and a <= b <= c and c - a < 0.05
+    assert m.read() is None  # closed
