@@ -249,10 +249,6 @@ class Controller:
         self.stats.starts.append(now)
         self._period = None if self._last_wake is None else now - self._last_wake
         self._last_wake = now
-        if self.run_queue is not None:  # the loop's run-queue wait over the period just ended
-            w = self.run_queue()
-            self._period_wait = None if w is None or self._wait_mark is None else w - self._wait_mark
-            self._wait_mark = w
         self.fm_prev, self.fm_applied = self.fm_applied, self.fm_next.copy()
         forces = [0.0] * 3
         for k, i in enumerate(self.node_ids):
@@ -261,6 +257,10 @@ class Controller:
         t_send = self.clock()  # just before the send: what the bus's echo, if any, refines
         self.master.send_command(modes, forces)
         self.stats.sends.append(time.perf_counter() - w0)  # wall time, like compute
+        if self.run_queue is not None:  # the run-queue wait over the period just ended (after the send)
+            w = self.run_queue()
+            self._period_wait = None if w is None or self._wait_mark is None else w - self._wait_mark
+            self._wait_mark = w
         self._send_dt = None if self._t_sync is None else t_send - self._t_sync
         self._t_sync = t_send
 
