@@ -67,8 +67,10 @@ def test_sim_and_run_processes_over_vcan(vcan, tmp_path):
     text = text.replace("[can]", "[can]\ncommand_timeout = 0.2\nheartbeat_timeout = 1.0")
     # No spinning: under TCG a spinning controller can starve the simulator process of the CPU.
     assert "\nkd =" not in text and "\nkp =" not in text  # planar.toml has the defaults: override them
-    text = text.replace("[control]", '[control]\ntiming = "sleep"\nfeedback_timeout_cycles = 100\n'
-                        "deadline_miss_limit = 100000\nkp = 100.0\nkd = 10.0\ndisturbance_bandwidth = 0.0\n"
+    # enable_timeout 10 s: under TCG on a busy host the simulator's first FB can take seconds.
+    text = text.replace("[control]", '[control]\ntiming = "sleep"\nenable_timeout = 10.0\n'
+                        "feedback_timeout_cycles = 100\ndeadline_miss_limit = 100000\nkp = 100.0\nkd = 10.0\n"
+                        "disturbance_bandwidth = 0.0\n"
                         "sigma_lm = 5e-5\nsigma_delta = 2e-4")
     cfg.write_text(text)
     sim = subprocess.Popen([str(BIN), "sim", str(cfg), "--interface", "socketcan", "--channel", vcan,
