@@ -43,9 +43,9 @@ def _run(tmp_path: Path, *extra: str, env: dict[str, str] | None = None) -> tupl
 
 
 HOST_STOPS = ("deadline_misses", "feedback_timeout", "node_fault")
-MISS_UNEXPLAINED_S = 1.5e-3
-"""s a missed period may lose to what the loop's run-queue wait does not show (the hypervisor's
-stalls of the whole VM: ≤ 1-2 ms a miss here, plus twice the longest stall the probe saw)"""
+MISS_UNSEEN_S = 0.5e-3
+"""s of each missed period allowed to what the loop's run-queue wait does not show (the
+hypervisor's stalls of the whole VM, a wait for the GIL behind a preempted thread)"""
 SABOTAGE_SLEEP_S = 5e-3
 """the deliberately slow controller's sleep per cycle: well above what a miss may lose unseen"""
 """the e-stops a host that takes the CPU away can cause (the watchdog only as COMMAND_TIMEOUT)"""
@@ -54,25 +54,20 @@ SABOTAGE_SLEEP_S = 5e-3
 def _host_stop_unexplained(run: dict, sim: dict, stalls: Stalls) -> str | None:
     """Why ``run``'s e-stop is not the host's doing, or None if host stalls explain it: the probe saw
     the host stall, and the loops waited for a CPU at least as long as the stop implies they lost
-    (the missed periods' lost time, up to what the guest cannot see, in the loop's waits within
-    them; a feedback timeout its cycles of the simulator's or the controller's time; a watchdog
-    stop the node's command_timeout)."""
+    (the missed periods' lost time; a feedback timeout its cycles of the simulator's or the
+    controller's time; a watchdog stop the node's command_timeout)."""
     cfg = load_config(CONFIGS / "planar.toml")
     est, wait_run, wait_sim = run["estop"], run["run_queue_wait_s"], sim["run_queue_wait_s"]
     why = (f"{est['reason']}: {stalls.summary()}; run-queue wait run {wait_run} s, sim {wait_sim} s; "
            f"{run['deadline_misses']} misses in {run['cycles']} cycles; timing {json.dumps(run.get('timing'))}")
     if est["reason"] not in HOST_STOPS or est["reason"] == "node_fault" and "COMMAND_TIMEOUT" not in est["detail"]:
         return f"not a stop a host causes: {est}"
-    excess, in_misses = run["deadline_miss_excess_s"], run["deadline_miss_wait_s"]
-    if in_misses is not None:
-        # the missed periods themselves: their lost time is the loop's run-queue wait within them,
-        # up to what the guest cannot see (MISS_UNEXPLAINED_S)
-        unseen = MISS_UNEXPLAINED_S * run["deadline_misses"] + 2 * stalls.max_us * 1e-6
-        if excess - in_misses > unseen:
-            return (f"misses the loop's own waits for a CPU do not explain ({excess * 1e3:.1f} ms lost, "
-                    f"{in_misses * 1e3:.1f} ms of it waiting, {unseen * 1e3:.1f} ms allowed unseen): {why}")
-    elif not host_explains(stalls, wait_run, run["deadline_misses"] * 2e-3):
-        return f"misses the host does not explain: {why}"
+    # the time the misses lost (Σ period - T over the missed periods; at least 2·T a miss where
+    # the run does not say) is covered by the loop's run-queue wait over the run
+    excess = run.get("deadline_miss_excess_s")
+    lost = excess - MISS_UNSEEN_S * run["deadline_misses"] if excess is not None else run["deadline_misses"] * 2e-3
+    if not host_explains(stalls, wait_run, lost):
+        return f"misses the host does not explain ({lost * 1e3:.1f} ms lost): {why}"
     if est["reason"] == "feedback_timeout" and not host_explains(
             stalls, max(wait_run, wait_sim or 0.0), cfg.control.feedback_timeout_cycles / cfg.control.rate):
         return f"a feedback timeout the host does not explain: {why}"
@@ -185,7 +180,7 @@ def test_a_controller_that_is_itself_slow_fails_the_two_process_checks(tmp_path)
     print(run["estop"], run["cycles"], run["deadline_misses"], run["run_queue_wait_s"], run["deadline_miss_excess_s"],
           run["deadline_miss_wait_s"], stalls.summary())
     assert run["estop"] is not None, "the sabotage did not slow the controller down"
-    with pytest.raises(AssertionError, match="the host does not explain|do not explain|not a stop a host causes"):
+    with pytest.raises(AssertionError, match="the host does not explain|not a stop a host causes"):
         _check_two_process_run(out, stalls)
 
 
