@@ -44,10 +44,9 @@ from cableloop.errors import ConfigError
 if TYPE_CHECKING:
     from cableloop.config import ControlSection
 
-__all__ = ["Pacer", "CycleStats", "run_queue_wait", "RunQueueMeter", "process_age", "CpuLatencyHold", "apply_realtime",
-           "hold_cpu_latency",
-           "percentiles_us", "rt_share", "spin_limit", "check_rt_budget", "check_rt_config", "normal_priority_wait",
-           "FIFO_PRIORITY"]
+__all__ = ["Pacer", "CycleStats", "run_queue_wait", "RunQueueMeter", "process_age", "CpuLatencyHold",
+           "apply_realtime", "hold_cpu_latency", "percentiles_us", "rt_share", "spin_limit", "check_rt_budget",
+           "check_rt_config", "normal_priority_wait", "FIFO_PRIORITY"]
 
 
 def run_queue_wait() -> float | None:
@@ -55,10 +54,11 @@ def run_queue_wait() -> float | None:
     kernel's accounting, ``/proc/thread-self/schedstat``); None where the kernel does not say.
     Over a run it tells host overload (the loop wanted the CPU and did not get it) from a loop
     that is slow by itself (it computed or slept too long, waiting for nothing)."""
+    meter = RunQueueMeter()
     try:
-        return int(Path("/proc/thread-self/schedstat").read_text().split()[1]) / 1e9
-    except (OSError, ValueError, IndexError):
-        return None
+        return meter.read()
+    finally:
+        meter.close()
 
 
 class RunQueueMeter:

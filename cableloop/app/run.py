@@ -80,17 +80,17 @@ def run_realtime(cfg: Config | compose.Rig, traj: Trajectory, *, force: bool = F
         gc.freeze()
         gc.disable()
         t0 = time.perf_counter()
-        wait0 = rt_timing.run_queue_wait()
         meter = rt_timing.RunQueueMeter()  # opened here: by the loop's own thread
+        wait0 = meter.read()
         ctrl.run_queue = meter.read
         try:
             run_session(ctrl, driver, stop_requested=lambda: len(stop), max_cycles=max_cycles)
         finally:
             gc.enable()
-            meter.close()
             ctrl.run_queue = None
+            wait1 = meter.read()
+            meter.close()
         elapsed = time.perf_counter() - t0
-        wait1 = rt_timing.run_queue_wait()
         s = summarise(ctrl.outcome(), None, None, None, bus.bits, elapsed, cfg.can.bitrate,
                       amplitude=traj.amplitude if isinstance(traj, Sinusoid) else None)
         s["mode"] = "realtime"
