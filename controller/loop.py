@@ -625,8 +625,17 @@ class Controller:
 
     def _finish_compute(self, t0: float) -> None:
         self.stats.computes.append(time.perf_counter() - t0)
+        self._cycle_end()
         if self._observers:
             self._notify()
+
+    def _cycle_end(self) -> None:
+        """The cycle's work is over (computed, or stopped): its wake-to-end time on the
+        controller's clock into ``CycleStats.wake_to_end_max``."""
+        if self._last_wake is not None:
+            span = self.clock() - self._last_wake
+            if span > self.stats.wake_to_end_max:
+                self.stats.wake_to_end_max = span
 
     # ------------------------------------------------------------ observers
     def observe(self, fn: Observer, every: int = 1, timing: bool = False) -> None:
@@ -669,6 +678,7 @@ class Controller:
         if self.stopping is not None and stop is not self.stopping:
             stop.detail += (f" (during the controlled stop for {self.stopping.reason.name.lower()}: "
                             f"{self.stopping.detail})")
+        self._cycle_end()  # a stall in the cycle that stopped shows in no period
         self.estop = stop
         self.master.estop(int(stop.reason))
         self.on_event("estop", {"reason": stop.reason.name.lower(), "detail": stop.detail})

@@ -129,6 +129,9 @@ class CycleStats:
     # send or the feedback wait) that ends the run before the next wake-up shows in no period.
     # Over the whole run, in the windowed summary too (one running max, no per-cycle list).
     wake_to_compute_max: float = 0.0
+    # longest wake-up → end of the cycle's work (its compute done, or the e-stop raised in it):
+    # a stall inside the compute that ends the run in the same cycle shows here and nowhere else.
+    wake_to_end_max: float = 0.0
 
     def add_period(self, period: float | None, wait: float | None = None) -> bool:
         """Record one cycle's period (None: the first) and the loop's run-queue wait within it
@@ -175,7 +178,8 @@ class CycleStats:
                 "period_error_p50_us": err["p50"], "period_error_p99_us": err["p99"],
                 "period_error_p99_9_us": err["p99_9"], "period_error_max_us": err["max"],
                 "compute_p50_us": comp["p50"], "compute_p99_us": comp["p99"], "compute_max_us": comp["max"],
-                "wake_to_compute_max_us": 1e6 * self.wake_to_compute_max}
+                "wake_to_compute_max_us": 1e6 * self.wake_to_compute_max,
+                "wake_to_end_max_us": 1e6 * self.wake_to_end_max}
 
 
 YIELD_EVERY = 1e-4  # s: GIL hand-over interval while spinning

@@ -120,3 +120,34 @@ def test_cli_stall_option_runs_and_reports(tmp_path):
 
     s = json.loads(out.stdout)
     assert s["estop"] is None and s["completed"] and s["period_max_us"] > 5000
+
+
+def test_a_stall_inside_the_compute_that_ends_the_run_shows_in_its_timing(monkeypatch):
+    """The process stopped 0.3 s (6× the node watchdog, beyond the heartbeat timeout) after the
+    cycle's compute began: on resuming, the same cycle finds the heartbeats stale, reads the
+    nodes' watchdog FAULT and e-stops, so no later wake-up times the stall. Only the stopped
+    cycle's wake-to-end time can show it: the wake, the simulator's period of physics, then the
+    stall (lockstep: exact)."""
+    stall = 0.3
+    from cableloop.app import compose
+    from cableloop.controller.loop import Controller
+
+    held: dict = {}
+    make_sim = compose.simulator
+    monkeypatch.setattr(compose, "simulator", lambda *a, **k: held.setdefault("sim", make_sim(*a, **k)))
+    measure = Controller._measure
+
+    def stalled_measure(self):
+        if self.cycles == 1500 and not held.get("stalled"):
+            held["stalled"] = True
+            held["sim"].idle_step(stall)
+        return measure(self)
+
+    monkeypatch.setattr(Controller, "_measure", stalled_measure)
+    cfg, _, res = _run(0.0)
+    s, T = res.summary, 1.0 / cfg.control.rate
+    assert held.get("stalled") and stall > cfg.can.heartbeat_timeout > 4 * cfg.can.command_timeout
+    assert s["estop"]["reason"] == "node_fault" and "COMMAND_TIMEOUT" in s["estop"]["detail"], s["estop"]
+    t = s["timing"]
+    assert t["wake_to_end_max_us"] == pytest.approx(1e6 * (stall + T), abs=1e-3)
+    assert max(t["period_max_us"], t["wake_to_compute_max_us"]) < 1e6 * 2 * T  # seen by nothing else

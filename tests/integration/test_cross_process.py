@@ -218,11 +218,11 @@ def test_controller_stall_beyond_the_watchdog_ends_in_the_safe_state(tmp_path):
     sim = json.loads((out / "sim.json").read_text())
     assert (out / "run.rc").read_text().strip() == "5", (out / "run.err").read_text()
     assert run["estop"]["reason"] == "node_fault" and "COMMAND_TIMEOUT" in run["estop"]["detail"], run["estop"]
-    # the stall is in the run's own figures: a period if it fell in the wait for the next
-    # cycle; else (in the send or the feedback wait, the e-stop coming before the next wake)
-    # the cycle's wake-to-compute time (a CI run failed on the period alone: 2.5 ms max)
+    # the stall is in the run's own figures wherever it fell: a period if in the wait for the
+    # next cycle; else (in the send, the feedback wait or the compute, the e-stop coming before
+    # the next wake) the stopped cycle's wake-to-end time
     t = run["timing"]
-    assert max(t["period_max_us"], t["wake_to_compute_max_us"]) > 0.2e6 * 0.9, t
+    assert max(t["period_max_us"], t["wake_to_end_max_us"]) > 0.2e6 * 0.9, t
     assert set(sim["node_states"].values()) == {"FAULT"}
     assert set(sim["node_faults"].values()) == {"COMMAND_TIMEOUT"}
 
