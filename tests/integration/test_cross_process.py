@@ -43,12 +43,16 @@ def _run(tmp_path: Path, *extra: str, env: dict[str, str] | None = None) -> tupl
 
 
 HOST_STOPS = ("deadline_misses", "feedback_timeout", "node_fault")
+"""the e-stops a host that takes the CPU away can cause (the watchdog only as COMMAND_TIMEOUT)"""
 MISS_UNSEEN_S = 0.5e-3
 """s of each missed period allowed to what the loop's run-queue wait does not show (the
 hypervisor's stalls of the whole VM, a wait for the GIL behind a preempted thread)"""
+MISS_SEEN_SHARE = 0.9
+"""the share of the rest of the misses' lost time the run-queue wait must cover: a starved
+loop's waits cover it all but a few per cent (the GIL waits grow with the stalls); a loop that
+sleeps or computes through its misses covers a third or less"""
 SABOTAGE_SLEEP_S = 5e-3
 """the deliberately slow controller's sleep per cycle: well above what a miss may lose unseen"""
-"""the e-stops a host that takes the CPU away can cause (the watchdog only as COMMAND_TIMEOUT)"""
 
 
 def _host_stop_unexplained(run: dict, sim: dict, stalls: Stalls) -> str | None:
@@ -66,7 +70,7 @@ def _host_stop_unexplained(run: dict, sim: dict, stalls: Stalls) -> str | None:
     # the run does not say) is covered by the loop's run-queue wait over the run
     excess = run.get("deadline_miss_excess_s")
     lost = excess - MISS_UNSEEN_S * run["deadline_misses"] if excess is not None else run["deadline_misses"] * 2e-3
-    if not host_explains(stalls, wait_run, lost):
+    if not host_explains(stalls, wait_run, MISS_SEEN_SHARE * lost):
         return f"misses the host does not explain ({lost * 1e3:.1f} ms lost): {why}"
     if est["reason"] == "feedback_timeout" and not host_explains(
             stalls, max(wait_run, wait_sim or 0.0), cfg.control.feedback_timeout_cycles / cfg.control.rate):
@@ -242,9 +246,13 @@ def test_simulator_stall_is_caught_up_like_hardware(tmp_path):
     sim = json.loads((out / "sim.json").read_text())
     if not run["completed"]:
         # a host stall on top of ours: beyond the feedback timeout or the watchdog, the safe end;
-        # deadline misses only as many as the host's stalls explain
-        unexplained = _host_stop_unexplained(run, sim, stalls)
-        assert unexplained is None, unexplained
+        # deadline misses only as many as the host's stalls explain; or the tension guard's
+        # controlled run-down (exit 6), as in test_sim_and_run_as_two_processes
+        if run["estop"] is None:
+            assert (out / "run.rc").read_text().strip() == "6" and run["guard"]["stopped"], run["guard"]
+        else:
+            unexplained = _host_stop_unexplained(run, sim, stalls)
+            assert unexplained is None, unexplained
         assert sim["slack_events"] == 0 or run["timing"]["period_max_us"] > 3000.0, run["timing"]
         return
     if run["timing"]["period_max_us"] > 20e3:
