@@ -11,6 +11,8 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install -q --upgrade pip
 	@# setuptools warns that ./cableloop shadows the package: it is the package (editable install)
 	PYTHONWARNINGS=ignore $(BIN)/python -m pip install -q -e '.[test,telemetry,foxglove,vm]'
+	@# the numba kernels compiled now, so that the first run starts in about a second
+	$(BIN)/cableloop warm configs/planar.toml
 	@touch $@
 
 # Main job: a HIL run on the embedded default (in-process virtual CAN, lockstep).

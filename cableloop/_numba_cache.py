@@ -14,10 +14,12 @@ import hashlib
 import os
 import shutil
 import sys
+import time
+from collections.abc import Callable
 from importlib import metadata
 from pathlib import Path
 
-__all__ = ["source_key", "configure"]
+__all__ = ["source_key", "configure", "cache_dir", "announce_compiles"]
 
 KEEP = 3
 """keyed directories kept (the newest): an older checkout switched back to recompiles"""
@@ -90,3 +92,49 @@ def _prune(parent: Path, keep: Path) -> None:
             shutil.rmtree(d, ignore_errors=True)
     except OSError:
         pass
+
+
+def cache_dir() -> str | None:
+    """The keyed directory numba caches into (``configure``), or None if it could not be set."""
+    return os.environ.get("NUMBA_CACHE_DIR")
+
+
+COMPILING = ("compiling the numba kernels: the first run after an install or a change to the source "
+             "(about a minute on a small machine; `cableloop warm CONFIG` does it ahead)")
+
+
+_compiled: list[str] | None = None
+
+
+def announce_compiles(write: Callable[[str], None]) -> list[str]:
+    """Report numba's compiles in this process (cache misses; a kernel loaded from the cache says
+    nothing) to ``write``: :data:`COMPILING` at the first, then each kernel as it is done, with
+    its time. Returns the list the compiled kernels' names (``module.function``) are appended
+    to; once per process (a second call returns the same list and keeps the first ``write``)."""
+    global _compiled
+    if _compiled is not None:
+        return _compiled
+    from numba.core import event
+
+    done: list[str] = []
+    _compiled = done
+
+    class _Compiles(event.Listener):
+        def __init__(self) -> None:
+            self.started: list[float] = []  # nested: a kernel's callees compile inside it
+
+        def on_start(self, ev: event.Event) -> None:
+            if not done and not self.started:
+                write(COMPILING)
+            self.started.append(time.perf_counter())
+
+        def on_end(self, ev: event.Event) -> None:
+            t = time.perf_counter() - self.started.pop() if self.started else float("nan")
+            f = ev.data["dispatcher"].py_func
+            if f.__module__.startswith("cableloop."):  # numba's own overloads compile inside ours
+                name = f"{f.__module__.rpartition('.')[2]}.{f.__qualname__}"
+                done.append(name)
+                write(f"compiled {name} in {t:.1f} s")
+
+    event.register("numba:compile", _Compiles())
+    return done

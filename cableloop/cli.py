@@ -29,21 +29,26 @@ class Command:
     name: str
     help: str
     configure: str
+    kernels: bool = False
+    """runs numba kernels: a compile (a cold cache) is announced on stderr"""
 
 
 COMMANDS: tuple[Command, ...] = (
     Command("analyze", "the paper's analyses: frequency limits, modes, report",
-            "cableloop.app.analyze:configure"),
+            "cableloop.app.analyze:configure", kernels=True),
     Command("can", "the CAN protocol: bus load, monitor, logs, C codec", "cableloop.app.can:configure"),
-    Command("sim", "run the HIL plant simulator behind virtual actuator nodes", "cableloop.app.sim:configure"),
+    Command("sim", "run the HIL plant simulator behind virtual actuator nodes", "cableloop.app.sim:configure",
+            kernels=True),
     Command("run", "drive the nodes in real time over CAN (hardware or a `cableloop sim`)",
-            "cableloop.app.control:configure_run"),
+            "cableloop.app.control:configure_run", kernels=True),
     Command("hil", "controller + simulator together (in-process virtual CAN, lockstep)",
-            "cableloop.app.control:configure_hil"),
+            "cableloop.app.control:configure_hil", kernels=True),
     Command("plan", "the fastest timing of a path that keeps every cable taut (TOPP-RA)",
-            "cableloop.app.plan:configure"),
+            "cableloop.app.plan:configure", kernels=True),
     Command("identify", "measure the robot's masses, preloads, stiffness and friction; write a calibrated config",
-            "cableloop.app.identify:configure"),
+            "cableloop.app.identify:configure", kernels=True),
+    Command("warm", "compile the numba kernels ahead of the first run (after an install or an update)",
+            "cableloop.app.warm:configure", kernels=True),
     Command("echo", "print decoded telemetry for a key expression", "cableloop.app.telemetry:configure_echo"),
     Command("record", "store telemetry (MCAP or JSON lines) for replay, Foxglove and PlotJuggler",
             "cableloop.app.telemetry:configure_record"),
@@ -96,6 +101,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser(_chosen(argv))
     args = parser.parse_args(argv)
     _logging(args.verbose, args.can_debug)
+    if any(c.name == args.command and c.kernels for c in COMMANDS):
+        from cableloop._numba_cache import announce_compiles
+
+        announce_compiles(lambda m: print(f"cableloop: {m}", file=sys.stderr, flush=True))
     try:
         return int(args.func(args) or 0)
     except CableloopError as e:

@@ -125,7 +125,10 @@ def ekf_step_kernel(A, B, la0, lb0, mp, mm, fo, k, x, P, predict, dt, q, fm, z, 
             Q[j, d + j] = q * dt ** 3 / 2.0
             Q[d + j, j] = q * dt ** 3 / 2.0
             Q[d + j, d + j] = q * dt * dt
-        P[:, :] = k_mat(k_mat(F, P), F.T) + Q
+        FPF = k_mat(k_mat(F, P), F.T)
+        for a_ in range(m2):  # element by element: numba's slice assignment compiles its shape-error message
+            for b_ in range(m2):
+                P[a_, b_] = FPF[a_, b_] + Q[a_, b_]
     out[n] = 0.0
     rows = 0
     for i in range(n):
@@ -187,9 +190,14 @@ def ekf_step_kernel(A, B, la0, lb0, mp, mm, fo, k, x, P, predict, dt, q, fm, z, 
     S = k_mat(H, PHT) + R
     Si = k_inv(S)
     K = k_mat(PHT, Si)
-    out[n] = np.dot(y, k_mv(Si, y))
+    Siy = k_mv(Si, y)
+    nis = 0.0
+    for a_ in range(rows):
+        nis += y[a_] * Siy[a_]
+    out[n] = nis
     dx = k_mv(K, y)
-    x[:] = x + dx
+    for j in range(m2):
+        x[j] += dx[j]
     if predict and bias_gain > 0.0:
         for j in range(d):
             step = dx[d + j] / dt
@@ -197,7 +205,10 @@ def ekf_step_kernel(A, B, la0, lb0, mp, mm, fo, k, x, P, predict, dt, q, fm, z, 
             bias[2 * d + j] = step
             bias[j] += BIAS_FILTER * bias_gain * (bias[d + j] - bias[j])
     I_KH = np.eye(m2) - k_mat(K, H)
-    P[:, :] = k_mat(k_mat(I_KH, P), I_KH.T) + k_mat(k_mat(K, R), K.T)
+    J1, J2 = k_mat(k_mat(I_KH, P), I_KH.T), k_mat(k_mat(K, R), K.T)
+    for a_ in range(m2):
+        for b_ in range(m2):
+            P[a_, b_] = J1[a_, b_] + J2[a_, b_]
 
 
 def measure_elastic(model: PointModel, p: np.ndarray, pd: np.ndarray, fm: np.ndarray, kc: float,

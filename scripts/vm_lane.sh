@@ -41,10 +41,8 @@ mkdir -p "$VMC"
 export NUMBA_CPU_NAME=generic NUMBA_CPU_FEATURES=""
 echo "vm_lane: compiling the kernels for the VM on the host (generic x86-64, cached in $VMC)" >&2
 t0=$SECONDS
-for cfg in configs/planar.toml configs/spatial.toml; do
-  NUMBA_CACHE_DIR=$VMC "$ROOT/.venv/bin/cableloop" hil "$cfg" --periods 1 --ramp-periods 1 --json \
-    >"$OUT/host_warmup.json" 2>>"$OUT/host_warmup.log" || { echo "vm_lane: host warm-up failed:" >&2; cat "$OUT/host_warmup.log" >&2; exit 1; }
-done
+NUMBA_CACHE_DIR=$VMC "$ROOT/.venv/bin/cableloop" warm configs/planar.toml configs/spatial.toml --json \
+  >"$OUT/host_warmup.json" 2>>"$OUT/host_warmup.log" || { echo "vm_lane: host warm-up failed:" >&2; cat "$OUT/host_warmup.log" >&2; exit 1; }
 echo "vm_lane: kernels ready in $((SECONDS - t0)) s" >&2
 echo "vm_lane: booting $KERNEL (TCG, this takes ~30-60 s)" >&2
 set +e

@@ -1,0 +1,62 @@
+"""``cableloop warm``: compile the numba kernels into the cache ahead of the first run.
+
+A cold cache (after an install or any change to the package's source, ``cableloop._numba_cache``)
+costs the first run that needs the kernels about a minute of compiling on a small machine; warmed,
+a run starts in about a second. One short lockstep HIL run per config compiles every kernel the
+loop, the simulator and the estimator use (their signatures depend on the array types only, not
+on the mechanism, so one config is enough; more only re-check).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from typing import Any
+
+from cableloop import _numba_cache
+from cableloop.app import compose
+from cableloop.jsonio import emit
+
+__all__ = ["configure", "warm"]
+
+
+def configure(p: argparse.ArgumentParser) -> None:
+    p.description = ("Compile the numba kernels into the on-disk cache now (one short lockstep HIL run per "
+                     "config), so that the first run after an install or an update starts in about a second "
+                     "instead of compiling for about a minute. The cache is keyed on the package's source: run "
+                     "it again after changing the code.")
+    p.add_argument("configs", nargs="+", metavar="CONFIG", help="TOML config file(s) to run with")
+    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    p.set_defaults(func=_warm)
+
+
+def warm(config: str) -> float:
+    """Compile (or load) every kernel of a HIL run on ``config``: one steady period of the
+    default sinusoid in lockstep; returns the wall time (s) it took."""
+    from cableloop.app.control import build_trajectory, trajectory_defaults
+    from cableloop.app.hil import run_hil
+
+    t0 = time.perf_counter()
+    rig = compose.load(config)
+    args = argparse.Namespace(**{**trajectory_defaults(), "periods": 1, "ramp_periods": 1})
+    run_hil(rig, build_trajectory(rig, args))
+    return time.perf_counter() - t0
+
+
+def _warm(args: argparse.Namespace) -> int:
+    for cfg in args.configs:
+        compose.load(cfg)  # every config checked before the first minute of compiling
+    compiled = _numba_cache.announce_compiles(lambda m: print(f"cableloop: {m}", file=sys.stderr, flush=True))
+    runs: list[dict[str, Any]] = []
+    for cfg in args.configs:
+        before = len(compiled)
+        s = warm(cfg)
+        runs.append({"config": cfg, "seconds": s, "compiled": compiled[before:]})
+        print(f"cableloop warm: {cfg}: {len(compiled) - before} kernels compiled, {s:.1f} s", file=sys.stderr,
+              flush=True)
+    out = {"cache_dir": _numba_cache.cache_dir(), "source_key": _numba_cache.source_key(),
+           "compiled": list(compiled), "seconds": sum(r["seconds"] for r in runs), "runs": runs}
+    emit(out, args.json, f"kernels cached in {out['cache_dir']}: {len(compiled)} compiled now, "
+                         f"{out['seconds']:.1f} s")
+    return 0
