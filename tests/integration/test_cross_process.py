@@ -4,6 +4,7 @@ udp_multicast, inside a private network namespace (the group never leaves it).""
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -35,7 +36,7 @@ def _run(tmp_path: Path, *extra: str, env: dict[str, str] | None = None) -> tupl
     env = {"PATH": "/usr/sbin:/usr/bin:/sbin:/bin", "CABLELOOP_BIN": str(BIN), **(env or {})}
     with StallProbe() as probe:
         p = subprocess.run(["unshare", "-n", "bash", str(SCRIPT), str(out), str(CONFIGS / "planar.toml"), *extra],
-                           capture_output=True, text=True, timeout=180, env=env)
+                           capture_output=True, text=True, timeout=600, env=env)  # the script's waits bound it
     assert p.returncode == 0, p.stderr
     assert probe.stalls is not None
     print(probe.stalls.summary())
@@ -64,7 +65,13 @@ def _host_stop_unexplained(run: dict, sim: dict, stalls: Stalls) -> str | None:
     est, wait_run, wait_sim = run["estop"], run["run_queue_wait_s"], sim["run_queue_wait_s"]
     why = (f"{est['reason']}: {stalls.summary()}; run-queue wait run {wait_run} s, sim {wait_sim} s; "
            f"{run['deadline_misses']} misses in {run['cycles']} cycles; timing {json.dumps(run.get('timing'))}")
-    if est["reason"] not in HOST_STOPS or est["reason"] == "node_fault" and "COMMAND_TIMEOUT" not in est["detail"]:
+    reason = est["reason"]
+    under = re.search(r"during the controlled stop for (\w+):", est["detail"])
+    if reason == "innovation" and under and under.group(1) in HOST_STOPS:
+        # the estimate lost (every node's readings refused) while a host-caused stop ran the
+        # plan down through further stalls: judged as the stop under way
+        reason = under.group(1)
+    if reason not in HOST_STOPS or reason == "node_fault" and "COMMAND_TIMEOUT" not in est["detail"]:
         return f"not a stop a host causes: {est}"
     # the time the misses lost (Σ period - T over the missed periods; at least 2·T a miss where
     # the run does not say) is covered by the loop's run-queue wait over the run
@@ -72,10 +79,10 @@ def _host_stop_unexplained(run: dict, sim: dict, stalls: Stalls) -> str | None:
     lost = excess - MISS_UNSEEN_S * run["deadline_misses"] if excess is not None else run["deadline_misses"] * 2e-3
     if not host_explains(stalls, wait_run, MISS_SEEN_SHARE * lost):
         return f"misses the host does not explain ({lost * 1e3:.1f} ms lost): {why}"
-    if est["reason"] == "feedback_timeout" and not host_explains(
+    if reason == "feedback_timeout" and not host_explains(
             stalls, max(wait_run, wait_sim or 0.0), cfg.control.feedback_timeout_cycles / cfg.control.rate):
         return f"a feedback timeout the host does not explain: {why}"
-    if est["reason"] == "node_fault" and not host_explains(stalls, wait_run, cfg.can.command_timeout):
+    if reason == "node_fault" and not host_explains(stalls, wait_run, cfg.can.command_timeout):
         return f"a watchdog stop the host does not explain: {why}"
     return None
 

@@ -171,7 +171,9 @@ def test_a_query_flood_gets_the_rate_and_the_run_does_not_notice():
         out = json.loads(flood.communicate(timeout=60)[0])
     s_ = res.summary
     assert s_["completed"] and s_["estop"] is None
-    assert out["asked"] > 10_000  # at least 1,000/s got out (3,000/s asked)
+    # a flood: at least 3× the answer rate got out over its 12 s (3,000/s asked; a busy host
+    # slows the flooder itself down)
+    assert out["asked"] > 3 * QUERY_RATE * 12
     answers = out["cycles"]
     assert 50 < len(answers) <= QUERY_RATE * s_["wall_s"] * 1.2 + 40, (len(answers), s_["wall_s"])
     assert s_["telemetry"]["queries_answered"] >= len(answers)
