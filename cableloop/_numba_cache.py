@@ -100,7 +100,7 @@ def cache_dir() -> str | None:
 
 
 COMPILING = ("compiling the numba kernels: the first run after an install or a change to the source "
-             "(about a minute on a small machine; `cableloop warm CONFIG` does it ahead)")
+             "(about half a minute on a small machine; `cableloop warm CONFIG` does it ahead)")
 
 
 _compiled: list[str] | None = None

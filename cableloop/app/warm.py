@@ -1,8 +1,8 @@
 """``cableloop warm``: compile the numba kernels into the cache ahead of the first run.
 
 A cold cache (after an install or any change to the package's source, ``cableloop._numba_cache``)
-costs the first run that needs the kernels about a minute of compiling on a small machine; warmed,
-a run starts in about a second. One short lockstep HIL run per config compiles every kernel the
+costs the first run that needs the kernels about half a minute of compiling on a small machine;
+warmed, a run starts in about a second. One short lockstep HIL run per config compiles every kernel the
 loop, the simulator and the estimator use (their signatures depend on the array types only, not
 on the mechanism, so one config is enough; more only re-check).
 """
@@ -24,8 +24,8 @@ __all__ = ["configure", "warm"]
 def configure(p: argparse.ArgumentParser) -> None:
     p.description = ("Compile the numba kernels into the on-disk cache now (one short lockstep HIL run per "
                      "config), so that the first run after an install or an update starts in about a second "
-                     "instead of compiling for about a minute. The cache is keyed on the package's source: run "
-                     "it again after changing the code.")
+                     "instead of compiling for about half a minute. The cache is keyed on the package's source: "
+                     "run it again after changing the code.")
     p.add_argument("configs", nargs="+", metavar="CONFIG", help="TOML config file(s) to run with")
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
     p.set_defaults(func=_warm)
@@ -46,7 +46,7 @@ def warm(config: str) -> float:
 
 def _warm(args: argparse.Namespace) -> int:
     for cfg in args.configs:
-        compose.load(cfg)  # every config checked before the first minute of compiling
+        compose.load(cfg)  # every config checked before any compiling
     compiled = _numba_cache.announce_compiles(lambda m: print(f"cableloop: {m}", file=sys.stderr, flush=True))
     runs: list[dict[str, Any]] = []
     for cfg in args.configs:
