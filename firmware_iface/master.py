@@ -291,13 +291,16 @@ class BusMaster:
 
     def collect(self, deadline: float) -> bool:
         """Receive until every node answered the current cycle or ``deadline`` (clock time).
-        True if all feedback of this cycle arrived."""
+        True if all feedback of this cycle arrived. Past the deadline what is queued already is
+        still read: answers that came while this process was not running are this cycle's
+        (their counter says so), only the wait for more ends."""
         while True:
             if all(v.feedback_cycle == self.cycle for v in self.nodes.values()):
                 return True
             remaining = deadline - self.clock()
             if remaining <= 0:
-                return False
+                self.drain()
+                return all(v.feedback_cycle == self.cycle for v in self.nodes.values())
             msg = self.bus.recv(timeout=remaining)
             if msg is None:
                 return all(v.feedback_cycle == self.cycle for v in self.nodes.values())

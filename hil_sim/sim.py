@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -55,6 +56,13 @@ class SimStats:
     corrupted: int = 0
     delayed: int = 0
     node_faults: dict[int, str] = field(default_factory=dict)
+    answer_latency: deque[float] = field(default_factory=lambda: deque(maxlen=ANSWER_WINDOW))
+    """s from each CMD's time stamp (the kernel's RX instant on SocketCAN) to the last of its FB
+    frames handed to the bus, the last ``ANSWER_WINDOW`` CMDs (real time only): how late the
+    simulated nodes answer, against the controller's feedback wait"""
+
+
+ANSWER_WINDOW = 10_000
 
 
 class Simulator:
@@ -292,6 +300,8 @@ class Simulator:
             for i, n in enumerate(self.nodes):
                 if sampled[i]:
                     self._send(n.feedback(lm[i], de[i]), n.node)
+            if is_cmd and self.mode == "realtime" and msg.timestamp:
+                self.stats.answer_latency.append(time.time() - msg.timestamp)
         if is_cmd:
             self._last_cmd_wall = self.clock()
         self._housekeeping(now, yl)

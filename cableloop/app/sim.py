@@ -60,7 +60,7 @@ def _sim(args: argparse.Namespace) -> int:
         sim = compose.simulator(rig, bus, mode=args.mode, fd=link.fd, extra_faults=tuple(args.fault),
                                 on_truth=None if tel is None else tel.truth_tap,
                                 truth_period=1.0 / tsec.state_rate)
-        from cableloop.controller.timing import run_queue_wait
+        from cableloop.controller.timing import percentiles_us, run_queue_wait
 
         wait0 = run_queue_wait()
         try:
@@ -76,6 +76,7 @@ def _sim(args: argparse.Namespace) -> int:
            "node_faults": {n.node: n.fault.name for n in sim.nodes}, "node_impl": sim.node_impl,
            "p": tr.p.tolist(),
            "run_queue_wait_s": None if wait0 is None or wait1 is None else wait1 - wait0,
+           "answer_latency_us": percentiles_us(list(s.answer_latency)),
            "bus": {"interface": link.interface, "channel": link.channel, "fd": link.fd}}
     emit(out, args.json, f"simulated {tr.t:.3f} s, {s.cmds} commands, nodes "
          + ", ".join(f"{n.node}:{n.state.name}/{n.fault.name}" for n in sim.nodes))

@@ -123,3 +123,18 @@ def test_never_a_stale_fb_as_current(runs):
     for k, cur in res:
         assert cur is None or cur == k, f"cycle {k}: fused the FB of SYNC {cur} ({actions})"
     assert all(cur == k for k, cur in res[-5:]), "prompt answers must be current again"
+
+
+def test_an_answer_queued_before_a_late_collect_is_fused():
+    """The controller process was not running at its feedback deadline (descheduled): the FB
+    that came in time waits in the socket, and a collect past the deadline still reads it as
+    this cycle's instead of calling the cycle's feedback missing."""
+    ch = f"fbidx-{next(_channels)}"
+    with can.Bus(interface="virtual", channel=ch) as mb, can.Bus(interface="virtual", channel=ch) as nb:
+        m, node = BusMaster(mb, [1]), ScriptedNode(nb)
+        m.send_command([0, 0, 0], [0.0, 0.0, 0.0])
+        node.on_sync("answer")
+        assert m.collect(m.clock() - 1.0)  # the deadline went by before the process got to it
+        v = m.nodes[1]
+        assert v.feedback_cycle == m.cycle and v.feedback is not None
+        assert round(v.feedback.position / SCALE) == 1
