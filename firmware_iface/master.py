@@ -112,6 +112,11 @@ class BusMaster:
         self.late_feedback = 0
         self.error_passive = False
         self.cycle = 0
+        self.command_gap_max = 0.0
+        """s: the longest time from the enable (of all nodes) to a CMD, between two CMDs, or from
+        the last CMD to an ESTOP, on ``clock``: what the nodes' watchdogs (``[can]
+        command_timeout``) measure of this controller"""
+        self._last_command: float | None = None
         # (cycle, time stamp) of the last CMD of ours the bus reported back (a bus opened with
         # own_echoes: Link.echoes): the kernel's instant it went out (udp_multicast:
         # delivered to the nodes' sockets; SocketCAN on hardware: on the wire), on the frames'
@@ -159,6 +164,13 @@ class BusMaster:
         self._cmd_counter = (self._cmd_counter + 1) & 0xF
         self.cycle += 1
         self._send(make_cmd(self._cmd_counter, modes, forces))
+        self._command_sent()
+
+    def _command_sent(self) -> None:
+        now = self.clock()
+        if self._last_command is not None and now - self._last_command > self.command_gap_max:
+            self.command_gap_max = now - self._last_command
+        self._last_command = now
 
     def send_ctrl(self, command: int, node: int = 0) -> None:
         self._ctrl_counter = (self._ctrl_counter + 1) & 0xF
@@ -166,6 +178,9 @@ class BusMaster:
 
     def enable(self, node: int = 0) -> None:
         self.send_ctrl(CTRL_ENABLE, node)
+        if node == 0:  # the nodes' watchdogs run from here
+            self._last_command = None
+            self._command_sent()
 
     def disable(self, node: int = 0) -> None:
         self.send_ctrl(CTRL_DISABLE, node)
@@ -175,6 +190,8 @@ class BusMaster:
 
     def estop(self, reason: int = 0, repeats: int = 3) -> None:
         """ESTOP (highest priority id), sent ``repeats`` times so one lost frame does not matter."""
+        if self._last_command is not None:
+            self._command_sent()  # the silence that ends here counts (a stall that stopped the run)
         for _ in range(repeats):
             self._estop_counter = (self._estop_counter + 1) & 0xF
             try:

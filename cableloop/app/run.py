@@ -100,6 +100,7 @@ def run_realtime(cfg: Config | compose.Rig, traj: Trajectory, *, force: bool = F
         # what the deadline misses lost (Σ period - T) and how much of it the loop waited for a CPU
         s["deadline_miss_excess_s"] = ctrl.stats.miss_excess
         s["deadline_miss_wait_s"] = ctrl.stats.miss_wait
+        s["command_gap_max_s"] = master.command_gap_max
         s["interrupted"] = bool(stop)
         s["preflight"] = rep.as_dict()
         s["bus"] = {"channel_info": str(getattr(raw, "channel_info", "")), "fd": link.fd}

@@ -138,3 +138,25 @@ def test_an_answer_queued_before_a_late_collect_is_fused():
         v = m.nodes[1]
         assert v.feedback_cycle == m.cycle and v.feedback is not None
         assert round(v.feedback.position / SCALE) == 1
+
+
+def test_command_gap_is_timed_from_the_enable_and_between_commands():
+    """What the nodes' watchdog measures, on the master's clock: enable → first CMD, CMD → CMD,
+    the last CMD → an ESTOP; a NODE_CTRL in between is no command, a gap before the enable does
+    not count."""
+    t = [0.0]
+    ch = f"fbidx-{next(_channels)}"
+    with can.Bus(interface="virtual", channel=ch) as mb, can.Bus(interface="virtual", channel=ch):
+        m = BusMaster(mb, [1], clock=lambda: t[0])
+        for at, act in ((1.0, "cmd"), (5.0, "enable"), (5.12, "cmd"), (5.15, "cmd"), (5.2, "ctrl"), (5.4, "cmd")):
+            t[0] = at
+            if act == "cmd":
+                m.send_command([0, 0, 0], [0.0, 0.0, 0.0])
+            elif act == "enable":
+                m.enable()
+            else:
+                m.disable(1)
+        assert abs(m.command_gap_max - 0.25) < 1e-9
+        t[0] = 5.7
+        m.estop()
+        assert abs(m.command_gap_max - 0.3) < 1e-9

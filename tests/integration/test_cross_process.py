@@ -126,6 +126,8 @@ def _check_two_process_run(out: Path, stalls: Stalls) -> None:
     st = run["sync_timing"]
     assert st["clock_cycles"] <= (0.25 if stalls.over(2000) else 0.01) * run["cycles"], (st, why)
     assert set(sim["node_states"].values()) == {"READY"} and set(sim["node_faults"].values()) == {"NONE"}
+    # the nodes' watchdog never fired, and the controller's own record of its CMDs agrees
+    assert run["command_gap_max_s"] < load_config(CONFIGS / "planar.toml").can.command_timeout
     # Real time over UDP between two Python processes (the simulator in --mode realtime) on a
     # shared 2-core VM: 5-17 µm RMS (0.003-0.012 % of the amplitude) in quiet runs, up to ~6 %
     # when the machine is busy. The bound says it tracked the motion at all; the 1 % tracking
@@ -234,6 +236,7 @@ def test_controller_stall_beyond_the_watchdog_ends_in_the_safe_state(tmp_path):
     # the next wake) the stopped cycle's wake-to-end time
     t = run["timing"]
     assert max(t["period_max_us"], t["wake_to_end_max_us"]) > 0.2e6 * 0.9, t
+    assert run["command_gap_max_s"] > 0.2 * 0.9  # and the CMDs the watchdog missed
     assert set(sim["node_states"].values()) == {"FAULT"}
     assert set(sim["node_faults"].values()) == {"COMMAND_TIMEOUT"}
 

@@ -98,7 +98,16 @@ def test_sim_and_run_processes_over_vcan(vcan, tmp_path):
         assert s["answer_latency_us"]["p50"] > 0.6 * T * 1e6, (s["answer_latency_us"], r["estop"])
         assert set(s["node_states"].values()) <= {"FAULT", "READY"} and s["slack_events"] == 0, s
         return
+    if r["estop"] and r["estop"]["reason"] == "node_fault" and "COMMAND_TIMEOUT" in r["estop"]["detail"]:
+        # The emulated controller process stalled beyond the nodes' watchdog (0.2 s, the most
+        # accepted; a busy host starves the VM): the nodes' safe state, accepted only when the
+        # controller's own CMDs were that far apart; a watchdog stop with CMDs on time fails.
+        assert run.returncode == 5 and r["command_gap_max_s"] > 0.2, (r["command_gap_max_s"], r["estop"])
+        assert set(s["node_states"].values()) == {"FAULT"} and s["slack_events"] == 0, s
+        assert "COMMAND_TIMEOUT" in set(s["node_faults"].values()), s["node_faults"]
+        return
     assert run.returncode == 0, run.stderr
+    assert r["command_gap_max_s"] < 0.2  # the nodes' watchdog never fired: the CMDs came in time
     assert r["completed"] and r["cycles"] == s["cmds"]
     assert set(s["node_states"].values()) == {"READY"}
     # FB fused, not lost: under TCG the simulator process answers after the 0.6·T collect deadline
