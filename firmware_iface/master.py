@@ -114,8 +114,8 @@ class BusMaster:
         self.cycle = 0
         self.command_gap_max = 0.0
         """s: the longest time from the enable (of all nodes) to a CMD, between two CMDs, or from
-        the last CMD to an ESTOP, on ``clock``: what the nodes' watchdogs (``[can]
-        command_timeout``) measure of this controller"""
+        the last CMD to an ESTOP, until the disable, on ``clock``: what the nodes' watchdogs
+        (``[can] command_timeout``) measure of this controller"""
         self._last_command: float | None = None
         # (cycle, time stamp) of the last CMD of ours the bus reported back (a bus opened with
         # own_echoes: Link.echoes): the kernel's instant it went out (udp_multicast:
@@ -184,6 +184,8 @@ class BusMaster:
 
     def disable(self, node: int = 0) -> None:
         self.send_ctrl(CTRL_DISABLE, node)
+        if node == 0:  # READY: no watchdog runs
+            self._last_command = None
 
     def clear_fault(self, node: int = 0) -> None:
         self.send_ctrl(CTRL_CLEAR_FAULT, node)

@@ -160,3 +160,7 @@ def test_command_gap_is_timed_from_the_enable_and_between_commands():
         t[0] = 5.7
         m.estop()
         assert abs(m.command_gap_max - 0.3) < 1e-9
+        m.disable()
+        t[0] = 9.0
+        m.estop()  # after a disable (nodes READY) no watchdog runs: nothing to time
+        assert abs(m.command_gap_max - 0.3) < 1e-9
