@@ -218,6 +218,13 @@ def test_killed_controller_leaves_nodes_in_watchdog_safe_state(tmp_path):
     sim = json.loads((out / "sim.json").read_text())
     assert sim["cmds"] > 100  # it was running
     assert set(sim["node_states"].values()) == {"FAULT"}
+    if set(sim["node_faults"].values()) == {"ESTOP"}:
+        # the run e-stopped by itself just before the kill (killed before its summary: only its
+        # log says why): accepted as the safe end only for a stop a busy host causes
+        m = re.search(r"E-STOP: (\w+):", (out / "run.err").read_text())
+        assert m and m.group(1) in HOST_STOPS and stalls.over(2000) >= 1, ((out / "run.err").read_text(), stalls)
+        assert sim["slack_events"] == 0, sim
+        return
     assert set(sim["node_faults"].values()) == {"COMMAND_TIMEOUT"}
 
 
