@@ -127,7 +127,8 @@ def _check_two_process_run(out: Path, stalls: Stalls) -> None:
     assert st["clock_cycles"] <= (0.25 if stalls.over(2000) else 0.01) * run["cycles"], (st, why)
     assert set(sim["node_states"].values()) == {"READY"} and set(sim["node_faults"].values()) == {"NONE"}
     # the nodes' watchdog never fired, and the controller's own record of its CMDs agrees
-    assert run["command_gap_max_s"] < load_config(CONFIGS / "planar.toml").can.command_timeout
+    cfg = load_config(CONFIGS / "planar.toml")
+    assert run["command_gap_max_s"] < cfg.can.command_timeout
     # Real time over UDP between two Python processes (the simulator in --mode realtime) on a
     # shared 2-core VM: 5-17 µm RMS (0.003-0.012 % of the amplitude) in quiet runs, up to ~6 %
     # when the machine is busy. The bound says it tracked the motion at all; the 1 % tracking
@@ -152,7 +153,6 @@ def _check_two_process_run(out: Path, stalls: Stalls) -> None:
     # cycle rate as the log's CMD stamps give it (a busy host stretches periods beyond T).
     from cableloop.firmware_iface.busload import frame_bits
 
-    cfg = load_config(CONFIGS / "planar.toml")
     rate = (len(cmds) - 1) / (cmds[-1].timestamp - cmds[0].timestamp)
     bits = frame_bits(8) + 2 * frame_bits(6) + 2 * frame_bits(8) / (cfg.can.status_period * rate)
     expected = bits * rate / cfg.can.bitrate
