@@ -54,15 +54,30 @@ def _messages(path: Path):
             yield ch.topic, schema.name, schema.encoding, msg.log_time, msg.publish_time, json.loads(msg.data)
 
 
+def _subscribe(ws, sid: int, channel_id: int) -> None:
+    ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": sid, "channelId": channel_id}]}))
+
+
+def _distinct_ports(n: int) -> list[int]:
+    ports: list[int] = []
+    while len(ports) < n:
+        p = free_port()
+        if p not in ports:
+            ports.append(p)
+    return ports
+
+
 def test_live_robot_over_foxglove_websocket_and_recorded_as_mcap(tmp_path):
-    zfox, zrec, wport = free_port(), free_port(), free_port()
-    fox = _popen("foxglove", "--port", str(wport), "--zenoh-listen", endpoint(zfox), "--duration", "400", "--json")
+    zfox, zrec, wport = _distinct_ports(3)
+    fox = _popen("foxglove", "--port", str(wport), "--zenoh-listen", endpoint(zfox), "--duration", "600", "--json")
     rec_file = tmp_path / "run.mcap"
-    rec = _popen("record", str(rec_file), "--zenoh-listen", endpoint(zrec), "--duration", "400", "--json")
+    rec = _popen("record", str(rec_file), "--zenoh-listen", endpoint(zrec), "--duration", "600", "--json")
     hil = None
+    he = ""
     try:
-        assert wait_for(lambda: _accepts(wport) and _accepts(zrec), 30), "foxglove/record never listened"
-        ws = websocket.create_connection(f"ws://127.0.0.1:{wport}", subprotocols=["foxglove.sdk.v1"], timeout=180)
+        assert wait_for(lambda: _accepts(wport) and _accepts(zfox) and _accepts(zrec), 60), \
+            "foxglove/record never listened"
+        ws = websocket.create_connection(f"ws://127.0.0.1:{wport}", subprotocols=["foxglove.sdk.v1"], timeout=2)
         info = json.loads(ws.recv())
         assert info["op"] == "serverInfo"
         hil = _popen("hil", str(CONFIGS / "planar.toml"), "--periods", "25", "--robot", "foxA",
@@ -70,10 +85,20 @@ def test_live_robot_over_foxglove_websocket_and_recorded_as_mcap(tmp_path):
         channels: dict[str, dict] = {}
         wanted = {"/foxA/state", "/foxA/scene", "/foxA/nodes", "/foxA/cables"}
         subs: dict[int, str] = {}
+        sub_of: dict[int, int] = {}  # channel id -> subscription id
+        retries = 0
         got: dict[str, list] = {t: [] for t in wanted}
-        end = time.monotonic() + 240
+        end = time.monotonic() + 400  # room for a kernel compile on a loaded machine
+        hil_end: float | None = None
         while time.monotonic() < end and not all(len(v) >= 20 for v in got.values()):
-            m = ws.recv()
+            if hil_end is None and hil.poll() is not None:
+                hil_end = time.monotonic()
+            if hil_end is not None and time.monotonic() > hil_end + 10:
+                break  # the run is over and nothing more is coming
+            try:
+                m = ws.recv()
+            except websocket.WebSocketTimeoutException:
+                continue
             if isinstance(m, str):
                 op = json.loads(m)
                 if op["op"] == "advertise":
@@ -82,14 +107,30 @@ def test_live_robot_over_foxglove_websocket_and_recorded_as_mcap(tmp_path):
                         if c["topic"] in wanted:
                             sid = len(subs) + 1
                             subs[sid] = c["topic"]
-                            sub = {"op": "subscribe", "subscriptions": [{"id": sid, "channelId": c["id"]}]}
-                            ws.send(json.dumps(sub))
+                            sub_of[c["id"]] = sid
+                            _subscribe(ws, sid, c["id"])
+                elif op["op"] == "status" and op.get("message", "").startswith("Unknown channel ID: "):
+                    # foxglove-sdk sends an advertisement before it registers the channel for
+                    # subscriptions: a subscribe that arrives in between is refused; a client retries.
+                    cid = int(op["message"].rsplit(" ", 1)[1])
+                    if cid in sub_of and retries < 50:
+                        retries += 1
+                        time.sleep(0.01)
+                        _subscribe(ws, sub_of[cid], cid)
                 continue
             assert m[0] == 0x01  # MessageData: opcode, u32 subscription id, u64 log time (ns), payload
             sid, ns = struct.unpack_from("<IQ", m, 1)
             got[subs[sid]].append((ns, m[13:]))
         ws.close()
-        assert all(len(v) >= 20 for v in got.values()), {k: len(v) for k, v in got.items()}
+        counts = {k: len(v) for k, v in got.items()}
+        if not all(n >= 20 for n in counts.values()):
+            if hil.poll() is None:
+                hil.kill()
+            _, he = hil.communicate(timeout=60)
+            fox.send_signal(signal.SIGTERM)
+            _, fe = fox.communicate(timeout=30)
+            pytest.fail(f"too few Foxglove messages {counts}, channels {sorted(channels)}; "
+                        f"hil rc {hil.returncode}: {he[-3000:]}\nfoxglove: {fe[-3000:]}")
         ho, he = hil.communicate(timeout=300)
         assert hil.returncode == 0, he
         summary = json.loads(ho)
