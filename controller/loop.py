@@ -676,6 +676,7 @@ class Controller:
     def do_estop(self, stop: SafetyStop) -> None:
         """ESTOP frame (3×) with ``stop``'s reason; a stop that overtook a controlled one names both."""
         if self.stopping is not None and stop is not self.stopping:
+            stop.overtook = self.stopping.reason
             stop.detail += (f" (during the controlled stop for {self.stopping.reason.name.lower()}: "
                             f"{self.stopping.detail})")
         self._cycle_end()  # a stall in the cycle that stopped shows in no period

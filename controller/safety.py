@@ -52,6 +52,8 @@ class SafetyStop(Exception):
         self.category = stop_category(reason) if category is None else category
         self.controlled = False
         """the controller ran the plan down to rest before the ESTOP (category 1 carried out)"""
+        self.overtook: EstopReason | None = None
+        """the reason of the controlled stop under way when this stop cut it short, if one was"""
 
 
 @dataclass

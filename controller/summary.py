@@ -71,7 +71,9 @@ def summarise(run: RunOutcome, truth_p: np.ndarray | None = None, min_tension: f
     out["bus_load"] = (bus_bits / (elapsed * bitrate)) if elapsed > 0 else None
     out["estop"] = None if run.estop is None else {"reason": run.estop.reason.name.lower(),
                                                    "detail": run.estop.detail, "category": run.estop.category,
-                                                   "controlled": run.estop.controlled}
+                                                   "controlled": run.estop.controlled,
+                                                   "overtook": None if run.estop.overtook is None
+                                                   else run.estop.overtook.name.lower()}
     out["frames_rejected"] = int(sum(run.rejects.values()) + sum(run.node_rejects.values()))
     out["rejects"] = {"controller": dict(run.rejects), "nodes": dict(run.node_rejects)}
     out["guard"] = {"tripped_at": run.guard_tripped_at, "time_scale": run.guard_time_scale,

@@ -20,7 +20,7 @@ if [ $# -eq 0 ]; then
   "$BIN/ruff" check . || exit 1
   bash scripts/typecheck.sh || exit 1
 fi
-"$BIN/python" -m pytest -q -p no:cacheprovider -n "${CABLELOOP_TEST_WORKERS:-auto}" --dist loadgroup "$@"
+"$BIN/python" -m pytest -q -p no:cacheprovider -n "${CABLELOOP_TEST_WORKERS:-auto}" --dist loadgroup --durations=12 "$@"
 rc=$?
 if [ "$rc" -ne 0 ]; then
   [ "$rc" -eq 5 ] && echo "test.sh: pytest collected no tests: failing" >&2

@@ -58,7 +58,7 @@ def test_a_sensor_fault_is_detected_in_20_ms_and_stopped_with_taut_cables(config
     res, events = _run(cfg, (fault.format(at=FAULT_AT),))
     s = res.summary
     assert s["estop"] is not None and s["estop"]["reason"] == "innovation", s["estop"]
-    assert s["estop"]["category"] == 1 and s["estop"]["controlled"]
+    assert s["estop"]["category"] == 1 and s["estop"]["controlled"] and s["estop"]["overtook"] is None
     node = fault.split("node=")[1][0]
     assert f"node {node}:" in s["estop"]["detail"]
     detected = _first(events, "controlled_stop") - FAULT_AT
@@ -78,6 +78,18 @@ def test_a_broken_cable_is_detected_within_20_ms(config):
     assert not s["completed"] and s["estop"] is not None
     detected = _first(events, "controlled_stop", "estop") - FAULT_AT
     assert 0 <= detected <= 0.020, detected
+
+
+def test_a_stop_that_cuts_a_controlled_stop_short_names_it():
+    """Node 1's encoder jumps (innovation: a controlled stop), then node 2 falls silent during the
+    run-down (feedback timeout, category 0): the ESTOP names the silence and the stop it overtook."""
+    cfg = load_config(CONFIGS / "planar.toml")
+    res, events = _run(cfg, (f"jump:node=1,at={FAULT_AT},size=0.01", f"silent:node=2,at={FAULT_AT + 0.05}"))
+    est = res.summary["estop"]
+    assert [i["reason"] for k, _, i in events if k == "controlled_stop"] == ["innovation"]
+    assert est["reason"] == "feedback_timeout" and est["category"] == 0 and not est["controlled"]
+    assert est["overtook"] == "innovation" and "node 2" in est["detail"]
+    assert _first(events, "estop") > _first(events, "controlled_stop") >= FAULT_AT
 
 
 def _spike(cfg):

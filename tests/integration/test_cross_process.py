@@ -66,11 +66,10 @@ def _host_stop_unexplained(run: dict, sim: dict, stalls: Stalls) -> str | None:
     why = (f"{est['reason']}: {stalls.summary()}; run-queue wait run {wait_run} s, sim {wait_sim} s; "
            f"{run['deadline_misses']} misses in {run['cycles']} cycles; timing {json.dumps(run.get('timing'))}")
     reason = est["reason"]
-    under = re.search(r"during the controlled stop for (\w+):", est["detail"])
-    if reason == "innovation" and under and under.group(1) in HOST_STOPS:
+    if reason == "innovation" and est.get("overtook") in HOST_STOPS:
         # the estimate lost (every node's readings refused) while a host-caused stop ran the
         # plan down through further stalls: judged as the stop under way
-        reason = under.group(1)
+        reason = est["overtook"]
     if reason not in HOST_STOPS or reason == "node_fault" and "COMMAND_TIMEOUT" not in est["detail"]:
         return f"not a stop a host causes: {est}"
     # the time the misses lost (Σ period - T over the missed periods; at least 2·T a miss where
