@@ -179,8 +179,7 @@ class BusMaster:
     def enable(self, node: int = 0) -> None:
         self.send_ctrl(CTRL_ENABLE, node)
         if node == 0:  # the nodes' watchdogs run from here
-            self._last_command = None
-            self._command_sent()
+            self._last_command = self.clock()
 
     def disable(self, node: int = 0) -> None:
         self.send_ctrl(CTRL_DISABLE, node)

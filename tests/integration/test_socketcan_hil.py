@@ -73,6 +73,8 @@ def test_sim_and_run_processes_over_vcan(vcan, tmp_path):
                         "disturbance_bandwidth = 0.0\n"
                         "sigma_lm = 5e-5\nsigma_delta = 2e-4")
     cfg.write_text(text)
+    slow = load_config(cfg)
+    T, watchdog = 1.0 / slow.control.rate, slow.can.command_timeout
     sim = subprocess.Popen([str(BIN), "sim", str(cfg), "--interface", "socketcan", "--channel", vcan,
                             "--mode", "realtime", "--json"], stdout=subprocess.PIPE, text=True)
     try:
@@ -93,7 +95,6 @@ def test_sim_and_run_processes_over_vcan(vcan, tmp_path):
         # The emulated simulator too slow for the loop's rate (a busy host starves the VM): a safe
         # stop, accepted only when the simulated nodes did answer, after the controller's
         # feedback wait (0.6·T) in most cycles; a controller that loses answers given in time fails.
-        T = 1.0 / 50.0
         assert run.returncode == 5 and s["cmds"] > 0, run.stderr
         assert s["answer_latency_us"]["p50"] > 0.6 * T * 1e6, (s["answer_latency_us"], r["estop"])
         assert set(s["node_states"].values()) <= {"FAULT", "READY"} and s["slack_events"] == 0, s
@@ -102,12 +103,12 @@ def test_sim_and_run_processes_over_vcan(vcan, tmp_path):
         # The emulated controller process stalled beyond the nodes' watchdog (0.2 s, the most
         # accepted; a busy host starves the VM): the nodes' safe state, accepted only when the
         # controller's own CMDs were that far apart; a watchdog stop with CMDs on time fails.
-        assert run.returncode == 5 and r["command_gap_max_s"] > 0.2, (r["command_gap_max_s"], r["estop"])
+        assert run.returncode == 5 and r["command_gap_max_s"] > watchdog, (r["command_gap_max_s"], r["estop"])
         assert set(s["node_states"].values()) == {"FAULT"} and s["slack_events"] == 0, s
         assert "COMMAND_TIMEOUT" in set(s["node_faults"].values()), s["node_faults"]
         return
     assert run.returncode == 0, run.stderr
-    assert r["command_gap_max_s"] < 0.2  # the nodes' watchdog never fired: the CMDs came in time
+    assert r["command_gap_max_s"] < watchdog  # the nodes' watchdog never fired: the CMDs came in time
     assert r["completed"] and r["cycles"] == s["cmds"]
     assert set(s["node_states"].values()) == {"READY"}
     # FB fused, not lost: under TCG the simulator process answers after the 0.6·T collect deadline
