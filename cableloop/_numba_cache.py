@@ -3,7 +3,7 @@
 numba's own cache checks only the source file of the kernel it loads: a kernel that calls a
 kernel in another module is not recompiled when only the callee changed, so an update could
 run the old model unnoticed. Here every cached artefact lives in a directory named after a
-hash of all of cableloop's Python sources (and numba's version): any change anywhere is a
+hash of all of cableloop's Python and C sources (and numba's version): any change anywhere is a
 fresh directory and a full recompile. Set before numba reads its configuration (the package's
 ``__init__``); a ``NUMBA_CACHE_DIR`` already set is used as the parent of the keyed directory.
 """
@@ -39,14 +39,14 @@ def _package_roots() -> list[Path]:
 
 
 def source_key() -> str:
-    """Hash of every ``.py`` file of the package (path and content) and numba's version."""
+    """Hash of every ``.py`` and ``.c`` file of the package (path and content) and numba's version."""
     h = hashlib.sha256()
     try:
         h.update(metadata.version("numba").encode())
     except metadata.PackageNotFoundError:
         pass
     for root in _package_roots():
-        for f in sorted(root.rglob("*.py")):
+        for f in sorted([*root.rglob("*.py"), *root.rglob("*.c")]):
             if "__pycache__" in f.parts:
                 continue
             h.update(str(f.relative_to(root.parent)).encode())
@@ -114,10 +114,16 @@ def announce_compiles(write: Callable[[str], None]) -> list[str]:
     global _compiled
     if _compiled is not None:
         return _compiled
-    from numba.core import event
+    from cableloop._jit import on_numba
 
     done: list[str] = []
     _compiled = done
+    on_numba(lambda: _listen(write, done))  # no numba import while kernels are ahead-of-time
+    return done
+
+
+def _listen(write: Callable[[str], None], done: list[str]) -> None:
+    from numba.core import event
 
     class _Compiles(event.Listener):
         def __init__(self) -> None:
@@ -137,4 +143,3 @@ def announce_compiles(write: Callable[[str], None]) -> list[str]:
                 write(f"compiled {name} in {t:.1f} s")
 
     event.register("numba:compile", _Compiles())
-    return done

@@ -31,6 +31,9 @@ class Command:
     configure: str
     kernels: bool = False
     """runs numba kernels: a compile (a cold cache) is announced on stderr"""
+    aot: bool = True
+    """its kernels may come from the ahead-of-time module (``cableloop._jit``); False: numba's JIT
+    code, whose control cycle is faster, for the real-time drive of a robot"""
 
 
 COMMANDS: tuple[Command, ...] = (
@@ -40,7 +43,7 @@ COMMANDS: tuple[Command, ...] = (
     Command("sim", "run the HIL plant simulator behind virtual actuator nodes", "cableloop.app.sim:configure",
             kernels=True),
     Command("run", "drive the nodes in real time over CAN (hardware or a `cableloop sim`)",
-            "cableloop.app.control:configure_run", kernels=True),
+            "cableloop.app.control:configure_run", kernels=True, aot=False),
     Command("hil", "controller + simulator together (in-process virtual CAN, lockstep)",
             "cableloop.app.control:configure_hil", kernels=True),
     Command("plan", "the fastest timing of a path that keeps every cable taut (TOPP-RA)",
@@ -98,7 +101,12 @@ def _logging(verbose: int, can_debug: bool) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser(_chosen(argv))
+    chosen = _chosen(argv)
+    if any(c.name == chosen and not c.aot for c in COMMANDS):
+        from cableloop import _jit
+
+        _jit.prefer_jit()
+    parser = build_parser(chosen)
     args = parser.parse_args(argv)
     _logging(args.verbose, args.can_debug)
     if any(c.name == args.command and c.kernels for c in COMMANDS):

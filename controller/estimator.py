@@ -39,8 +39,8 @@ from __future__ import annotations
 from typing import Any, NamedTuple
 
 import numpy as np
-from numba import njit
 
+from cableloop._jit import njit
 from cableloop.mechanism.fast import PointModel, k_forward_accel, k_friction, k_inv, k_mat, k_measure, k_mv, k_terms
 from cableloop.mechanism.geometry import Mechanism
 

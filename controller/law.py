@@ -16,8 +16,8 @@ p̈ = p''(τ) s² + p'(τ) ṡ. Same arithmetic as the reference functions of
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from cableloop._jit import njit
 from cableloop.controller.estimator import EkfStep, ekf_step_kernel
 from cableloop.mechanism.fast import PointModel, k_forward_accel, k_friction, k_mv, k_terms
 

@@ -23,8 +23,8 @@ from pathlib import Path
 from typing import Protocol
 
 import numpy as np
-from numba import njit
 
+from cableloop._jit import njit
 from cableloop.errors import ConfigError
 from cableloop.textio import read_csv_numbers
 

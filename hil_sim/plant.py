@@ -38,8 +38,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
+from cableloop._jit import njit
 from cableloop.config import PerActuator, per_actuator
 from cableloop.errors import ConfigError
 from cableloop.mechanism.geometry import Mechanism

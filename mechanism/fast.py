@@ -23,8 +23,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
+from cableloop._jit import njit
 from cableloop.mechanism.geometry import Mechanism
 
 __all__ = ["PointModel", "PoseTerms", "k_mat", "k_mv", "k_inv", "k_units", "k_kl_pdot", "k_terms", "k_forward_accel",

@@ -10,8 +10,10 @@ cd "$(dirname "$0")/.."
 export CABLELOOP_REQUIRE_SOCKETCAN=1 CABLELOOP_SOCKETCAN=vcan0 PYTHONDONTWRITEBYTECODE=1
 export HYPOTHESIS_STORAGE_DIRECTORY="$OUT/hypothesis"
 # The kernels compiled by vm_lane.sh on the host for the generic target (the host tree is
-# read-only in the VM; the cache directory is shared read-write).
-export NUMBA_CACHE_DIR="$VMC" NUMBA_CPU_NAME=generic NUMBA_CPU_FEATURES=""
+# read-only in the VM; the cache directory is shared read-write), and built ahead of time for it:
+# every process, `cableloop run` too, loads that module instead of importing numba (under
+# emulation the imports are most of a process start).
+export NUMBA_CACHE_DIR="$VMC" NUMBA_CPU_NAME=generic NUMBA_CPU_FEATURES="" CABLELOOP_AOT=1
 cat "$OUT/setup.log" >"$OUT/pytest.log"
 # Any kernel the host did not compile is compiled here once before the timed tests (a cold
 # compile under TCG takes minutes); with the host's cache this run only loads it.

@@ -1,5 +1,10 @@
 """``cableloop warm``: compile the numba kernels into the cache ahead of the first run.
 
+Then the kernels a run calls are built once more ahead of time into one extension module
+(``cableloop.app.aot_build``, in a process of its own on numba's JIT), which later runs load
+instead of numba (``cableloop._jit``): half a second less start-up. Where that build cannot
+be made (no C compiler or Python headers), runs use numba's cache as before.
+
 A cold cache (after an install or any change to the package's source, ``cableloop._numba_cache``)
 costs the first run that needs the kernels about half a minute of compiling on a small machine;
 warmed, a run starts in about a second. One short lockstep HIL run per config compiles every kernel the
@@ -10,11 +15,14 @@ on the mechanism, so one config is enough; more only re-check).
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import subprocess
 import sys
 import time
 from typing import Any
 
-from cableloop import _numba_cache
+from cableloop import _jit, _numba_cache
 from cableloop.app import compose
 from cableloop.jsonio import emit
 
@@ -27,6 +35,8 @@ def configure(p: argparse.ArgumentParser) -> None:
                      "instead of compiling for about half a minute. The cache is keyed on the package's source: "
                      "run it again after changing the code.")
     p.add_argument("configs", nargs="+", metavar="CONFIG", help="TOML config file(s) to run with")
+    p.add_argument("--no-aot", action="store_true",
+                   help="only numba's cache: no ahead-of-time module (built after the runs otherwise, ~15 s)")
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
     p.set_defaults(func=_warm)
 
@@ -44,6 +54,30 @@ def warm(config: str) -> float:
     return time.perf_counter() - t0
 
 
+def build_aot(configs: list[str]) -> dict[str, Any]:
+    """The ahead-of-time module for this source and CPU: built now (in a process on numba's JIT)
+    if there is none. Returns ``path``, ``built`` (now), ``seconds``, and ``error`` if it failed."""
+    cache = _numba_cache.cache_dir()
+    path = _jit.aot_path(cache)
+    if cache is None or path is None:
+        return {"path": None, "built": False, "seconds": 0.0, "error": "no writable cache directory or CPU tag"}
+    if path.is_file():
+        return {"path": str(path), "built": False, "seconds": 0.0}
+    print("cableloop warm: building the kernels ahead of time (numba pycc, about 15 s)", file=sys.stderr, flush=True)
+    t0 = time.perf_counter()
+    r = subprocess.run([sys.executable, "-m", "cableloop.app.aot_build", *configs], capture_output=True, text=True,
+                       env={**os.environ, "CABLELOOP_AOT": "0", "NUMBA_CACHE_DIR": cache})
+    took = time.perf_counter() - t0
+    if r.returncode != 0 or not path.is_file():
+        reason = (r.stderr.strip().splitlines() or [f"exit {r.returncode}, no output"])[-1].strip()
+        print(f"cableloop warm: no ahead-of-time kernels ({reason}); runs load numba's cache", file=sys.stderr,
+              flush=True)
+        return {"path": None, "built": False, "seconds": took, "error": reason}
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    print(f"cableloop warm: {out['exports']} kernels built ahead of time in {took:.1f} s", file=sys.stderr, flush=True)
+    return {"path": str(path), "built": True, "seconds": took, "exports": out["exports"]}
+
+
 def _warm(args: argparse.Namespace) -> int:
     for cfg in args.configs:
         compose.load(cfg)  # every config checked before any compiling
@@ -55,8 +89,9 @@ def _warm(args: argparse.Namespace) -> int:
         runs.append({"config": cfg, "seconds": s, "compiled": compiled[before:]})
         print(f"cableloop warm: {cfg}: {len(compiled) - before} kernels compiled, {s:.1f} s", file=sys.stderr,
               flush=True)
+    aot = None if args.no_aot else build_aot(list(args.configs))
     out = {"cache_dir": _numba_cache.cache_dir(), "source_key": _numba_cache.source_key(),
-           "compiled": list(compiled), "seconds": sum(r["seconds"] for r in runs), "runs": runs}
+           "compiled": list(compiled), "seconds": sum(r["seconds"] for r in runs), "runs": runs, "aot": aot}
     emit(out, args.json, f"kernels cached in {out['cache_dir']}: {len(compiled)} compiled now, "
                          f"{out['seconds']:.1f} s")
     return 0

@@ -1,9 +1,11 @@
-"""Compiled code is never stale: with the cache warm, a change in a callee in another module
-(Eq. 11's actuator-mass term in mechanism/fast.py, called by the control law's kernel in
-controller/law.py) changes the caller's result. Run on a temporary copy of the package."""
+"""Compiled code is never stale: with the cache warm (numba's and the ahead-of-time module), a
+change in a callee in another module (Eq. 11's actuator-mass term in mechanism/fast.py, called by
+the control law's kernel in controller/law.py) changes the caller's result. Run on a temporary
+copy of the package."""
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import subprocess
@@ -15,6 +17,7 @@ from tests.conftest import ROOT
 SUBPACKAGES = ("mechanism", "controller", "hil_sim", "firmware_iface", "telemetry")
 PROBE = """
 import numpy as np, cableloop, os
+from cableloop import _jit
 from cableloop.mechanism.geometry import Mechanism
 from cableloop.mechanism.fast import PointModel
 from cableloop.controller.law import control_law
@@ -23,6 +26,7 @@ m = PointModel(Mechanism.planar(0.3, 0.25, 0.5, 20.0))
 z = np.zeros(2)
 ref = (z + 0.01, z + 0.2, z + 1.0)
 fm, fa, fb = control_law(m, z + 0.01, z + 0.1, np.zeros(2), 1e-3, ref, ref, 1.0, 0.0, 400.0, 40.0)
+print(_jit.mode())
 print(os.environ["NUMBA_CACHE_DIR"])
 print(repr(fm.tolist()))
 """
@@ -36,13 +40,25 @@ def _copy_package(dst: Path) -> Path:
     return pkg
 
 
-def _probe(tmp: Path, cache: Path) -> tuple[str, str]:
-    env = {**os.environ, "PYTHONPATH": str(tmp), "PKG": str(tmp), "NUMBA_CACHE_DIR": str(cache)}
-    r = subprocess.run([sys.executable, "-c", PROBE], cwd=tmp, env=env, capture_output=True, text=True,
-                       timeout=600)
+def _env(tmp: Path, cache: Path) -> dict[str, str]:
+    return {**os.environ, "PYTHONPATH": str(tmp), "PKG": str(tmp), "NUMBA_CACHE_DIR": str(cache)}
+
+
+def _probe(tmp: Path, cache: Path) -> tuple[str, str, str]:
+    r = subprocess.run([sys.executable, "-c", PROBE], cwd=tmp, env=_env(tmp, cache), capture_output=True,
+                       text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
-    cache_dir, fm = r.stdout.strip().splitlines()[-2:]
-    return cache_dir, fm
+    mode, cache_dir, fm = r.stdout.strip().splitlines()[-3:]
+    return mode, cache_dir, fm
+
+
+def _build_aot(tmp: Path, cache: Path) -> None:
+    """The ahead-of-time module of the copy's source (what ``cableloop warm`` builds)."""
+    r = subprocess.run([sys.executable, "-m", "cableloop.app.aot_build", str(ROOT / "configs" / "planar.toml")],
+                       cwd=tmp, env={**_env(tmp, cache), "CABLELOOP_AOT": "0"}, capture_output=True, text=True,
+                       timeout=900)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "cableloop.controller.law._law" in json.loads(r.stdout)["kernels"], r.stdout
 
 
 def test_a_changed_callee_is_recompiled_with_the_cache_warm(tmp_path):
@@ -52,18 +68,20 @@ def test_a_changed_callee_is_recompiled_with_the_cache_warm(tmp_path):
     src = tmp_path / "src"
     pkg = _copy_package(src)
     cache = tmp_path / "cache"
-    d1, fm1 = _probe(src, cache)
+    m1, d1, fm1 = _probe(src, cache)
     assert any(Path(d1).rglob("*.nbi")), "the first run left no cached kernels"
-    d2, fm2 = _probe(src, cache)  # warm
+    _build_aot(src, cache)
+    m2, d2, fm2 = _probe(src, cache)  # warm: the ahead-of-time module
     fast = pkg / "mechanism" / "fast.py"
     text = fast.read_text()
     old = "+ mm * (k_mv(Jl, pdd) + k_kl_pdot(Sa, Sb, La, Lb, pd))"
     assert text.count(old) == 1
     fast.write_text(text.replace(old, "+ 0.0 * mm * (k_mv(Jl, pdd) + k_kl_pdot(Sa, Sb, La, Lb, pd))"))
-    d3, fm3 = _probe(src, cache)
+    m3, d3, fm3 = _probe(src, cache)
     fast.write_text(text)  # restored
-    d4, fm4 = _probe(src, cache)
+    m4, d4, fm4 = _probe(src, cache)
     assert fm2 == fm1
     assert fm3 != fm1, (fm1, fm3)  # the callee's change is in the caller's result
     assert fm4 == fm1, (fm1, fm4)  # and after the restore the original model runs again
     assert d2 == d1 == d4 and d3 != d1  # one key per source: the warm cache is used
+    assert (m1, m2, m3, m4) == ("jit", "aot", "jit", "aot")  # the module of the edited source: none

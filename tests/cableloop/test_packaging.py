@@ -21,7 +21,7 @@ def test_the_wheel_installs_only_cableloop(tmp_path):
     assert {t for t in tops if not t.endswith(".dist-info")} == {"cableloop"}
     for needed in ("cableloop/firmware_iface/cableloop.dbc", "cableloop/firmware_iface/PROTOCOL.md",
                    "cableloop/firmware_iface/c/cl_e2e.c", "cableloop/telemetry/static/dash.js",
-                   "cableloop/controller/loop.py", "cableloop/app/compose.py"):
+                   "cableloop/controller/loop.py", "cableloop/app/compose.py", "cableloop/_guard.c"):
         assert needed in names, needed
     entry = next(n for n in names if n.endswith("entry_points.txt"))
     assert "cableloop = cableloop.cli:main" in zipfile.ZipFile(wheel).read(entry).decode()

@@ -48,6 +48,10 @@ def test_after_warm_a_hil_run_compiles_nothing(tmp_path):
     assert "compil" not in h.stderr, h.stderr
     again = json.loads(_cli("warm", str(CONFIGS / "planar.toml"), "--json", env=env).stdout)
     assert again["compiled"] == [] and again["source_key"] == key
+    # and the kernels a run calls were built ahead of time, once, into the keyed directory
+    aot = out["aot"]
+    assert aot["built"] and aot["exports"] >= 10 and aot["path"].startswith(out["cache_dir"] + "/aot/"), aot
+    assert again["aot"] == {"path": aot["path"], "built": False, "seconds": 0.0}
 
 
 PROBE = """

@@ -68,6 +68,7 @@ def test_no_kernel_compiles_during_the_cycles():
     a whole HIL run (HOLD, approach, FORCE, stop): every kernel of these modules that the run
     uses has its signature (compiled or loaded from the cache) before the first cycle ends,
     and none is added afterwards."""
+    import os
     import subprocess
     import sys
 
@@ -88,7 +89,8 @@ print(len(disp), seen[0], seen[-1])
 """
     from tests.conftest import ROOT
 
-    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    env = {**os.environ, "CABLELOOP_AOT": "0"}  # numba's dispatchers (the AOT module: tests/cableloop/test_aot.py)
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=600, env=env)
     assert out.returncode == 0, out.stderr[-3000:]
     n, first, last = map(int, out.stdout.split())
     assert n >= 10 and first == last, out.stdout
