@@ -14,7 +14,7 @@ does not reach) is a :class:`Pending` stand-in: its first call moves the whole p
 JIT (every kernel compiled or loaded from numba's cache, the kernel modules' globals rebound to
 the dispatchers, so that kernels compiled from then on call kernels). ``CABLELOOP_AOT=0`` turns
 the ahead-of-time module off; :func:`prefer_jit` does for one process (``cableloop run``, where
-the cycle time counts and the start-up does not) unless ``CABLELOOP_AOT=1``.
+the cycle time counts and the start-up does not; ``cableloop warm``) unless ``CABLELOOP_AOT=1``.
 """
 
 from __future__ import annotations

@@ -33,7 +33,8 @@ class Command:
     """runs numba kernels: a compile (a cold cache) is announced on stderr"""
     aot: bool = True
     """its kernels may come from the ahead-of-time module (``cableloop._jit``); False: numba's JIT
-    code, whose control cycle is faster, for the real-time drive of a robot"""
+    (``run``: the real-time drive of a robot, where the cycle counts and the start-up does not;
+    ``warm``: it fills numba's cache, which ``run`` loads)"""
 
 
 COMMANDS: tuple[Command, ...] = (
@@ -51,7 +52,7 @@ COMMANDS: tuple[Command, ...] = (
     Command("identify", "measure the robot's masses, preloads, stiffness and friction; write a calibrated config",
             "cableloop.app.identify:configure", kernels=True),
     Command("warm", "compile the numba kernels ahead of the first run (after an install or an update)",
-            "cableloop.app.warm:configure", kernels=True),
+            "cableloop.app.warm:configure", kernels=True, aot=False),
     Command("echo", "print decoded telemetry for a key expression", "cableloop.app.telemetry:configure_echo"),
     Command("record", "store telemetry (MCAP or JSON lines) for replay, Foxglove and PlotJuggler",
             "cableloop.app.telemetry:configure_record"),

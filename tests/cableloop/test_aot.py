@@ -128,10 +128,11 @@ def test_the_module_lies_under_the_source_key_and_the_key_covers_the_guard(aot, 
 
 
 def test_the_real_time_drive_runs_numbas_jit():
-    """``cableloop run`` prefers the JIT: its code runs the control cycle faster."""
+    """``cableloop run`` prefers the JIT (the cycle counts, not the start-up), and so does
+    ``cableloop warm``, which fills numba's cache for it."""
     from cableloop.cli import COMMANDS
 
-    assert [c.name for c in COMMANDS if c.kernels and not c.aot] == ["run"]
+    assert [c.name for c in COMMANDS if c.kernels and not c.aot] == ["run", "warm"]
     code = ("import sys; from cableloop import cli, _jit\n"
             "try:\n    cli.main(['run', '--help'])\nexcept SystemExit:\n    pass\n"
             "import cableloop.controller.law\n"
