@@ -4,8 +4,8 @@
 numba's JIT, one short lockstep HIL run per config calls every kernel a run calls from Python;
 each signature they were compiled for is exported through numba's ``pycc``: a one-line wrapper
 per signature, so that the kernel and its callees keep their own options (``fastmath``,
-``error_model``) and their code is the JIT's (the module is not optimised again), for the CPU
-numba's JIT targets (the host's name and features, or ``NUMBA_CPU_NAME``/``NUMBA_CPU_FEATURES``).
+``error_model``), for the CPU numba's JIT targets (the host's name and features, or
+``NUMBA_CPU_NAME``/``NUMBA_CPU_FEATURES``).
 ``_guard.c`` (argument checks in front of every exported function) is built beside it, and
 ``kernels.json`` names each kernel's symbols and argument specs. Everything goes into
 ``<keyed cache dir>/aot/<cpu tag>/`` in one rename. Prints one JSON object: ``path``,
@@ -88,10 +88,6 @@ def build(configs: list[str], cache_dir: str) -> dict[str, Any]:
     # numba's AOT target names the CPU but not its features; the JIT passes both (the host's, or
     # NUMBA_CPU_FEATURES): the same here, so that both compile the same code.
     codegen.AOTCPUCodegen._customize_tm_features = lambda self: self._get_host_cpu_features()  # type: ignore[method-assign]
-    # The kernels are linked in as the JIT compiled and optimised them (their callees inlined);
-    # numba optimises an AOT module once more as a whole, which made the plant's RK4 ~10 % slower
-    # than the JIT's code here. Without that pass the module runs the JIT's code.
-    codegen.AOTCodeLibrary._optimize_final_module = lambda self: None  # type: ignore[method-assign]
     work = Path(tempfile.mkdtemp(prefix="cableloop-aot-", dir=dest.parent.parent if dest.parent.parent.is_dir()
                                  else None))
     try:
