@@ -15,10 +15,14 @@ export HYPOTHESIS_STORAGE_DIRECTORY="$OUT/hypothesis"
 # emulation the imports are most of a process start).
 export NUMBA_CACHE_DIR="$VMC" NUMBA_CPU_NAME=generic NUMBA_CPU_FEATURES="" CABLELOOP_AOT=1
 cat "$OUT/setup.log" >"$OUT/pytest.log"
-# Any kernel the host did not compile is compiled here once before the timed tests (a cold
-# compile under TCG takes minutes); with the host's cache this run only loads it.
-t0=$SECONDS
-.venv/bin/cableloop hil configs/planar.toml --periods 1 --ramp-periods 1 --json >"$OUT/warmup.json" 2>>"$OUT/pytest.log"
-echo "vm_inner: warm-up run in $((SECONDS - t0)) s" >>"$OUT/pytest.log"
+# Without the host's ahead-of-time module, one HIL run compiles (or loads) every kernel before
+# the timed tests (a cold compile under TCG takes minutes); with it there is nothing to compile.
+if AOT=$(.venv/bin/python -c "import sys; from cableloop import _jit; p = _jit.aot_path(); sys.exit(not (p and p.is_file()) or print(p))"); then
+  echo "vm_inner: kernels from the ahead-of-time module $AOT" >>"$OUT/pytest.log"
+else
+  t0=$SECONDS
+  .venv/bin/cableloop hil configs/planar.toml --periods 1 --ramp-periods 1 --json >"$OUT/warmup.json" 2>>"$OUT/pytest.log"
+  echo "vm_inner: warm-up run in $((SECONDS - t0)) s" >>"$OUT/pytest.log"
+fi
 .venv/bin/python -m pytest -v --durations=12 -p no:cacheprovider --basetemp="$OUT/tmp" "$@" >>"$OUT/pytest.log" 2>&1
 echo $? >"$OUT/rc"

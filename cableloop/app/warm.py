@@ -92,6 +92,12 @@ def _warm(args: argparse.Namespace) -> int:
     aot = None if args.no_aot else build_aot(list(args.configs))
     out = {"cache_dir": _numba_cache.cache_dir(), "source_key": _numba_cache.source_key(),
            "compiled": list(compiled), "seconds": sum(r["seconds"] for r in runs), "runs": runs, "aot": aot}
+    if aot is None:
+        ahead = "no ahead-of-time module (--no-aot)"
+    elif aot.get("error"):
+        ahead = f"no ahead-of-time module ({aot['error']})"
+    else:
+        ahead = f"ahead-of-time module {'built now' if aot['built'] else 'present'}: {aot['path']}"
     emit(out, args.json, f"kernels cached in {out['cache_dir']}: {len(compiled)} compiled now, "
-                         f"{out['seconds']:.1f} s")
+                         f"{out['seconds']:.1f} s; {ahead}")
     return 0

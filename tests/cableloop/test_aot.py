@@ -22,7 +22,7 @@ TIMING = {"compute_p99_us", "timing", "wall_s", "real_time_factor", "startup_s"}
 
 def _run(code: str, env: dict[str, str] | None = None, cwd: Path = ROOT) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-c", code], cwd=cwd, capture_output=True, text=True, timeout=900,
-                          env={**os.environ, **(env or {})})
+                          env={**os.environ, "CABLELOOP_AOT": "", **(env or {})})  # the default unless given
 
 
 @pytest.fixture(scope="module")

@@ -52,6 +52,8 @@ def test_after_warm_a_hil_run_compiles_nothing(tmp_path):
     aot = out["aot"]
     assert aot["built"] and aot["exports"] >= 10 and aot["path"].startswith(out["cache_dir"] + "/aot/"), aot
     assert again["aot"] == {"path": aot["path"], "built": False, "seconds": 0.0}
+    plain = _cli("warm", str(CONFIGS / "planar.toml"), "--no-aot", env=env)
+    assert plain.returncode == 0 and plain.stdout.strip().endswith("; no ahead-of-time module (--no-aot)"), plain.stdout
 
 
 PROBE = """
