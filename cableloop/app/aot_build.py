@@ -127,9 +127,14 @@ def build(configs: list[str], cache_dir: str) -> dict[str, Any]:
 
 
 def main(argv: list[str]) -> int:
+    usage = ("usage: CABLELOOP_AOT=0 python -m cableloop.app.aot_build CONFIG...\n"
+             "(what `cableloop warm` runs; prints one JSON object: path, kernels, exports, seconds)")
+    if argv and argv[0] in ("-h", "--help"):
+        print(usage)
+        return 0
     cache_dir = os.environ.get("NUMBA_CACHE_DIR")
     if not argv or not cache_dir:
-        print("usage: CABLELOOP_AOT=0 python -m cableloop.app.aot_build CONFIG...", file=sys.stderr)
+        print(usage, file=sys.stderr)
         return 2
     try:
         out = build(argv, cache_dir)

@@ -3,7 +3,7 @@
 Then the kernels a run calls are built once more ahead of time into one extension module
 (``cableloop.app.aot_build``, in a process of its own on numba's JIT), which later runs load
 instead of numba (``cableloop._jit``): half a second less start-up. Where that build cannot
-be made (no C compiler or Python headers), runs use numba's cache as before.
+be made (no C compiler or Python headers), runs load numba's cache.
 
 A cold cache (after an install or any change to the package's source, ``cableloop._numba_cache``)
 costs the first run that needs the kernels about half a minute of compiling on a small machine;
