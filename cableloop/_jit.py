@@ -195,7 +195,7 @@ def to_jit() -> dict[str, Any]:
             if k.dispatcher is None:
                 k.dispatcher = numba.njit(**k.options)(k.py_func)
         if _bound:
-            for mod in [m for n, m in sys.modules.items() if n.startswith("cableloop.") and m is not None]:
+            for mod in [m for n, m in list(sys.modules.items()) if n.startswith("cableloop.") and m is not None]:
                 space = vars(mod)
                 for attr, value in list(space.items()):
                     hit = _bound.get(id(value))
@@ -221,8 +221,10 @@ def njit(**options: Any) -> Callable[[Callable[..., Any]], Any]:
             bound: Any = Pending(name, f)
             assert _aot is not None and _guard is not None
             for sym, spec in reversed(exported.get(name, [])):
-                bound = _guard.Guard(getattr(_aot, sym), spec, bound)
-                bound.py_func = f
+                fn = getattr(_aot, sym, None)
+                if fn is not None:  # else a damaged build: that signature goes to the JIT
+                    bound = _guard.Guard(fn, spec, bound)
+                    bound.py_func = f
             _bound[id(bound)] = (name, bound)
             return bound
 
