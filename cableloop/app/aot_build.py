@@ -88,8 +88,8 @@ def build(configs: list[str], cache_dir: str) -> dict[str, Any]:
     # numba's AOT target names the CPU but not its features; the JIT passes both (the host's, or
     # NUMBA_CPU_FEATURES): the same here, so that both compile the same code.
     codegen.AOTCPUCodegen._customize_tm_features = lambda self: self._get_host_cpu_features()  # type: ignore[method-assign]
-    work = Path(tempfile.mkdtemp(prefix="cableloop-aot-", dir=dest.parent.parent if dest.parent.parent.is_dir()
-                                 else None))
+    dest.parent.parent.mkdir(parents=True, exist_ok=True)
+    work = Path(tempfile.mkdtemp(prefix="building-", dir=dest.parent.parent))  # same file system: one rename
     try:
         cc = CC(_jit.MODULE)
         cc.output_dir = str(work)
@@ -114,7 +114,6 @@ def build(configs: list[str], cache_dir: str) -> dict[str, Any]:
         cc.compile()
         _build_guard(work)
         (work / _jit.MANIFEST).write_text(json.dumps(manifest, indent=1, sort_keys=True))
-        dest.parent.parent.mkdir(parents=True, exist_ok=True)
         try:
             os.replace(work, dest.parent)  # whole or not at all
         except OSError:
