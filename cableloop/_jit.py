@@ -33,8 +33,8 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
-__all__ = ["njit", "Pending", "aot_path", "cpu_tag", "mode", "symbol", "on_numba", "to_jit", "prefer_jit", "MODULE",
-           "GUARD", "MANIFEST"]
+__all__ = ["njit", "Pending", "aot_path", "cpu_tag", "mode", "symbol", "on_numba", "to_jit", "prefer_jit", "guard_path",
+           "MODULE", "GUARD", "MANIFEST"]
 
 log = logging.getLogger(__name__)
 
@@ -96,8 +96,12 @@ def aot_path(cache_dir: str | None = None) -> Path | None:
     tag = cpu_tag()
     if not base or tag is None:
         return None
-    suffix = importlib.machinery.EXTENSION_SUFFIXES[0]
-    return Path(base) / "aot" / tag / f"{MODULE}{suffix}"
+    return Path(base) / "aot" / tag / f"{MODULE}{importlib.machinery.EXTENSION_SUFFIXES[0]}"
+
+
+def guard_path(module: Path) -> Path:
+    """The argument checks' extension beside the module at ``module``."""
+    return module.with_name(f"{GUARD}{importlib.machinery.EXTENSION_SUFFIXES[0]}")
 
 
 def _extension(name: str, path: Path) -> ModuleType:
@@ -123,9 +127,9 @@ def _load() -> dict[str, list[tuple[str, str]]] | None:
         return None
     try:
         manifest = json.loads((path.parent / MANIFEST).read_text())
-        guard = _extension(GUARD, next(path.parent.glob(GUARD + ".*")))
+        guard = _extension(GUARD, guard_path(path))
         module = _extension(MODULE, path)
-    except (OSError, ValueError, ImportError, StopIteration):  # a damaged or partial build: JIT it is
+    except (OSError, ValueError, ImportError):  # a damaged or partial build: JIT it is
         return None
     _aot, _guard, _manifest = module, guard, {k: [(s, p) for s, p in v] for k, v in manifest.items()}
     return _manifest
@@ -133,7 +137,7 @@ def _load() -> dict[str, list[tuple[str, str]]] | None:
 
 def prefer_jit() -> None:
     """Use numba's JIT in this process even where an ahead-of-time module exists (before the
-    first kernel module is imported): numba's JIT code runs a control cycle ~10 % faster here.
+    first kernel module is imported): numba's JIT code runs the kernels 5-20 % faster here.
     ``CABLELOOP_AOT=1`` overrides it (an emulated machine, where the start-up is what counts)."""
     global _loaded
     if not _kernels and os.environ.get("CABLELOOP_AOT") != "1":
@@ -178,16 +182,19 @@ class Pending:
     def __call__(self, *args: Any) -> Any:
         if _aot is not None:
             log.info("kernel %s: no ahead-of-time build for these arguments; numba's JIT from now on", self.name)
-        return to_jit()[self.name](*args)
+        k = _kernels[self.name]
+        if k.dispatcher is None:
+            to_jit()
+        return k.dispatcher(*args)
 
     def __repr__(self) -> str:
         return f"<Pending kernel {self.name}>"
 
 
-def to_jit() -> dict[str, Any]:
+def to_jit() -> None:
     """Move the process to numba's JIT: a dispatcher for every kernel defined so far (and every
     later one), rebound in the ``cableloop`` modules' globals where an AOT function or a
-    :class:`Pending` stood. Returns kernel name -> dispatcher."""
+    :class:`Pending` stood."""
     global _aot
     with _lock:
         numba = _import_numba()
@@ -203,7 +210,6 @@ def to_jit() -> dict[str, Any]:
                         space[attr] = _kernels[hit[0]].dispatcher
             _bound.clear()
         _aot = None
-        return {n: k.dispatcher for n, k in _kernels.items()}
 
 
 def njit(**options: Any) -> Callable[[Callable[..., Any]], Any]:

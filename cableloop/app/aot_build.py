@@ -49,19 +49,16 @@ def arg_spec(args: tuple[Any, ...]) -> str | None:
     return "".join(out)
 
 
-def _compiler() -> str:
-    cc = os.environ.get("CC") or sysconfig.get_config_var("CC") or "cc"
-    return str(cc).split()[0]
-
-
-def _build_guard(out: Path) -> Path:
+def _build_guard(out: Path, module: Path) -> Path:
+    """``_guard.c`` built into ``out`` under the name the loader looks for beside ``module``."""
     import numpy as np
 
     from cableloop import _jit
+    from cableloop.firmware_iface.cbuild import find_compiler
 
     src = Path(_jit.__file__).with_name("_guard.c")
-    target = out / f"{_jit.GUARD}{sysconfig.get_config_var('EXT_SUFFIX')}"
-    cmd = [_compiler(), "-O2", "-fPIC", "-shared", "-Wall", f"-I{sysconfig.get_paths()['include']}",
+    target = out / _jit.guard_path(module).name
+    cmd = [find_compiler(), "-O2", "-fPIC", "-shared", "-Wall", f"-I{sysconfig.get_paths()['include']}",
            f"-I{np.get_include()}", str(src), "-o", str(target)]
     r = subprocess.run(cmd, capture_output=True, text=True)
     if r.returncode != 0:
@@ -112,7 +109,7 @@ def build(configs: list[str], cache_dir: str) -> dict[str, Any]:
         if not manifest:
             raise BuildFailed("the warm-up runs compiled no kernel to export")
         cc.compile()
-        _build_guard(work)
+        _build_guard(work, dest)
         (work / _jit.MANIFEST).write_text(json.dumps(manifest, indent=1, sort_keys=True))
         try:
             os.replace(work, dest.parent)  # whole or not at all
