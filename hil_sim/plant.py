@@ -28,7 +28,9 @@ Carriage friction: viscous ``b_i ẋ`` plus Coulomb with a Stribeck breakaway,
 ``(Fc_i + (Fs_i - Fc_i) exp(-(ẋ/vs)²)) tanh(ẋ / 1 mm/s)``.
 
 Integrated with classical RK4 at a fixed step (numba-compiled): explicit but
-well inside its stability limit for these stiffnesses (checked at start-up).
+well inside its stability limit for these stiffnesses (checked at start-up). Strict IEEE
+arithmetic (no ``fastmath``: it bought no speed here and let the JIT and the ahead-of-time
+module round differently), so a run repeats bit for bit on either.
 """
 
 from __future__ import annotations
@@ -90,7 +92,7 @@ class Truth:
     slack_events: int  # taut → slack transitions so far
 
 
-@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _tensions(y, n, d, A, B, la0, lb0, kc, cc, l0a, l0b, broken, ta, tb, sa, sb):
     """Segment tensions; ``kc``, ``cc`` (2n,): stiffness and damping of sides a1..an, b1..bn."""
     for i in range(n):
@@ -124,11 +126,17 @@ def _tensions(y, n, d, A, B, la0, lb0, kc, cc, l0a, l0b, broken, ta, tb, sa, sb)
         tb[i] = t_b if (t_b > 0.0 and broken[n + i] == 0) else 0.0
 
 
-@njit(cache=True, fastmath=True, error_model="numpy")
-def _deriv(y, dy, n, d, A, B, la0, lb0, mp, mm, mh, fo, ks, kc, cc, l0a, l0b, broken, fm, hold, xhold,
-           kh, dh, fric, visc, stroke, kstop, fext, ta, tb, sa, sb):
-    """ẏ; ``mm``, ``fo``, ``ks``, ``dh`` (n,) per carriage/loop; ``fric`` (3, n): Coulomb, breakaway
-    and Stribeck speed per carriage; ``visc`` (n,)."""
+@njit(cache=True, error_model="numpy", inline="always")
+def _rates(y, dy, n, d, geometry, params, inputs, work):
+    """:func:`_deriv` with its arguments in four tuples: ``geometry`` = (A, B, la0, lb0), ``params`` =
+    (mp, mm, mh, fo, ks, kc, cc, l0a, l0b), ``inputs`` = (broken, fm, hold, xhold, kh, dh, fric, visc,
+    stroke, kstop, fext), ``work`` = (ta, tb, sa, sb). A call with more than 30 arguments compiles
+    to a star-args call (CPython's stack limit), which numba can neither inline nor pass cheaply:
+    the integrator's call sites stay under it."""
+    A, B, la0, lb0 = geometry
+    mp, mm, mh, fo, ks, kc, cc, l0a, l0b = params
+    broken, fm, hold, xhold, kh, dh, fric, visc, stroke, kstop, fext = inputs
+    ta, tb, sa, sb = work
     _tensions(y, n, d, A, B, la0, lb0, kc, cc, l0a, l0b, broken, ta, tb, sa, sb)
     for j in range(d):
         f = fext[j]
@@ -159,7 +167,16 @@ def _deriv(y, dy, n, d, A, B, la0, lb0, mp, mm, mh, fo, ks, kc, cc, l0a, l0b, br
         dy[2 * d + 3 * n + i] = (2.0 * ta[i] + 2.0 * tb[i] - (fo[i] + ks[i] * h)) / mh
 
 
-@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
+def _deriv(y, dy, n, d, A, B, la0, lb0, mp, mm, mh, fo, ks, kc, cc, l0a, l0b, broken, fm, hold, xhold,
+           kh, dh, fric, visc, stroke, kstop, fext, ta, tb, sa, sb):
+    """ẏ; ``mm``, ``fo``, ``ks``, ``dh`` (n,) per carriage/loop; ``fric`` (3, n): Coulomb, breakaway
+    and Stribeck speed per carriage; ``visc`` (n,). The flat form of :func:`_rates`, for Python callers."""
+    _rates(y, dy, n, d, (A, B, la0, lb0), (mp, mm, mh, fo, ks, kc, cc, l0a, l0b),
+           (broken, fm, hold, xhold, kh, dh, fric, visc, stroke, kstop, fext), (ta, tb, sa, sb))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _safe_reference(xh, i, dt):
     """One step of carriage ``i``'s safe-state reference ``xh[0..2, i]`` = (x, v, a): from the
     carriage's position, velocity and acceleration at entry, the acceleration moves at most
@@ -181,7 +198,7 @@ def _safe_reference(xh, i, dt):
     xh[2, i] = a_new
 
 
-@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _tension_stats(ta, tb, n, broken, taut, stats):
     """Track the minimum tension and count taut → slack transitions (after each step)."""
     for i in range(n):
@@ -197,39 +214,35 @@ def _tension_stats(ta, tb, n, broken, taut, stats):
                 stats[1] += 1
 
 
-@njit(cache=True, fastmath=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def _advance(y, steps, dt, n, d, A, B, la0, lb0, mp, mm, mh, fo, ks, kc, cc, l0a, l0b, broken, fm, hold,
              xhold, kh, dh, fric, visc, stroke, kstop, fext, taut, stats):
     """RK4 ``steps`` times; stats = [min tension, slack events]; taut: per-segment flags."""
     m = y.shape[0]
-    k1 = np.empty(m)
-    k2 = np.empty(m)
-    k3 = np.empty(m)
-    k4 = np.empty(m)
+    k = np.empty((4, m))
     yt = np.empty(m)
     ta = np.empty(n)
     tb = np.empty(n)
     sa = np.empty((n, d))
     sb = np.empty((n, d))
+    geometry = (A, B, la0, lb0)
+    params = (mp, mm, mh, fo, ks, kc, cc, l0a, l0b)
+    inputs = (broken, fm, hold, xhold, kh, dh, fric, visc, stroke, kstop, fext)
+    work = (ta, tb, sa, sb)
     for step in range(steps):
-        _deriv(y, k1, n, d, A, B, la0, lb0, mp, mm, mh, fo, ks, kc, cc, l0a, l0b, broken, fm, hold, xhold,
-               kh, dh, fric, visc, stroke, kstop, fext, ta, tb, sa, sb)
-        if step > 0:  # k1's tensions are those at the end of the previous step
-            _tension_stats(ta, tb, n, broken, taut, stats)
+        for stage in range(4):  # k[0..3] of RK4, one call site of the inlined rates
+            if stage == 0:
+                for q in range(m):
+                    yt[q] = y[q]
+            else:
+                c = dt if stage == 3 else 0.5 * dt
+                for q in range(m):
+                    yt[q] = y[q] + c * k[stage - 1, q]
+            _rates(yt, k[stage], n, d, geometry, params, inputs, work)
+            if stage == 0 and step > 0:  # k1's tensions are those at the end of the previous step
+                _tension_stats(ta, tb, n, broken, taut, stats)
         for q in range(m):
-            yt[q] = y[q] + 0.5 * dt * k1[q]
-        _deriv(yt, k2, n, d, A, B, la0, lb0, mp, mm, mh, fo, ks, kc, cc, l0a, l0b, broken, fm, hold, xhold,
-               kh, dh, fric, visc, stroke, kstop, fext, ta, tb, sa, sb)
-        for q in range(m):
-            yt[q] = y[q] + 0.5 * dt * k2[q]
-        _deriv(yt, k3, n, d, A, B, la0, lb0, mp, mm, mh, fo, ks, kc, cc, l0a, l0b, broken, fm, hold, xhold,
-               kh, dh, fric, visc, stroke, kstop, fext, ta, tb, sa, sb)
-        for q in range(m):
-            yt[q] = y[q] + dt * k3[q]
-        _deriv(yt, k4, n, d, A, B, la0, lb0, mp, mm, mh, fo, ks, kc, cc, l0a, l0b, broken, fm, hold, xhold,
-               kh, dh, fric, visc, stroke, kstop, fext, ta, tb, sa, sb)
-        for q in range(m):
-            y[q] += dt / 6.0 * (k1[q] + 2.0 * k2[q] + 2.0 * k3[q] + k4[q])
+            y[q] += dt / 6.0 * (k[0, q] + 2.0 * k[1, q] + 2.0 * k[2, q] + k[3, q])
         for i in range(n):
             if hold[i] != 0 and (xhold[1, i] != 0.0 or xhold[2, i] != 0.0):
                 _safe_reference(xhold, i, dt)
@@ -445,6 +458,25 @@ class Plant:
         self.fm[:] = np.clip(fm, -self.force_max, self.force_max)
         self.hold[:] = np.asarray(hold, dtype=np.int64)
 
+    def set_inputs(self, fm: list[float], hold: list[int], decel: list[float], ramp: list[float]) -> None:
+        """:meth:`set_forces` from the nodes' values as lists (the simulator's per-frame path):
+        the same result, in scalar Python unless a carriage enters hold (numpy's per-call cost
+        dominates at n = 2-3)."""
+        if any(h and not was for h, was in zip(hold, self.hold.tolist())):
+            self.set_forces(np.array(fm, dtype=float), np.array(hold, dtype=np.int64), np.array(decel, dtype=float),
+                            np.array(ramp, dtype=float))
+            return
+        self.fm[:] = [min(max(f, -m), m) for f, m in zip(fm, self.force_max.tolist())]
+        self.hold[:] = hold
+
+    def min_tension(self) -> float:
+        """N, the least cable tension over the last :meth:`advance` (now, if none since the
+        last reset): :attr:`Truth.min_tension` without the rest of the snapshot."""
+        if math.isfinite(self.stats[0]):
+            return float(self.stats[0])
+        ta, tb = self.tensions()
+        return float(min(ta.min(), tb.min()))
+
     def _carriage_accel(self) -> np.ndarray:
         """ẍ of every carriage now (m/s²)."""
         n, d = self.n, self.d
@@ -521,7 +553,7 @@ class Plant:
 
     def truth(self) -> Truth:
         ta, tb = self.tensions()
-        mt = float(self.stats[0]) if np.isfinite(self.stats[0]) else float(min(ta.min(), tb.min()))
+        mt = float(self.stats[0]) if math.isfinite(self.stats[0]) else float(min(ta.min(), tb.min()))
         return Truth(self.t, self.p.copy(), self.v.copy(), self.x.copy(), self.h.copy(), ta, tb, mt,
                      self.slack_events)
 

@@ -196,8 +196,7 @@ class Simulator:
         fm = [n.force_setpoint for n in nodes]
         hold = [0 if n.applies_force else 1 for n in nodes]
         if fm != self._inputs[0] or hold != self._inputs[1]:
-            self.plant.set_forces(np.array(fm), np.array(hold), np.array([n.safe_decel for n in nodes]),
-                                  np.array([n.safe_ramp for n in nodes]))
+            self.plant.set_inputs(fm, hold, [n.safe_decel for n in nodes], [n.safe_ramp for n in nodes])
             self._inputs = (fm, hold)
         for f in self._active("break"):
             c = str(f["cable"])
@@ -373,6 +372,11 @@ class Simulator:
     def truth(self) -> Truth:
         """The plant's state now (ground truth: what no controller can see)."""
         return self.plant.truth()
+
+    def pose(self) -> tuple[np.ndarray, float]:
+        """The end-effector's true position (m, a copy) and the least cable tension over the
+        last advance (N): the part of :meth:`truth` a lockstep driver records every cycle."""
+        return self.plant.p.copy(), self.plant.min_tension()
 
     # ------------------------------------------------------------- lockstep API
     @property

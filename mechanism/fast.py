@@ -169,46 +169,81 @@ def k_friction(A, B, p, pd, fr):
 @njit(cache=True)
 def k_terms(A, B, la0, lb0, mp, mm, fo, k, p, pd, pdd):
     """(fm Eq. 11, fa fb Eq. 10, Bm = ∂fm/∂p̈, lm, δ) at one pose; ``mm``, ``fo``, ``k`` (n,) per
-    actuator/loop (``Mm = diag(mm)``)."""
+    actuator/loop (``Mm = diag(mm)``). Element by element: at n = d ≤ 3 each array expression
+    would be an allocation of its own, and allocating is most of what a vector op costs here."""
     Sa, Sb, La, Lb = k_units(A, B, p)
     n = La.shape[0]
-    delta = 0.25 * ((La - la0) + (Lb - lb0))
-    lm = 0.5 * ((Lb - lb0) - (La - la0))
-    fs = fo + k * delta
-    Sba = Sb - Sa
+    d = p.shape[0]
+    delta = np.empty(n)
+    lm = np.empty(n)
+    fs = np.empty(n)
+    for i in range(n):
+        na = La[i] - la0[i]
+        nb = Lb[i] - lb0[i]
+        delta[i] = 0.25 * (na + nb)
+        lm[i] = 0.5 * (nb - na)
+        fs[i] = fo[i] + k[i] * delta[i]
+    Sba = np.empty((d, n))
+    for j in range(d):
+        for i in range(n):
+            Sba[j, i] = Sb[j, i] - Sa[j, i]
     inv = k_inv(Sba)
     # Eq. 10: fb = Sba⁻¹ (mp p̈ - Sa fs/2), fa = fs/2 - fb
-    fb = k_mv(inv, mp * pdd - k_mv(Sa, 0.5 * fs))
-    fa = 0.5 * fs - fb
-    # Eq. 11: fm = Sba⁻¹ (½(Sa + Sb) fs - 2 mp p̈) + mm (Jl p̈ + Kl ṗ), Jl = -½ Sbaᵀ
-    Jl = -0.5 * Sba.T
-    fm = k_mv(inv, 0.5 * k_mv(Sa + Sb, fs) - 2.0 * mp * pdd) + mm * (k_mv(Jl, pdd) + k_kl_pdot(Sa, Sb, La, Lb, pd))
-    Bm = -2.0 * mp * inv
+    u = np.empty(d)
+    for j in range(d):
+        acc = 0.0
+        for i in range(n):
+            acc += Sa[j, i] * (0.5 * fs[i])
+        u[j] = mp * pdd[j] - acc
+    fb = k_mv(inv, u)
+    fa = np.empty(n)
     for i in range(n):
-        for j in range(Bm.shape[1]):
-            Bm[i, j] += mm[i] * Jl[i, j]
+        fa[i] = 0.5 * fs[i] - fb[i]
+    # Eq. 11: fm = Sba⁻¹ (½(Sa + Sb) fs - 2 mp p̈) + mm (Jl p̈ + Kl ṗ), Jl = -½ Sbaᵀ
+    for j in range(d):
+        acc = 0.0
+        for i in range(n):
+            acc += (Sa[j, i] + Sb[j, i]) * fs[i]
+        u[j] = 0.5 * acc - 2.0 * mp * pdd[j]
+    fm = k_mv(inv, u)
+    kl = k_kl_pdot(Sa, Sb, La, Lb, pd)
+    Bm = np.empty((n, d))
+    for i in range(n):
+        jp = 0.0
+        for j in range(d):
+            jp += (-0.5 * Sba[j, i]) * pdd[j]
+        fm[i] = fm[i] + mm[i] * (jp + kl[i])
+        for j in range(d):
+            Bm[i, j] = -2.0 * mp * inv[i, j] + mm[i] * (-0.5 * Sba[j, i])
     return fm, fa, fb, Bm, lm, delta, n
 
 
 @njit(cache=True)
 def k_forward_accel(A, B, la0, lb0, mp, mm, fo, k, p, pd, fm, fext):
     """Rigid forward dynamics (dynamics.forward_dynamics):
-    ``(mp E + Jlᵀ Mm Jl) p̈ = ¼(Sa+Sb) fs + ½ Sba (Mm Kl ṗ - fm) + f_ext``, ``Mm = diag(mm)``."""
+    ``(mp E + Jlᵀ Mm Jl) p̈ = ¼(Sa+Sb) fs + ½ Sba (Mm Kl ṗ - fm) + f_ext``, ``Mm = diag(mm)``,
+    ``Jl = -½ Sbaᵀ`` (element by element, as :func:`k_terms`)."""
     Sa, Sb, La, Lb = k_units(A, B, p)
     d = p.shape[0]
-    delta = 0.25 * ((La - la0) + (Lb - lb0))
-    fs = fo + k * delta
-    Sba = Sb - Sa
-    Jl = -0.5 * Sba.T
     n = La.shape[0]
-    M = mp * np.eye(d)
+    kl = k_kl_pdot(Sa, Sb, La, Lb, pd)
+    fs = np.empty(n)
+    for i in range(n):
+        fs[i] = fo[i] + k[i] * (0.25 * ((La[i] - la0[i]) + (Lb[i] - lb0[i])))
+    M = np.empty((d, d))
+    rhs = np.empty(d)
     for r in range(d):
         for c in range(d):
             acc = 0.0
             for i in range(n):
-                acc += Jl[i, r] * mm[i] * Jl[i, c]
-            M[r, c] += acc
-    rhs = 0.25 * k_mv(Sa + Sb, fs) + 0.5 * k_mv(Sba, mm * k_kl_pdot(Sa, Sb, La, Lb, pd) - fm) + fext
+                acc += (-0.5 * (Sb[r, i] - Sa[r, i])) * mm[i] * (-0.5 * (Sb[c, i] - Sa[c, i]))
+            M[r, c] = mp + acc if r == c else 0.0 + acc
+        s1 = 0.0
+        s2 = 0.0
+        for i in range(n):
+            s1 += (Sa[r, i] + Sb[r, i]) * fs[i]
+            s2 += (Sb[r, i] - Sa[r, i]) * (mm[i] * kl[i] - fm[i])
+        rhs[r] = 0.25 * s1 + 0.5 * s2 + fext[r]
     return k_mv(k_inv(M), rhs)
 
 

@@ -45,8 +45,11 @@ NUMBA_CACHE_DIR=$VMC "$ROOT/.venv/bin/cableloop" warm configs/planar.toml config
   >"$OUT/host_warmup.json" 2>>"$OUT/host_warmup.log" || { echo "vm_lane: host warm-up failed:" >&2; cat "$OUT/host_warmup.log" >&2; exit 1; }
 echo "vm_lane: kernels ready in $((SECONDS - t0)) s" >&2
 echo "vm_lane: booting $KERNEL (TCG, this takes ~30-60 s)" >&2
+# virtme-ng mounts fresh tmpfs over these in the guest: a checkout under one is shared explicitly.
+SHARE=()
+case "$ROOT/" in /var/tmp/*|/var/log/*|/var/cache/*|/run/*|/dev/shm/*) SHARE=(--rodir "$ROOT") ;; esac
 set +e
-timeout 1800 "$VNG" --disable-kvm -r "$KERNEL" --memory 2G --cpus 2 --rwdir "$OUT" --rwdir "$VMC" \
+timeout 1800 "$VNG" --disable-kvm -r "$KERNEL" --memory 2G --cpus 2 --rwdir "$OUT" --rwdir "$VMC" "${SHARE[@]}" \
   --exec "bash $ROOT/scripts/vm_inner.sh $OUT $VMC $ARGS" </dev/null >"$OUT/vng.log" 2>&1
 vrc=$?
 set -e

@@ -66,18 +66,22 @@ class LockstepDriver:
                 if msg is not None:
                     m.handle(msg)
             m.drain()
-        tr = sim.truth()
-        self.truth_p.append(tr.p)
-        self.min_tension = min(self.min_tension, tr.min_tension)
-        if self.on_truth is not None:
+        if self.on_truth is None:
+            p, t_min = sim.pose()
+        else:
+            tr = sim.truth()
+            p, t_min = tr.p, tr.min_tension
             self.on_truth(tr)
+        self.truth_p.append(p)
+        if t_min < self.min_tension:
+            self.min_tension = t_min
 
     def idle(self, ctrl: Controller, until: Callable[[], bool], timeout: float) -> bool:
         """Simulated time passes in 1 ms steps (``timeout`` in simulated s) until ``until()``."""
         for _ in range(int(round(timeout / 1e-3))):
             self.sim.idle_step(1e-3)
             # the plant after the last cycle (a stop's braking) counts in the run's minimum too
-            self.min_tension = min(self.min_tension, self.sim.truth().min_tension)
+            self.min_tension = min(self.min_tension, self.sim.pose()[1])
             ctrl.master.drain()
             if until():
                 return True

@@ -142,3 +142,33 @@ def test_settle_finds_minpacks_equilibrium(mech, monkeypatch):
         np.testing.assert_allclose(x, ref.y[2 * d: 2 * d + n], atol=1e-12)
         np.testing.assert_allclose(h, ref.y[2 * d + 2 * n: 2 * d + 3 * n], atol=1e-12)
         assert np.max(np.abs(pl._residual(np.concatenate([x, h, fm]), p))) < 1e-9 * fo
+
+
+def test_set_inputs_is_set_forces_and_pose_is_the_truth():
+    """The simulator's list path gives the plant exactly what the array path does: saturation,
+    hold flags, and a carriage entering hold (its safe-state reference from that instant); the
+    lockstep driver's ``min_tension`` is the snapshot's."""
+    a, b = Plant(PLANAR_K, STIFF), Plant(PLANAR_K, STIFF)
+    fm0 = a.settle()
+    b.settle()
+    rng = np.random.default_rng(4)
+    steps = [([1, 0], 0.02), ([0, 0], 0.0), ([0, 0], 0.0), ([0, 1], 0.5), ([1, 1], 0.0), ([0, 0], 0.0)]
+    saturated = False
+    for hold, kick in steps:
+        fm = (fm0 + rng.normal(0.0, 3.0, 2)).tolist()
+        fm[0] += 400.0 * kick  # beyond force_max once: saturated on both paths
+        decel, ramp = [12.0, 8.0], [0.05, 0.02]
+        a.set_forces(np.array(fm), np.array(hold), np.array(decel), np.array(ramp))
+        b.set_inputs(fm, hold, decel, ramp)
+        for pl in (a, b):
+            pl.advance(0.01)
+        np.testing.assert_array_equal(a.fm, b.fm)
+        saturated |= a.fm[0] == a.params.force_max
+        np.testing.assert_array_equal(a.hold, b.hold)
+        np.testing.assert_array_equal(a.xhold, b.xhold)
+        np.testing.assert_array_equal(a.y, b.y)
+        assert b.min_tension() == a.truth().min_tension
+    assert saturated
+    assert a.hold.tolist() == [0, 0] and a.xhold[3].tolist() == [12.0, 8.0]  # both carriages entered hold once
+    b.stats[0] = np.inf  # no advance since: the tensions now
+    assert b.min_tension() == float(min(min(t) for t in b.tensions()))
