@@ -506,7 +506,10 @@ class Controller:
 
     def _credible(self, p_hat: np.ndarray) -> None:
         """SafetyStop unless ``p̂`` lies inside the ball holding every pulley."""
-        if not float(p_hat @ p_hat) < self._r2:  # also False for NaN
+        r2 = 0.0
+        for x in p_hat.tolist():  # scalar Python: a numpy dot of 2-3 elements costs a microsecond
+            r2 += x * x
+        if not r2 < self._r2:  # also False for NaN
             raise SafetyStop(EstopReason.ESTIMATE, f"estimate {np.round(p_hat, 4).tolist()} m is not credible")
 
     def _plan(self) -> tuple[np.ndarray, Triple, Triple]:
@@ -537,12 +540,14 @@ class Controller:
         tau1 = self.tau + g.s * self.T
         plan_k, ref = plan[0], plan[1]
         self._plan_next = ref[0]
-        e = p_hat - plan_k
-        if float(e @ e) > c.tracking_limit * c.tracking_limit:
+        e2 = 0.0
+        for a, b in zip(p_hat.tolist(), plan_k.tolist()):
+            e2 += (a - b) * (a - b)
+        if e2 > c.tracking_limit * c.tracking_limit:
             self._off_plan += 1
             if self._off_plan >= c.tracking_cycles:
                 self._stop(EstopReason.TRACKING, f"estimate {np.round(p_hat, 4).tolist()} m is "
-                                                       f"{float(np.sqrt(e @ e)) * 1e3:.1f} mm from the plan for "
+                                                       f"{math.sqrt(e2) * 1e3:.1f} mm from the plan for "
                                                        f"{self._off_plan} cycles (tracking_limit "
                                                        f"{c.tracking_limit * 1e3:g} mm)")
         else:

@@ -20,7 +20,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -138,6 +138,7 @@ class Sinusoid:
     dim: int = field(init=False)
     duration: float = field(init=False)
     _p0: np.ndarray = field(init=False, repr=False, compare=False)
+    _kernel_args: tuple[Any, ...] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         e = np.asarray(self.direction, dtype=float)
@@ -157,6 +158,8 @@ class Sinusoid:
         object.__setattr__(self, "duration", (2 * self.ramp_periods + self.periods) * T)
         p0 = np.zeros(e.shape[0]) if self.centre is None else np.asarray(self.centre, dtype=float)
         object.__setattr__(self, "_p0", np.ascontiguousarray(p0, dtype=float))
+        object.__setattr__(self, "_kernel_args", (self.direction, self._p0, float(self.amplitude), float(self.omega),
+                                                  self.ramp_time, self.duration))
 
     @property
     def ramp_time(self) -> float:
@@ -171,13 +174,11 @@ class Sinusoid:
 
     def sample1(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``p, ṗ, p̈`` at one time (the per-cycle path: one compiled call, fresh arrays)."""
-        return _sinusoid1(self.direction, self._p0, self.amplitude, self.omega, self.ramp_time, self.duration,
-                          float(t))
+        return _sinusoid1(*self._kernel_args, float(t))
 
     def sample2(self, t1: float, t2: float) -> tuple[Triple, Triple]:
         """:meth:`sample1` at two times, one compiled call."""
-        return _sinusoid2(self.direction, self._p0, self.amplitude, self.omega, self.ramp_time, self.duration,
-                          float(t1), float(t2))
+        return _sinusoid2(*self._kernel_args, float(t1), float(t2))
 
     def sample(self, t: np.ndarray | float) -> Sample:
         tt = np.clip(np.asarray(t, dtype=float), 0.0, self.duration)

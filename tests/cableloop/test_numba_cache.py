@@ -74,9 +74,9 @@ def test_a_changed_callee_is_recompiled_with_the_cache_warm(tmp_path):
     m2, d2, fm2 = _probe(src, cache)  # warm: the ahead-of-time module
     fast = pkg / "mechanism" / "fast.py"
     text = fast.read_text()
-    old = "+ mm * (k_mv(Jl, pdd) + k_kl_pdot(Sa, Sb, La, Lb, pd))"
+    old = "fm[i] = fm[i] + mm[i] * (jp + kl[i])"  # Eq. 11's actuator-mass term
     assert text.count(old) == 1
-    fast.write_text(text.replace(old, "+ 0.0 * mm * (k_mv(Jl, pdd) + k_kl_pdot(Sa, Sb, La, Lb, pd))"))
+    fast.write_text(text.replace(old, "fm[i] = fm[i] + 0.0 * mm[i] * (jp + kl[i])"))
     m3, d3, fm3 = _probe(src, cache)
     fast.write_text(text)  # restored
     m4, d4, fm4 = _probe(src, cache)
