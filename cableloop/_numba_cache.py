@@ -18,6 +18,7 @@ import time
 from collections.abc import Callable
 from importlib import metadata
 from pathlib import Path
+from typing import Any
 
 __all__ = ["source_key", "configure", "cache_dir", "announce_compiles"]
 
@@ -80,7 +81,48 @@ def configure() -> Path | None:
 
         config.CACHE_DIR = str(target)  # type: ignore[attr-defined]
     _prune(parent, target)
+    from cableloop._jit import on_numba
+
+    on_numba(_install_locator)  # no numba import while kernels are ahead-of-time
     return target
+
+
+def _install_locator() -> None:
+    """numba's cache locator for the package's kernels, first in its list: the cache file's place
+    inside the keyed directory follows the module's path in the package, not the checkout's
+    absolute path (numba's default), so a fresh clone elsewhere, a CI runner's new workspace or
+    the VM's view of the tree finds the kernels compiled for the same source."""
+    from numba.core import caching, config
+
+    roots = [(r, r.parent) for r in _package_roots()]
+    # numba's names for these (with a leading underscore in older releases)
+    names = vars(caching)
+    base: Any = names.get("UserProvidedCacheLocator") or names["_UserProvidedCacheLocator"]
+    impl: Any = names.get("CacheImpl") or names["_CacheImpl"]
+
+    class PackageLocator(base):
+        def __init__(self, py_func: Callable[..., object], py_file: str, rel: Path) -> None:
+            super().__init__(py_func, py_file)
+            self._cache_path = os.path.join(str(vars(config)["CACHE_DIR"]), "_".join(rel.parts) or "_")
+
+        @classmethod
+        def from_function(cls, py_func: Callable[..., object], py_file: str) -> PackageLocator | None:
+            if not vars(config).get("CACHE_DIR") or not os.path.exists(py_file):
+                return None
+            here = Path(py_file).resolve().parent
+            for root, top in roots:
+                if here == root or root in here.parents:
+                    self = cls(py_func, py_file, here.relative_to(top))
+                    try:
+                        self.ensure_cache_path()
+                    except OSError:
+                        return None
+                    return self
+            return None
+
+    classes = impl._locator_classes
+    if not any(c.__name__ == PackageLocator.__name__ for c in classes):
+        classes.insert(0, PackageLocator)
 
 
 def _prune(parent: Path, keep: Path) -> None:

@@ -16,7 +16,7 @@ from pathlib import Path
 
 from cableloop.errors import EXIT_USAGE, CableloopError
 
-__all__ = ["C_DIR", "NODE_SOURCES", "STRICT_FLAGS", "BuildError", "find_compiler", "build_node_library"]
+__all__ = ["C_DIR", "NODE_SOURCES", "STRICT_FLAGS", "BuildError", "find_compiler", "build_node_library", "build_port"]
 
 C_DIR = Path(__file__).with_name("c")
 NODE_SOURCES = ("cl_node.c", "cl_e2e.c", "cableloop_can.c")
@@ -81,3 +81,17 @@ def build_node_library(cache: Path | None = None) -> Path:
         raise BuildError(f"{cc} failed building the C node logic:\n{res.stderr.strip()}")
     os.replace(tmp, lib)  # atomic: a concurrent build finds a whole library or none
     return lib
+
+
+def build_port(exe: Path) -> Path:
+    """The example port (``c/ports/socketcan_node.c``: the node logic as a Linux process on a
+    SocketCAN bus, ``exe CHANNEL NODE``) built into ``exe``; BuildError if it does not compile."""
+    cmd = [find_compiler(), "-std=c99", "-O2", f"-I{C_DIR}", str(C_DIR / "ports" / "socketcan_node.c"),
+           *(str(C_DIR / s) for s in NODE_SOURCES), "-lm", "-o", str(exe)]
+    try:
+        res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    except (OSError, subprocess.TimeoutExpired) as e:
+        raise BuildError(f"{cmd[0]}: {e}") from None
+    if res.returncode != 0:
+        raise BuildError(f"building {exe.name} failed: {' '.join(res.stderr.split())[:400]}")
+    return exe

@@ -9,6 +9,7 @@ cd "$(dirname "$0")/.."
 } >"$OUT/setup.log" 2>&1
 export CABLELOOP_REQUIRE_SOCKETCAN=1 CABLELOOP_SOCKETCAN=vcan0 PYTHONDONTWRITEBYTECODE=1
 export HYPOTHESIS_STORAGE_DIRECTORY="$OUT/hypothesis"
+[ -x "$OUT/socketcan_node" ] && export CABLELOOP_NODE_PORT="$OUT/socketcan_node"  # built by vm_lane.sh on the host
 # The kernels compiled by vm_lane.sh on the host for the generic target (the host tree is
 # read-only in the VM; the cache directory is shared read-write), and built ahead of time for it:
 # every process, `cableloop run` too, loads that module instead of importing numba (under

@@ -44,6 +44,10 @@ t0=$SECONDS
 NUMBA_CACHE_DIR=$VMC "$ROOT/.venv/bin/cableloop" warm configs/planar.toml configs/spatial.toml --json \
   >"$OUT/host_warmup.json" 2>>"$OUT/host_warmup.log" || { echo "vm_lane: host warm-up failed:" >&2; cat "$OUT/host_warmup.log" >&2; exit 1; }
 echo "vm_lane: kernels ready in $((SECONDS - t0)) s" >&2
+# The example C port for the VM's node-process test, built here (a C compile under TCG is slow).
+"$ROOT/.venv/bin/python" -c "import sys, pathlib; from cableloop.firmware_iface.cbuild import build_port; \
+build_port(pathlib.Path(sys.argv[1]))" "$OUT/socketcan_node" 2>>"$OUT/host_warmup.log" \
+  || echo "vm_lane: the C port did not build on the host; the VM builds it" >&2
 echo "vm_lane: booting $KERNEL (TCG, this takes ~30-60 s)" >&2
 # virtme-ng mounts fresh tmpfs over these in the guest: a checkout under one is shared explicitly.
 SHARE=()

@@ -85,3 +85,33 @@ def test_a_changed_callee_is_recompiled_with_the_cache_warm(tmp_path):
     assert fm4 == fm1, (fm1, fm4)  # and after the restore the original model runs again
     assert d2 == d1 == d4 and d3 != d1  # one key per source: the warm cache is used
     assert (m1, m2, m3, m4) == ("jit", "aot", "jit", "aot")  # the module of the edited source: none
+
+
+MOVED = """
+from cableloop import _numba_cache
+done = _numba_cache.announce_compiles(lambda m: None)
+from cableloop.controller.trajectory import _step5_nb
+print(_step5_nb(0.25)[0], len(done))
+"""
+
+
+def test_a_checkout_elsewhere_finds_the_kernels_compiled_for_the_same_source(tmp_path):
+    """The cache's layout follows the package, not the checkout's path: a second copy of the same
+    source (a CI runner's fresh workspace) loads what the first compiled; an edit still misses."""
+    cache = tmp_path / "cache"
+
+    def run(src: Path) -> tuple[str, int]:
+        r = subprocess.run([sys.executable, "-c", MOVED], cwd=src, capture_output=True, text=True, timeout=600,
+                           env={**_env(src, cache), "CABLELOOP_AOT": "0"})
+        assert r.returncode == 0, r.stderr[-3000:]
+        value, compiled = r.stdout.split()
+        return value, int(compiled)
+
+    first, second = tmp_path / "a" / "src", tmp_path / "b" / "deeper" / "src"
+    _copy_package(first)
+    _copy_package(second)
+    assert run(first)[1] >= 1  # compiled (and cached)
+    assert run(second)[1] == 0  # the same source at another path: loaded
+    traj = second / "cableloop" / "controller" / "trajectory.py"
+    traj.write_text(traj.read_text() + "\n# edited\n")
+    assert run(second)[1] >= 1  # another source: another key, compiled

@@ -129,14 +129,16 @@ def test_c_port_skeleton_nodes_answer_estop_and_clear_over_vcan(vcan, tmp_path):
     an ESTOP obeyed (FAULT/ESTOP), and a clear back to READY only."""
     import can
 
-    from cableloop.firmware_iface.cbuild import C_DIR, NODE_SOURCES, find_compiler
+    from cableloop.firmware_iface.cbuild import build_port
     from cableloop.firmware_iface.frames import CTRL_CLEAR_FAULT, make_estop
     from cableloop.firmware_iface.master import BusMaster
     from cableloop.firmware_iface.states import Fault, Mode, State
 
-    exe = tmp_path / "node"
-    subprocess.run([find_compiler(), "-std=c99", "-O2", f"-I{C_DIR}", str(C_DIR / "ports/socketcan_node.c"),
-                    *(str(C_DIR / s) for s in NODE_SOURCES), "-lm", "-o", str(exe)], check=True)
+    # CABLELOOP_NODE_PORT: the port built beforehand (the VM lane builds it on the host: a C
+    # compile under emulation takes most of this test; tests/firmware_iface/test_c_node.py builds it too)
+    exe = Path(os.environ.get("CABLELOOP_NODE_PORT") or tmp_path / "node")
+    if not exe.is_file():
+        build_port(exe)
     procs = [subprocess.Popen([str(exe), vcan, str(i)]) for i in (1, 2, 3)]
     try:
         with can.Bus(interface="socketcan", channel=vcan) as bus:
