@@ -76,6 +76,11 @@ class TapBus(can.BusABC):
         if self._thread is not None:
             self._q.put(self._stamp(msg, False))
 
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        """The inner bus's next frame, counted (and logged). python-can's receive loop is left
+        out: its filtering is the inner bus's, and the loop costs a microsecond a frame."""
+        return self._recv_internal(timeout)[0]
+
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         msg = self.inner.recv(timeout)
         if msg is not None and not msg.is_error_frame:
