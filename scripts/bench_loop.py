@@ -211,6 +211,9 @@ def _controller(cfg_path: Path, c, seconds: float, work: Path, tag: str, sim_cpu
     if not run.stdout.strip():
         raise SystemExit(f"bench_loop: cableloop run failed: {run.stderr}")
     s = json.loads(run.stdout)
+    if "cycles" not in s:  # refused or stopped before the plan: its own error, not a traceback here
+        raise SystemExit(f"bench_loop: cableloop run did not run the plan (exit {run.returncode}): "
+                         f"{run.stdout.strip()[:600]} {run.stderr.strip()[-600:]}")
     # the simulator's CPU share over the controller's loop (it idles while `run` starts up)
     sim_summary["cpu_share"] = min(0.95, sim_cpu / max(s["cycles"] / c.control.rate, 1e-3))
     col = _timing_log(log)
