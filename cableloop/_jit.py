@@ -137,8 +137,9 @@ def _load() -> dict[str, list[tuple[str, str]]] | None:
 
 def prefer_jit() -> None:
     """Use numba's JIT in this process even where an ahead-of-time module exists (before the
-    first kernel module is imported): numba's JIT code runs the kernels 5-20 % faster here.
-    ``CABLELOOP_AOT=1`` overrides it (an emulated machine, where the start-up is what counts)."""
+    first kernel module is imported): the module holds what the warm-up run calls, and a kernel
+    it lacks would move a running control loop to the JIT in its first call (a stall of about a
+    second). ``CABLELOOP_AOT=1`` overrides it (an emulated machine, where the start-up is what counts)."""
     global _loaded
     if not _kernels and os.environ.get("CABLELOOP_AOT") != "1":
         _loaded = True

@@ -6,7 +6,8 @@ each signature they were compiled for is exported through numba's ``pycc``: a on
 per signature, so that the kernel and its callees keep their own options (``fastmath``,
 ``error_model``), for the CPU numba's JIT targets (the host's name and features, or
 ``NUMBA_CPU_NAME``/``NUMBA_CPU_FEATURES``).
-``_guard.c`` (argument checks in front of every exported function) is built beside it, and
+numba's runtime mixin is linked in as ``_aot_mixin.c`` (its unpickling of constants memoised,
+as on the JIT). ``_guard.c`` (argument checks in front of every exported function) is built beside it, and
 ``kernels.json`` names each kernel's symbols and argument specs. Everything goes into
 ``<keyed cache dir>/aot/<cpu tag>/`` in one rename. Prints one JSON object: ``path``,
 ``kernels``, ``exports``, ``seconds``."""
@@ -66,10 +67,32 @@ def _build_guard(out: Path, module: Path) -> Path:
     return target
 
 
+def _compiler_class() -> type:
+    """numba's ``CC`` with ``_aot_mixin.c`` in place of numba's ``modulemixin.c`` (which it includes)."""
+    import numba.pycc
+    from numba.pycc import CC
+
+    from cableloop import _jit
+
+    class MemoCC(CC):
+        def _get_mixin_sources(self) -> list[str]:
+            own = str(Path(_jit.__file__).with_name("_aot_mixin.c"))
+            # normalised: the compiler writes each object at build_dir + the source's path
+            return [own if os.path.basename(s) == "modulemixin.c" else os.path.normpath(s)
+                    for s in super()._get_mixin_sources()]
+
+        def _compile_mixins(self, build_dir: str) -> list[str]:  # numba's, with pycc/ on the include path
+            include = [*self._toolchain.get_python_include_dirs(), os.path.dirname(numba.pycc.__file__)]
+            return list(self._toolchain.compile_objects(self._get_mixin_sources(), build_dir, include_dirs=include,
+                                                        macros=self._get_mixin_defines(),
+                                                        extra_cflags=self._get_extra_cflags()))
+
+    return MemoCC
+
+
 def build(configs: list[str], cache_dir: str) -> dict[str, Any]:
     """Run the configs on the JIT, export what they compiled, install it; returns the summary."""
     from numba.core import codegen
-    from numba.pycc import CC
 
     from cableloop import _jit
     from cableloop.app.warm import warm
@@ -88,7 +111,7 @@ def build(configs: list[str], cache_dir: str) -> dict[str, Any]:
     dest.parent.parent.mkdir(parents=True, exist_ok=True)
     work = Path(tempfile.mkdtemp(prefix="building-", dir=dest.parent.parent))  # same file system: one rename
     try:
-        cc = CC(_jit.MODULE)
+        cc = _compiler_class()(_jit.MODULE)
         cc.output_dir = str(work)
         cc.target_cpu = "host"  # numba's host CPU: NUMBA_CPU_NAME if set
         manifest: dict[str, list[list[str]]] = {}

@@ -111,6 +111,34 @@ def test_arguments_the_signature_does_not_declare_go_to_numbas_jit(aot):
                                   60 * s * (1 - s) * (1 - 2 * s)))
 
 
+MEMO = """
+import pickle
+calls = [0]
+loads = pickle.loads
+def counting(*a, **k):
+    calls[0] += 1
+    return loads(*a, **k)
+pickle.loads = counting  # before the module loads: pycc's numba_unpickle keeps the function it finds
+import numpy as np
+from cableloop import _jit
+from cableloop.controller import trajectory as T
+args = (np.array([0.6, 0.8]), np.array([0.01, -0.02]), 0.1, 10.0, 1.0, 5.0, 0.3, 0.4)
+first = T._sinusoid2(*args)
+n0 = calls[0]
+same = all(all(np.array_equal(a, b) for a, b in zip(T._sinusoid2(*args)[1], first[1])) for _ in range(500))
+kinds = {type(a).__name__ for a in (*first[0], *first[1])}
+print(_jit.mode(), n0 > 0, calls[0] - n0, same, sorted(kinds))
+"""
+
+
+def test_arrays_the_module_returns_do_not_unpickle_their_class_on_every_call(aot):
+    """Each returned array's class is a pickled constant in the module: unpickled once (as
+    numba's JIT does), not at each of the 500 calls of a kernel returning six arrays."""
+    r = _run(MEMO)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert r.stdout.split() == ["aot", "True", "0", "True", "['ndarray']"], r.stdout
+
+
 def test_the_module_lies_under_the_source_key_and_the_key_covers_the_guard(aot, tmp_path):
     assert aot.parent.parent.parent == Path(_numba_cache.cache_dir() or "")
     assert aot.parent.parent.parent.name == _numba_cache.source_key()
