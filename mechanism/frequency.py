@@ -7,7 +7,7 @@ and ``αa, αb`` the static forces of Eq. 7 with ``fe = 0``. Every cable stays
 at or above ``margin`` for all ``t`` iff, at every point of the segment,
 ``ω² ≤ (α - margin)/(-c)`` for each force whose coefficient ``c`` (``β`` or
 ``-β``) is negative: ``ω_max`` is the minimum of that ratio along the path,
-found on a dense grid and refined with a bounded scalar minimiser.
+found on a dense grid and refined within one grid step of its minimum.
 """
 
 from __future__ import annotations
@@ -28,27 +28,28 @@ __all__ = ["FrequencyLimit", "direction_vector", "default_amplitude", "feasible_
            "max_actuator_force"]
 
 
-GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
+REFINE_POINTS = 65  # per evaluation of the refinement: the bracket shrinks 32-fold each time
 
 
-def _bounded_min(f: Callable[[float], float], lo: float, hi: float, xatol: float = 1e-12) -> tuple[float, float]:
-    """Golden-section search for the minimum of ``f`` on ``[lo, hi]`` (a bracket one grid step
-    either side of the grid's best point, where ``f`` is unimodal) to ``xatol``: ``(x, f(x))``,
-    the best point evaluated. The refinement needs nothing more (a scipy.optimize import costs
-    more start-up than every refinement of a run)."""
+def _bounded_min(f: Callable[[np.ndarray], np.ndarray], lo: float, hi: float, xatol: float = 1e-12,
+                 points: int = REFINE_POINTS) -> tuple[float, float]:
+    """Minimum of ``f`` on ``[lo, hi]`` (a bracket one grid step either side of the grid's best
+    point, where ``f`` is unimodal) to ``xatol``: ``(x, f(x))``, the best point evaluated.
+    ``f`` takes an array of ``x``: each step evaluates ``points`` evenly spaced points at once and
+    keeps one spacing either side of the best (numpy's cost is per call, not per point; a
+    scipy.optimize import costs more start-up than every refinement of a run)."""
     a, b = float(lo), float(hi)
-    c, d = b - GOLDEN * (b - a), a + GOLDEN * (b - a)
-    fc, fd = f(c), f(d)
-    while b - a > xatol:
-        if fc <= fd:
-            b, d, fd = d, c, fc
-            c = b - GOLDEN * (b - a)
-            fc = f(c)
-        else:
-            a, c, fc = c, d, fd
-            d = a + GOLDEN * (b - a)
-            fd = f(d)
-    return (c, fc) if fc <= fd else (d, fd)
+    best_x, best_f = a, math.inf
+    while True:
+        x = np.linspace(a, b, points)
+        fx = np.asarray(f(x), dtype=float)
+        i = int(np.argmin(fx))
+        if fx[i] < best_f:
+            best_x, best_f = float(x[i]), float(fx[i])
+        h = (b - a) / (points - 1)
+        if h <= xatol:
+            return best_x, best_f
+        a, b = max(float(lo), float(x[i]) - h), min(float(hi), float(x[i]) + h)
 
 
 @dataclass(frozen=True)
@@ -142,7 +143,7 @@ def feasible_frequency(mech: Mechanism, direction: np.ndarray, amplitude: float,
             continue
         i = int(np.argmin(col))
         lo, hi = max(-1.0, s[i] - ds), min(1.0, s[i] + ds)
-        x, fx = _bounded_min(lambda x: float(_ratios(mech, e, amplitude, np.array(x), margin)[j]), lo, hi)
+        x, fx = _bounded_min(lambda x: _ratios(mech, e, amplitude, x, margin)[:, j], lo, hi)
         val, x = (fx, x) if fx < col[i] else (float(col[i]), float(s[i]))
         if val < best:
             best, best_s, best_j = val, x, j
@@ -171,6 +172,6 @@ def max_actuator_force(mech: Mechanism, direction: np.ndarray, amplitude: float,
     dth = th[1] - th[0]
     for j in range(vals.shape[1]):
         i = int(np.argmax(vals[:, j]))
-        _, fx = _bounded_min(lambda x: -float(fm_abs(np.array(x))[j]), th[i] - dth, th[i] + dth)
+        _, fx = _bounded_min(lambda x: -fm_abs(x)[:, j], th[i] - dth, th[i] + dth)
         best = max(best, -fx)
     return best

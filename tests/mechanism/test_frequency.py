@@ -58,7 +58,7 @@ def test_amplitude_leaving_workspace_is_refused(mech):
 
 
 def test_the_bracket_refinement_finds_scipys_minimum():
-    """The golden-section refinement against scipy's bounded Brent on unimodal brackets."""
+    """The bracket refinement against scipy's bounded Brent on unimodal brackets."""
     from scipy.optimize import minimize_scalar
 
     from cableloop.mechanism.frequency import _bounded_min
@@ -69,6 +69,7 @@ def test_the_bracket_refinement_finds_scipys_minimum():
         f = lambda x: k * (x - c) ** 2 + 0.1 * k * (x - c) ** 4  # noqa: E731
         lo, hi = c - rng.uniform(0.0, w), c + rng.uniform(0.0, w)
         x, fx = _bounded_min(f, lo, hi)
+        assert fx == f(x)  # the value at the point returned
         ref = minimize_scalar(f, bounds=(lo, hi), method="bounded", options={"xatol": 1e-12})
         assert abs(x - ref.x) < 1e-7 and fx <= ref.fun + 1e-15
         assert lo <= x <= hi
