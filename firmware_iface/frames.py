@@ -100,8 +100,26 @@ def saturate(message: str, signal: str, value: float) -> tuple[float, bool]:
     return clamped, clamped != value
 
 
+_new = can.Message.__new__
+
+
 def _msg(arbitration_id: int, data: bytes) -> can.Message:
-    return can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False)
+    """``can.Message(arbitration_id=…, data=…, is_extended_id=False)``, its slots set directly
+    (a quarter of the constructor's cost: frames are built every cycle)."""
+    m = _new(can.Message)
+    m.timestamp = 0.0
+    m.arbitration_id = arbitration_id
+    m.is_extended_id = False
+    m.is_remote_frame = False
+    m.is_error_frame = False
+    m.channel = None
+    m.is_fd = False
+    m.is_rx = True
+    m.bitrate_switch = False
+    m.error_state_indicator = False
+    m.data = bytearray(data)
+    m.dlc = len(m.data)
+    return m
 
 
 _ORDER = {"CMD": ("Counter", "Mode1", "Mode2", "Mode3", "Force1", "Force2", "Force3"),

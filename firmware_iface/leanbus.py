@@ -7,7 +7,8 @@ millisecond). :class:`LeanVirtualBus` is the same bus (same channel registry:
 it talks to stock ``VirtualBus`` instances on the same channel) with
 
 - a shallow copy per receiver (``Message`` fields are immutable values; the
-  payload is copied into a fresh ``bytearray``), and
+  payload is copied into a fresh ``bytearray``), its slots set directly
+  (``Message.__init__`` with its keyword arguments costs four times as much), and
 - an unbounded C ``queue.SimpleQueue`` as its own receive queue,
 - ``recv`` straight from that queue when no filters are set (no per-frame log call).
 
@@ -23,7 +24,28 @@ from typing import Any
 from can import CanOperationError, Message
 from can.interfaces.virtual import VirtualBus, channels_lock
 
-__all__ = ["LeanVirtualBus"]
+__all__ = ["LeanVirtualBus", "received_copy"]
+
+_new = Message.__new__
+
+
+def received_copy(msg: Message, timestamp: float, channel: Any, is_rx: bool) -> Message:
+    """The frame as a receiver sees it: ``Message(...)`` of every field of ``msg`` with this
+    ``timestamp``, ``channel`` and ``is_rx``, and a fresh ``bytearray`` payload."""
+    c = _new(Message)
+    c.timestamp = timestamp
+    c.arbitration_id = msg.arbitration_id
+    c.is_extended_id = msg.is_extended_id
+    c.is_remote_frame = msg.is_remote_frame
+    c.is_error_frame = msg.is_error_frame
+    c.channel = channel
+    c.dlc = msg.dlc
+    c.data = bytearray(msg.data)
+    c.is_fd = msg.is_fd
+    c.is_rx = is_rx
+    c.bitrate_switch = msg.bitrate_switch
+    c.error_state_indicator = msg.error_state_indicator
+    return c
 
 
 class LeanVirtualBus(VirtualBus):
@@ -63,16 +85,11 @@ class LeanVirtualBus(VirtualBus):
     def send(self, msg: Message, timeout: float | None = None) -> None:
         self._check_if_open()
         ts = msg.timestamp if self.preserve_timestamps else time.time()
-        data = bytes(msg.data)
         all_sent = True
         for q in self.channel:
             if q is self.queue and not self.receive_own_messages:
                 continue
-            copy = Message(timestamp=ts, arbitration_id=msg.arbitration_id, is_extended_id=msg.is_extended_id,
-                           is_remote_frame=msg.is_remote_frame, is_error_frame=msg.is_error_frame,
-                           channel=self.channel_id, dlc=msg.dlc, data=bytearray(data), is_fd=msg.is_fd,
-                           is_rx=q is not self.queue, bitrate_switch=msg.bitrate_switch,
-                           error_state_indicator=msg.error_state_indicator)
+            copy = received_copy(msg, ts, self.channel_id, q is not self.queue)
             try:
                 q.put(copy, block=True, timeout=timeout)
             except queue.Full:  # a stock VirtualBus receiver with a bounded queue

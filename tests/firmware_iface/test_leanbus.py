@@ -55,3 +55,34 @@ def test_recv_timeout_waits():
         t0 = time.monotonic()
         assert a.recv(0.05) is None
         assert time.monotonic() - t0 >= 0.04
+
+
+FIELDS = [s for s in can.Message.__slots__ if s != "__weakref__"]
+
+
+def _fields(m):
+    return {k: getattr(m, k) for k in FIELDS}
+
+
+@pytest.mark.parametrize("kw", [dict(arbitration_id=0x123, data=b"\x01\x02", is_extended_id=False),
+                                dict(arbitration_id=0x1ABCDE, data=bytearray(b"\x09" * 12), is_fd=True, dlc=12,
+                                     bitrate_switch=True, error_state_indicator=True),
+                                dict(arbitration_id=0x7, is_remote_frame=True, dlc=3, is_extended_id=False),
+                                dict(is_error_frame=True, timestamp=5.0)])
+def test_a_received_copy_is_the_constructors_message_with_its_own_payload(kw):
+    from cableloop.firmware_iface.leanbus import received_copy
+
+    m = can.Message(**kw)
+    got = received_copy(m, 12.5, "ch", False)
+    assert _fields(got) == _fields(can.Message(**{**kw, "timestamp": 12.5, "channel": "ch", "is_rx": False,
+                                                  "dlc": m.dlc}))
+    assert got.data is not m.data and type(got.data) is bytearray
+
+
+def test_the_frame_builder_makes_the_constructors_message():
+    from cableloop.firmware_iface import frames
+
+    for aid, data in ((frames.CMD_ID, bytes(range(8))), (0x201, b""), (0x102, bytearray(b"\xff" * 8))):
+        got = frames._msg(aid, data)
+        assert _fields(got) == _fields(can.Message(arbitration_id=aid, data=data, is_extended_id=False))
+        assert type(got.data) is bytearray and got.data is not data
