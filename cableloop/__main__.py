@@ -1,5 +1,5 @@
 import sys
 
-from cableloop.cli import main
+from cableloop.cli import entry
 
-sys.exit(main())
+sys.exit(entry())

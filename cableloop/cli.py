@@ -8,6 +8,7 @@ exit with their code: 2 for bad input, 3 for a refused trajectory.
 from __future__ import annotations
 
 import argparse
+import gc
 import importlib
 import json
 import logging
@@ -19,7 +20,7 @@ from dataclasses import dataclass
 from cableloop import __version__
 from cableloop.errors import CableloopError
 
-__all__ = ["COMMANDS", "Command", "build_parser", "main"]
+__all__ = ["COMMANDS", "Command", "build_parser", "main", "entry"]
 
 
 @dataclass(frozen=True)
@@ -129,5 +130,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
 
 
+def entry() -> int:
+    """The console script: :func:`main`, then an exit without the interpreter's last garbage
+    collection over every object the command made (``gc.freeze``: 30-100 ms at the end of a
+    HIL run). Nothing is left to it: each command closes its buses, sessions and files itself,
+    and objects outside reference cycles are still freed at exit as usual."""
+    try:
+        return main()
+    finally:
+        gc.freeze()
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(entry())

@@ -21,7 +21,18 @@ def test_the_wheel_installs_only_cableloop(tmp_path):
     assert {t for t in tops if not t.endswith(".dist-info")} == {"cableloop"}
     for needed in ("cableloop/firmware_iface/cableloop.dbc", "cableloop/firmware_iface/PROTOCOL.md",
                    "cableloop/firmware_iface/c/cl_e2e.c", "cableloop/telemetry/static/dash.js",
-                   "cableloop/controller/loop.py", "cableloop/app/compose.py", "cableloop/_guard.c"):
+                   "cableloop/controller/loop.py", "cableloop/app/compose.py", "cableloop/_guard.c",
+                   "cableloop/_aot_mixin.c"):
         assert needed in names, needed
     entry = next(n for n in names if n.endswith("entry_points.txt"))
-    assert "cableloop = cableloop.cli:main" in zipfile.ZipFile(wheel).read(entry).decode()
+    assert "cableloop = cableloop.cli:entry" in zipfile.ZipFile(wheel).read(entry).decode()
+
+
+def test_the_console_script_runs_main_and_leaves_the_last_collection_out():
+    """``cli.entry``: main's exit code, and every object frozen before the interpreter exits
+    (its last collection would walk them all)."""
+    code = ("import gc, sys\nfrom cableloop import cli\nsys.argv = ['cableloop', 'hil', '--no-such-option']\n"
+            "try:\n    rc = cli.entry()\nexcept SystemExit as e:\n    rc = e.code\n"
+            "print(rc, gc.get_freeze_count() > 1000, file=sys.stderr)")
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert r.stderr.strip().splitlines()[-1] == "2 True", r.stderr[-2000:]
