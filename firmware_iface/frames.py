@@ -28,7 +28,8 @@ from cableloop.firmware_iface.codec import (
 from cableloop.firmware_iface.e2e import REJECTS_MODULO
 from cableloop.firmware_iface.states import Fault, Mode, State
 
-__all__ = ["signal_range", "Command", "Feedback", "Status", "NodeCtrl", "Estop", "Frame", "make_cmd", "make_feedback",
+__all__ = ["signal_range", "message", "Command", "Feedback", "Status", "NodeCtrl", "Estop", "Frame", "make_cmd",
+           "make_feedback",
            "make_status", "make_node_ctrl", "make_estop", "parse", "saturate", "CTRL_ENABLE", "CTRL_DISABLE",
            "CTRL_CLEAR_FAULT", "MAX_NODES", "packer"]
 
@@ -103,7 +104,7 @@ def saturate(message: str, signal: str, value: float) -> tuple[float, bool]:
 _new = can.Message.__new__
 
 
-def _msg(arbitration_id: int, data: bytes) -> can.Message:
+def message(arbitration_id: int, data: bytes) -> can.Message:
     """``can.Message(arbitration_id=…, data=…, is_extended_id=False)``, its slots set directly
     (a quarter of the constructor's cost: frames are built every cycle)."""
     m = _new(can.Message)
@@ -141,27 +142,27 @@ def make_cmd(counter: int, modes: Sequence[int], forces: Sequence[float]) -> can
     """CMD for up to three nodes (missing slots: disabled, 0 N)."""
     m = list(modes) + [Mode.DISABLED] * (MAX_NODES - len(modes))
     f = list(forces) + [0.0] * (MAX_NODES - len(forces))
-    return _msg(CMD_ID, packer("CMD")(counter & 0xF, int(m[0]), int(m[1]), int(m[2]),
+    return message(CMD_ID, packer("CMD")(counter & 0xF, int(m[0]), int(m[1]), int(m[2]),
                                        float(f[0]), float(f[1]), float(f[2])))
 
 
 def make_feedback(node: int, counter: int, position: float, deflection: float) -> can.Message:
-    return _msg(fb_id(node), packer(f"FB{node}")(counter & 0xF, position, deflection))
+    return message(fb_id(node), packer(f"FB{node}")(counter & 0xF, position, deflection))
 
 
 def make_status(node: int, counter: int, state: State, fault: Fault, force: float, velocity: float,
                 rejects: int) -> can.Message:
-    return _msg(status_id(node), packer(f"STATUS{node}")(counter & 0xF, int(state), int(fault), force, velocity,
+    return message(status_id(node), packer(f"STATUS{node}")(counter & 0xF, int(state), int(fault), force, velocity,
                                                           int(rejects) % REJECTS_MODULO))
 
 
 def make_node_ctrl(counter: int, command: int, node: int = 0) -> can.Message:
-    return _msg(NODE_CTRL_ID, codec().encode("NODE_CTRL", {"Counter": counter & 0xF, "Command": command,
+    return message(NODE_CTRL_ID, codec().encode("NODE_CTRL", {"Counter": counter & 0xF, "Command": command,
                                                             "Node": node}))
 
 
 def make_estop(counter: int, reason: int = 0) -> can.Message:
-    return _msg(ESTOP_ID, codec().encode("ESTOP", {"Counter": counter & 0xF, "Reason": reason}))
+    return message(ESTOP_ID, codec().encode("ESTOP", {"Counter": counter & 0xF, "Reason": reason}))
 
 
 _MODES = {int(m): m for m in Mode}  # Mode(raw) is an order of magnitude slower than a dict

@@ -34,6 +34,7 @@ from cableloop.firmware_iface.frames import (
     Frame,
     NodeCtrl,
     make_status,
+    message,
     packer,
     parse,
 )
@@ -174,8 +175,7 @@ class NodeLogic:
 
     def feedback(self, position: float, deflection: float) -> can.Message:
         """FBn answering the last valid CMD; its Counter is that CMD's Counter (the SYNC it sampled)."""
-        return can.Message(arbitration_id=FB_BASE + self.node, is_extended_id=False,
-                           data=self._fb_pack(self._sync_counter, position, deflection))
+        return message(FB_BASE + self.node, self._fb_pack(self._sync_counter, position, deflection))
 
     def status_due(self, now: float) -> bool:
         return (self._state_changed or self._last_status is None

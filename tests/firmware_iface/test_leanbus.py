@@ -83,6 +83,6 @@ def test_the_frame_builder_makes_the_constructors_message():
     from cableloop.firmware_iface import frames
 
     for aid, data in ((frames.CMD_ID, bytes(range(8))), (0x201, b""), (0x102, bytearray(b"\xff" * 8))):
-        got = frames._msg(aid, data)
+        got = frames.message(aid, data)
         assert _fields(got) == _fields(can.Message(arbitration_id=aid, data=data, is_extended_id=False))
         assert type(got.data) is bytearray and got.data is not data
