@@ -10,11 +10,16 @@ costs the first run that needs the kernels about half a minute of compiling on a
 warmed, a run starts in about a second. One short lockstep HIL run per config compiles every kernel the
 loop, the simulator and the estimator use (their signatures depend on the array types only, not
 on the mechanism, so one config is enough; more only re-check).
+
+It also byte-compiles the package's modules: Python's import writes ``__pycache__`` only where
+it may (not under ``PYTHONDONTWRITEBYTECODE``, as on some CI images), and without it every
+process compiles the package's source again (about 50 ms of each start-up here).
 """
 
 from __future__ import annotations
 
 import argparse
+import compileall
 import json
 import os
 import subprocess
@@ -54,6 +59,17 @@ def warm(config: str) -> float:
     return time.perf_counter() - t0
 
 
+def bytecode() -> dict[str, Any]:
+    """Byte-compile every module of the package's imported packages (``__pycache__`` beside the
+    source, or under ``PYTHONPYCACHEPREFIX``): ``dirs``, ``ok`` (False where one could not be
+    written, e.g. a read-only install: imports then compile in memory, as before), ``seconds``."""
+    t0 = time.perf_counter()
+    dirs = sorted({d for name, m in list(sys.modules.items()) if name == "cableloop" or name.startswith("cableloop.")
+                   for d in (getattr(m, "__path__", None) or [])})
+    ok = all([compileall.compile_dir(d, maxlevels=0, quiet=2) for d in dirs])
+    return {"dirs": len(dirs), "ok": bool(ok), "seconds": time.perf_counter() - t0}
+
+
 def build_aot(configs: list[str]) -> dict[str, Any]:
     """The ahead-of-time module for this source and CPU: built now (in a process on numba's JIT)
     if there is none. Returns ``path``, ``built`` (now), ``seconds``, and ``error`` if it failed."""
@@ -91,7 +107,8 @@ def _warm(args: argparse.Namespace) -> int:
               flush=True)
     aot = None if args.no_aot else build_aot(list(args.configs))
     out = {"cache_dir": _numba_cache.cache_dir(), "source_key": _numba_cache.source_key(),
-           "compiled": list(compiled), "seconds": sum(r["seconds"] for r in runs), "runs": runs, "aot": aot}
+           "compiled": list(compiled), "seconds": sum(r["seconds"] for r in runs), "runs": runs, "aot": aot,
+           "bytecode": bytecode()}
     if aot is None:
         ahead = "no ahead-of-time module (--no-aot)"
     elif aot.get("error"):

@@ -7,6 +7,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 from cableloop import _numba_cache
 from tests.conftest import CONFIGS, ROOT
@@ -32,8 +33,10 @@ def _kernels_in_source() -> set[str]:
 
 
 def test_after_warm_a_hil_run_compiles_nothing(tmp_path):
-    """On a cold cache of its own: warm compiles the kernels, a HIL run then compiles none."""
-    env = {"NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    """On a cold cache of its own: warm compiles the kernels, a HIL run then compiles none; and
+    it writes the package's bytecode where Python's import would not (PYTHONDONTWRITEBYTECODE)."""
+    pyc = tmp_path / "pyc"
+    env = {"NUMBA_CACHE_DIR": str(tmp_path / "cache"), "PYTHONDONTWRITEBYTECODE": "1", "PYTHONPYCACHEPREFIX": str(pyc)}
     r = _cli("warm", str(CONFIGS / "planar.toml"), "--json", env=env)
     assert r.returncode == 0, r.stderr[-3000:]
     out = json.loads(r.stdout)
@@ -42,6 +45,10 @@ def test_after_warm_a_hil_run_compiles_nothing(tmp_path):
     assert [run["config"] for run in out["runs"]] == [str(CONFIGS / "planar.toml")]
     assert set(out["compiled"]) == _kernels_in_source() | {"plant._tensions"}  # also called from Python
     assert _numba_cache.COMPILING in r.stderr
+    assert out["bytecode"]["ok"] and out["bytecode"]["dirs"] >= 6, out["bytecode"]
+    for f in ("controller/loop.py", "hil_sim/sim.py", "cableloop/cli.py", "controller/preflight.py"):
+        src = str(ROOT / f)
+        assert any((pyc / src.lstrip("/")).parent.glob(Path(src).stem + ".*.pyc")), f
     # every kernel a run uses is in the cache now: the run's own compile notice stays silent
     h = _cli("hil", str(CONFIGS / "spatial.toml"), "--periods", "1", "--ramp-periods", "1", "--json", env=env)
     assert h.returncode == 0, h.stderr[-3000:]
