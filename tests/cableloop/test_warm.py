@@ -97,3 +97,31 @@ def test_warm_refuses_a_bad_config_before_compiling(tmp_path):
     err = json.loads(r.stdout)["error"]
     assert str(bad) in err and "mechanism.size" in err, err
     assert "compil" not in r.stderr  # refused before any run
+
+
+def test_without_a_c_compiler_warm_reports_the_module_skipped_and_runs_use_numbas_cache(tmp_path):
+    """The build's failure path: a cache with the kernels and no module, a compiler that fails
+    (``CC=false``); warm says why and exits 0, and a run then starts on numba's cache."""
+    import shutil
+
+    from cableloop import _jit
+
+    src = Path(_numba_cache.cache_dir() or "")
+    if not any(src.rglob("*.nbi")):  # this checkout's kernels compiled once (make venv, or here)
+        assert _cli("warm", str(CONFIGS / "planar.toml"), "--no-aot").returncode == 0
+    dest = tmp_path / "cache" / src.name
+    shutil.copytree(src, dest, ignore=lambda d, names: ["aot"] if Path(d) == src else [])
+    env = {"NUMBA_CACHE_DIR": str(tmp_path / "cache"), "CC": "false"}
+    r = _cli("warm", str(CONFIGS / "planar.toml"), "--json", env=env)
+    assert r.returncode == 0, r.stderr[-3000:]
+    out = json.loads(r.stdout)
+    assert out["compiled"] == [] and out["aot"]["path"] is None and out["aot"]["built"] is False, out["aot"]
+    assert "compiler" in out["aot"]["error"] and "no ahead-of-time kernels" in r.stderr, r.stderr[-2000:]
+    assert _jit.aot_path(str(dest)) is not None and not _jit.aot_path(str(dest)).exists()
+    code = ("import sys\nfrom cableloop import cli, _jit\n"
+            "rc = cli.main(['hil', 'configs/planar.toml', '--periods', '1', '--ramp-periods', '1', '--json'])\n"
+            "print('MODE', _jit.mode(), rc, file=sys.stderr)")
+    h = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=900,
+                       env={**os.environ, **env})
+    assert h.stderr.strip().splitlines()[-1] == "MODE jit 0", h.stderr[-2000:]
+    assert "compil" not in h.stderr, h.stderr  # loaded from numba's cache, nothing compiled
