@@ -3,7 +3,8 @@
  * Boxing a returned array embeds the array's Python class as a pickled constant, and pycc's
  * numba_unpickle runs pickle.loads on it at every call (numba's JIT memoises it): about 0.5 µs
  * per returned array. A class unpickles to the same object every time, so a class is kept per
- * constant (its address in the module); anything else is unpickled as before.
+ * constant (its address in the module); anything else is unpickled at each call, as numba's
+ * mixin does.
  *
  * Built by cableloop.app.aot_build in place of modulemixin.c, with numba's pycc directory on the
  * include path and numba's own macros (PYCC_MODULE_NAME, PYCC_USE_NRT, ...).

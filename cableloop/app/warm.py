@@ -62,7 +62,7 @@ def warm(config: str) -> float:
 def bytecode() -> dict[str, Any]:
     """Byte-compile every module of the package's imported packages (``__pycache__`` beside the
     source, or under ``PYTHONPYCACHEPREFIX``): ``dirs``, ``ok`` (False where one could not be
-    written, e.g. a read-only install: imports then compile in memory, as before), ``seconds``."""
+    written, e.g. a read-only install: imports then compile the source in memory), ``seconds``."""
     t0 = time.perf_counter()
     dirs = sorted({d for name, m in list(sys.modules.items()) if name == "cableloop" or name.startswith("cableloop.")
                    for d in (getattr(m, "__path__", None) or [])})
