@@ -107,8 +107,8 @@ def test_without_a_c_compiler_warm_reports_the_module_skipped_and_runs_use_numba
     from cableloop import _jit
 
     src = Path(_numba_cache.cache_dir() or "")
-    if not any(src.rglob("*.nbi")):  # this checkout's kernels compiled once (make venv, or here)
-        assert _cli("warm", str(CONFIGS / "planar.toml"), "--no-aot").returncode == 0
+    # every kernel of this checkout in its cache (make venv did it; under a second if so)
+    assert _cli("warm", str(CONFIGS / "planar.toml"), "--no-aot").returncode == 0
     dest = tmp_path / "cache" / src.name
     shutil.copytree(src, dest, ignore=lambda d, names: ["aot"] if Path(d) == src else [])
     env = {"NUMBA_CACHE_DIR": str(tmp_path / "cache"), "CC": "false"}
@@ -118,10 +118,9 @@ def test_without_a_c_compiler_warm_reports_the_module_skipped_and_runs_use_numba
     assert out["compiled"] == [] and out["aot"]["path"] is None and out["aot"]["built"] is False, out["aot"]
     assert "compiler" in out["aot"]["error"] and "no ahead-of-time kernels" in r.stderr, r.stderr[-2000:]
     assert _jit.aot_path(str(dest)) is not None and not _jit.aot_path(str(dest)).exists()
-    code = ("import sys\nfrom cableloop import cli, _jit\n"
-            "rc = cli.main(['hil', 'configs/planar.toml', '--periods', '1', '--ramp-periods', '1', '--json'])\n"
-            "print('MODE', _jit.mode(), rc, file=sys.stderr)")
-    h = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=900,
+    from tests.cableloop.test_aot import HIL  # a short HIL run that reports the kernels' mode
+
+    h = subprocess.run([sys.executable, "-c", HIL], cwd=ROOT, capture_output=True, text=True, timeout=900,
                        env={**os.environ, **env})
-    assert h.stderr.strip().splitlines()[-1] == "MODE jit 0", h.stderr[-2000:]
+    assert h.returncode == 0 and h.stderr.strip().splitlines()[-1] == "MODE jit True", h.stderr[-2000:]
     assert "compil" not in h.stderr, h.stderr  # loaded from numba's cache, nothing compiled
