@@ -78,7 +78,9 @@ def _chosen(argv: Sequence[str] | None) -> str | None:
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     """The whole parser; with ``only``, every subcommand is listed but only that one gets its
     options (its module imported): the others' imports are most of a run's start-up."""
-    parser = argparse.ArgumentParser(prog="cableloop", description=(__doc__ or "").splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="cableloop", description="Model, HIL simulator, controller and telemetry of the spring-loaded "
+        "cable-loop-driven parallel mechanisms; `cableloop COMMAND --help` for each command.")
     parser.add_argument("--version", action="version", version=f"cableloop {__version__}")
     parser.add_argument("-v", "--verbose", action="count", default=0,
                         help="log on stderr: -v info, -vv debug (the cableloop logger only)")
