@@ -46,7 +46,11 @@ if TYPE_CHECKING:
 
 __all__ = ["Pacer", "CycleStats", "run_queue_wait", "RunQueueMeter", "process_age", "CpuLatencyHold",
            "apply_realtime", "hold_cpu_latency", "percentiles_us", "rt_share", "spin_limit", "check_rt_budget",
-           "check_rt_config", "normal_priority_wait", "FIFO_PRIORITY"]
+           "check_rt_config", "normal_priority_wait", "FIFO_PRIORITY", "FEEDBACK_WAIT"]
+
+FEEDBACK_WAIT = 0.6
+"""share of the period the real-time loop waits after the SYNC for the cycle's FB frames; the
+rest is the cycle's compute and the margin before the next SYNC"""
 
 
 def run_queue_wait() -> float | None:

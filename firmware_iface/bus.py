@@ -8,6 +8,7 @@ import time
 from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Protocol
 
 import can
@@ -16,7 +17,7 @@ from cableloop.config import CanSection
 from cableloop.errors import CableloopError
 
 __all__ = ["BusOpenError", "BusChoice", "Link", "EchoSource", "open_link", "open_bus", "bus_kwargs", "VCAN_HELP",
-           "OwnEchoFilter"]
+           "OwnEchoFilter", "has_wire", "SYSFS_NET"]
 
 log = logging.getLogger(__name__)
 
@@ -27,6 +28,24 @@ VCAN_HELP = ("create it with: sudo modprobe vcan && sudo ip link add dev {ch} ty
 
 class BusOpenError(CableloopError):
     exit_code = 2
+
+
+SYSFS_NET = Path("/sys/class/net")
+"""where the kernel lists its network interfaces (a virtual one resolves under ``/sys/devices/virtual``)"""
+
+
+def has_wire(interface: str, channel: str, sysfs: Path = SYSFS_NET) -> bool:
+    """Whether frames on this bus take bit time on a wire: not python-can's ``virtual`` or
+    ``udp_multicast``, nor a SocketCAN interface the kernel lists as virtual (vcan, vxcan). A
+    SocketCAN channel the kernel does not list counts as a wire (its timing is checked before the
+    bus is opened, and that open then fails on its own)."""
+    if interface in ("virtual", "udp_multicast"):
+        return False
+    if interface == "socketcan":
+        link = sysfs / channel
+        if link.exists():
+            return "/devices/virtual/" not in str(link.resolve())
+    return True
 
 
 @dataclass(frozen=True)

@@ -6,6 +6,10 @@ the bound of Davis et al. (2007). CAN FD (approximate, documented as such):
 the arbitration phase (29 bits + stuffing) at the nominal rate and the data
 phase (DLC, data, stuff count, CRC-17/21 with fixed stuff bits, 1 bit in 4) at
 the data rate.
+
+One cycle's frames (:func:`cycle_window`): the CMD (the SYNC) and every node's FB must be on
+the wire before the controller stops waiting for them (``controller.session.FEEDBACK_WAIT`` of
+the period), or the cycle runs on a prediction only.
 """
 
 from __future__ import annotations
@@ -15,20 +19,22 @@ from dataclasses import dataclass
 
 from cableloop.firmware_iface.codec import CMD_ID, codec, fb_id, status_id
 
-__all__ = ["frame_bits", "fd_frame_time", "BusLoad", "cyclic_load"]
+__all__ = ["frame_bits", "fd_frame_time", "BusLoad", "cyclic_load", "CycleWindow", "cycle_window"]
 
 
-def frame_bits(n_bytes: int) -> int:
-    """Worst-case length in bits of a classic standard-id frame with ``n_bytes`` of data."""
-    return 47 + 8 * n_bytes + (34 + 8 * n_bytes - 1) // 4
+def frame_bits(n_bytes: int, stuffing: bool = True) -> int:
+    """Worst-case length in bits of a classic standard-id frame with ``n_bytes`` of data;
+    ``stuffing=False``: without stuff bits (the shortest the frame can be, whatever its data)."""
+    return 47 + 8 * n_bytes + ((34 + 8 * n_bytes - 1) // 4 if stuffing else 0)
 
 
-def fd_frame_time(n_bytes: int, nominal: int, data: int) -> float:
-    """Approximate worst-case time (s) of a CAN FD standard-id frame with BRS."""
-    arb = 29 + (29 - 1) // 4
+def fd_frame_time(n_bytes: int, nominal: int, data: int, stuffing: bool = True) -> float:
+    """Approximate worst-case time (s) of a CAN FD standard-id frame with BRS; ``stuffing=False``:
+    without the stuff bits that depend on the content (the CRC field's fixed ones stay)."""
+    arb = 29 + ((29 - 1) // 4 if stuffing else 0)
     crc = 17 if n_bytes <= 16 else 21
     data_bits = 4 + 8 * n_bytes + 4 + crc
-    data_bits += (4 + 8 * n_bytes) // 4 + math.ceil(crc / 4) + 1
+    data_bits += ((4 + 8 * n_bytes) // 4 if stuffing else 0) + math.ceil(crc / 4) + 1
     return arb / nominal + data_bits / data + 12 / nominal  # delimiter, ACK, EOF, IFS at nominal
 
 
@@ -56,3 +62,27 @@ def cyclic_load(n_nodes: int, rate: float, bitrate: int = 1_000_000, status_peri
         bits += frame_bits(nb) * per_s
         fps += per_s
     return BusLoad(total_time, bits, fps, breakdown)
+
+
+@dataclass(frozen=True)
+class CycleWindow:
+    """Bus time (s) from the start of a cycle's CMD to the end of its last FB."""
+
+    least: float
+    """the CMD and the n FB frames back to back without stuff bits: no data makes it shorter"""
+    most: float
+    """with worst-case stuffing, behind one STATUS frame already on the wire (a frame in
+    transmission is not preempted; STATUS has the lowest priority of the cyclic frames)"""
+
+
+def cycle_window(n_nodes: int, bitrate: int = 1_000_000, fd: bool = False,
+                 data_bitrate: int = 2_000_000) -> CycleWindow:
+    """The bus time one cycle's CMD and ``n_nodes`` FB frames take. The nodes' own time from the
+    CMD to their FB (firmware, controller hardware) comes on top and is not known here."""
+    c = codec()
+    cmd, fb, status = (c.by_id[i].length for i in (CMD_ID, fb_id(1), status_id(1)))
+
+    def t(nb: int, stuffing: bool) -> float:
+        return fd_frame_time(nb, bitrate, data_bitrate, stuffing) if fd else frame_bits(nb, stuffing) / bitrate
+
+    return CycleWindow(t(cmd, False) + n_nodes * t(fb, False), t(status, True) + t(cmd, True) + n_nodes * t(fb, True))

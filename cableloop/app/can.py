@@ -14,8 +14,9 @@ from typing import TYPE_CHECKING
 
 from cableloop.app.bus_args import add_bus_args, bus_choice
 from cableloop.app.compose import load
+from cableloop.controller.timing import FEEDBACK_WAIT
 from cableloop.errors import ConfigError
-from cableloop.firmware_iface.busload import cyclic_load
+from cableloop.firmware_iface.busload import cycle_window, cyclic_load
 from cableloop.firmware_iface.codec import DBC_PATH, FrameError
 from cableloop.firmware_iface.frames import CTRL_CLEAR_FAULT, CTRL_ENABLE, Command, NodeCtrl, parse
 from cableloop.firmware_iface.states import Mode
@@ -90,11 +91,16 @@ def _busload(args: argparse.Namespace) -> int:
         raise ConfigError(f"--rate: expected a control rate in (0, 100000] Hz, got {args.rate:g}")
     rate = args.rate or cfg.control.rate
     bl = cyclic_load(n, rate, cfg.can.bitrate, cfg.can.status_period, cfg.can.fd, cfg.can.data_bitrate)
+    w = cycle_window(n, cfg.can.bitrate, cfg.can.fd, cfg.can.data_bitrate)
+    wait = FEEDBACK_WAIT / rate
     out = {"bus_load": bl.load, "bits_per_second": bl.bits_per_second, "frames_per_second": bl.frames_per_second,
-           "breakdown": bl.breakdown, "nodes": n, "rate_hz": rate, "bitrate": cfg.can.bitrate, "fd": cfg.can.fd}
+           "breakdown": bl.breakdown, "nodes": n, "rate_hz": rate, "bitrate": cfg.can.bitrate, "fd": cfg.can.fd,
+           "cycle_least_us": w.least * 1e6, "cycle_most_us": w.most * 1e6, "feedback_wait_us": wait * 1e6}
     text = (f"{n} nodes at {rate:g} Hz on {cfg.can.bitrate / 1e6:g} Mbit/s{' FD' if cfg.can.fd else ''}: "
             f"bus load {100 * bl.load:.1f} % (worst-case stuffing), {bl.frames_per_second:.0f} frames/s\n"
-            + "\n".join(f"  {k:7} {100 * v:5.1f} %" for k, v in bl.breakdown.items()))
+            + "\n".join(f"  {k:7} {100 * v:5.1f} %" for k, v in bl.breakdown.items())
+            + f"\none cycle's CMD and FB frames: {w.least * 1e6:.0f}-{w.most * 1e6:.0f} µs (no stuffing - worst "
+              f"case behind a STATUS frame) of the {wait * 1e6:.0f} µs feedback wait")
     emit(out, args.json, text)
     return 0
 

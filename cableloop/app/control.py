@@ -271,9 +271,14 @@ def _run(args: argparse.Namespace) -> int:
     check_trace(args.trace)
     traj = build_trajectory(rig, args)
     if args.dry_run:
+        from cableloop.app.bus_args import bus_choice
+        from cableloop.app.checks import check_bus_timing
         from cableloop.controller.timing import check_rt_config
 
         check_rt_config(cfg.control)  # what the run would refuse, the dry run refuses too
+        timing = check_bus_timing(cfg, rig.mech.n, bus_choice(args))
+        if timing.warning:
+            print(f"cableloop run: bus timing: {timing.warning}", file=sys.stderr)
         return _preflight_only(rig, traj, args)
     choice = _bus(args)
     from cableloop.app.zenoh_args import apply_overrides

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from cableloop.app import compose
-from cableloop.app.checks import checked_preflight
+from cableloop.app.checks import check_bus_timing, checked_preflight
 from cableloop.app.lockstep import fan_out_events
 from cableloop.config import Config, TelemetrySection
 from cableloop.controller import timing as rt_timing
@@ -19,7 +19,14 @@ from cableloop.controller.loop import Controller
 from cableloop.controller.preflight import require_feasible
 from cableloop.controller.session import RealtimeDriver, run_session
 from cableloop.controller.summary import summarise
-from cableloop.controller.timing import Pacer, apply_realtime, check_rt_config, hold_cpu_latency, normal_priority_wait
+from cableloop.controller.timing import (
+    FEEDBACK_WAIT,
+    Pacer,
+    apply_realtime,
+    check_rt_config,
+    hold_cpu_latency,
+    normal_priority_wait,
+)
 from cableloop.controller.trajectory import Sinusoid, Trajectory
 from cableloop.firmware_iface.bus import BusChoice, open_link
 from cableloop.firmware_iface.canlog import TapBus
@@ -42,6 +49,9 @@ def run_realtime(cfg: Config | compose.Rig, traj: Trajectory, *, force: bool = F
     cfg = rig.cfg
     rep = checked_preflight(rig.mech, cfg.control, traj)
     require_feasible(rep, force)
+    bus_timing = check_bus_timing(cfg, rig.mech.n, choice, interface, channel)
+    if bus_timing.warning:
+        log.warning("bus timing: %s", bus_timing.warning)
     c = cfg.control
     T = rig.period
     share = check_rt_config(c)
@@ -75,7 +85,7 @@ def run_realtime(cfg: Config | compose.Rig, traj: Trajectory, *, force: bool = F
         if tel is not None:
             compose.observe(ctrl, tel)
         pacer = Pacer(T, c.timing, c.spin_window, phase=c.grid_phase, around_wait=around)
-        driver = RealtimeDriver(pacer, feedback_wait=0.6 * T)
+        driver = RealtimeDriver(pacer, feedback_wait=FEEDBACK_WAIT * T)
         gc.collect()
         gc.freeze()
         gc.disable()
@@ -95,6 +105,7 @@ def run_realtime(cfg: Config | compose.Rig, traj: Trajectory, *, force: bool = F
                       amplitude=traj.amplitude if isinstance(traj, Sinusoid) else None)
         s["mode"] = "realtime"
         s["realtime_measures"] = rt
+        s["bus_timing"] = bus_timing.to_json()
         # the loop's time runnable without a CPU: a busy host's share of any deadline misses
         s["run_queue_wait_s"] = None if wait0 is None or wait1 is None else wait1 - wait0
         # what the deadline misses lost (Σ period - T) and how much of it the loop waited for a CPU

@@ -12,6 +12,8 @@ def test_busload_json(capsys):
     assert main(["can", "busload", str(CONFIGS / "spatial.toml"), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["nodes"] == 3 and out["rate_hz"] == 1000 and out["bus_load"] <= 0.5
+    # CMD 111 + 3 FB 95 bits unstuffed; worst case 135 (STATUS) + 135 + 3·115 bits, at 1 µs a bit
+    assert (out["cycle_least_us"], out["cycle_most_us"], out["feedback_wait_us"]) == pytest.approx((396, 615, 600))
 
 
 @pytest.mark.skipif(SOCKETCAN is not None, reason="vcan exists here")

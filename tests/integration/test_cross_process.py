@@ -97,6 +97,7 @@ def _check_two_process_run(out: Path, stalls: Stalls) -> None:
     run = json.loads((out / "run.json").read_text())
     sim = json.loads((out / "sim.json").read_text())
     rc = (out / "run.rc").read_text().strip()
+    assert run["bus_timing"]["interface"] == "udp_multicast" and run["bus_timing"]["wire"] is False, run["bus_timing"]
     why = (f"{stalls.summary()}; run-queue wait run {run.get('run_queue_wait_s')} s, "
            f"sim {sim.get('run_queue_wait_s')} s; run timing {json.dumps(run.get('timing'))}")
     if run.get("estop"):

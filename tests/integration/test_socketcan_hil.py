@@ -91,6 +91,8 @@ def test_sim_and_run_processes_over_vcan(vcan, tmp_path):
     assert run.stdout.strip(), f"cableloop run printed nothing (exit {run.returncode}): {run.stderr[-3000:]}"
     r = json.loads(run.stdout)
     s = json.loads(out)
+    # the kernel lists vcan as a virtual device: no wire, no bit timing to check
+    assert r["bus_timing"]["interface"] == "socketcan" and r["bus_timing"]["wire"] is False, r["bus_timing"]
     if r["estop"] and r["estop"]["reason"] == "feedback_timeout":
         # The emulated simulator too slow for the loop's rate (a busy host starves the VM): a safe
         # stop, accepted only when the simulated nodes did answer, after the controller's
