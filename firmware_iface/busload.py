@@ -8,7 +8,7 @@ phase (DLC, data, stuff count, CRC-17/21 with fixed stuff bits, 1 bit in 4) at
 the data rate.
 
 One cycle's frames (:func:`cycle_window`): the CMD (the SYNC) and every node's FB must be on
-the wire before the controller stops waiting for them (``controller.session.FEEDBACK_WAIT`` of
+the wire before the controller stops waiting for them (``controller.timing.FEEDBACK_WAIT`` of
 the period), or the cycle runs on a prediction only.
 """
 

@@ -60,14 +60,14 @@ def check_bus_timing(cfg: Config, n_nodes: int, choice: BusChoice | None = None,
     Where only the worst case does not fit on a wire (bit stuffing, a STATUS frame in the way), or
     the bus has no wire and the cycle would not fit on one, the result carries a warning."""
     kw = bus_kwargs(cfg.can, interface, channel, choice=choice)
-    ch = choice or BusChoice()
-    iface, channel = str(kw["interface"]), str(kw["channel"])
-    bitrate = int(kw.get("bitrate") or ch.bitrate or cfg.can.bitrate)
-    fd = bool(kw.get("fd", cfg.can.fd if ch.fd is None else ch.fd))
-    data_bitrate = int(kw.get("data_bitrate") or ch.data_bitrate or cfg.can.data_bitrate)
+    given = choice or BusChoice()
+    iface, chan = str(kw["interface"]), str(kw["channel"])
+    bitrate = int(kw.get("bitrate") or given.bitrate or cfg.can.bitrate)
+    fd = bool(kw.get("fd", cfg.can.fd if given.fd is None else given.fd))
+    data_bitrate = int(kw.get("data_bitrate") or given.data_bitrate or cfg.can.data_bitrate)
     w = cycle_window(n_nodes, bitrate, fd, data_bitrate)
     wait = FEEDBACK_WAIT * cfg.control.period
-    wire = has_wire(iface, channel)
+    wire = has_wire(iface, chan)
     kind = f"CAN FD (data {data_bitrate / 1e6:g} Mbit/s)" if fd else "classic CAN"
     bus = f"{bitrate / 1e6:g} Mbit/s {kind}"
     what = (f"one cycle's CMD and {n_nodes} FB frames take {w.least * 1e6:.0f}-{w.most * 1e6:.0f} µs on {bus} "
@@ -83,4 +83,4 @@ def check_bus_timing(cfg: Config, n_nodes: int, choice: BusChoice | None = None,
     elif w.most > wait and wire:
         warning = (f"{what}: some cycles' feedback can come late (they run on the prediction; the nodes' own "
                    "reply time comes on top)")
-    return BusTiming(iface, channel, wire, w.least * 1e6, w.most * 1e6, wait * 1e6, warning)
+    return BusTiming(iface, chan, wire, w.least * 1e6, w.most * 1e6, wait * 1e6, warning)
