@@ -74,6 +74,8 @@ def check_bus_timing(cfg: Config, n_nodes: int, choice: BusChoice | None = None,
             f"(no stuffing - worst-case stuffing behind a STATUS frame), the feedback wait at [control] rate "
             f"{cfg.control.rate:g} Hz is {wait * 1e6:.0f} µs ({FEEDBACK_WAIT:g}·T)")
     fix = "lower [control] rate, raise [can] bitrate, or set [can] fd = true with a faster [can] data_bitrate"
+    if iface == "socketcan":
+        fix += " ([can] bitrate or --bitrate must say the rate `ip link` set on the interface)"
     warning = None
     if w.least > wait:
         if wire:
