@@ -3,7 +3,9 @@ say what to do (e.g. how to create vcan0)."""
 
 from __future__ import annotations
 
+import json
 import logging
+import subprocess
 import time
 from collections import deque
 from collections.abc import Callable, Mapping
@@ -17,7 +19,7 @@ from cableloop.config import CanSection
 from cableloop.errors import CableloopError
 
 __all__ = ["BusOpenError", "BusChoice", "Link", "EchoSource", "open_link", "open_bus", "bus_kwargs", "VCAN_HELP",
-           "OwnEchoFilter", "has_wire", "SYSFS_NET"]
+           "OwnEchoFilter", "has_wire", "SYSFS_NET", "BitRates", "socketcan_bit_rates"]
 
 log = logging.getLogger(__name__)
 
@@ -46,6 +48,44 @@ def has_wire(interface: str, channel: str, sysfs: Path = SYSFS_NET) -> bool:
         if link.exists():
             return "/devices/virtual/" not in str(link.resolve())
     return True
+
+
+@dataclass(frozen=True)
+class BitRates:
+    """The bit timing a CAN interface runs at (as its driver reports it)."""
+
+    bitrate: int
+    """bit/s, the nominal (arbitration) rate"""
+    fd: bool
+    """CAN FD mode is on"""
+    data_bitrate: int | None
+    """bit/s of the FD data phase (None: not reported)"""
+
+
+def socketcan_bit_rates(channel: str, run: Callable[..., Any] = subprocess.run) -> BitRates | None:
+    """The bit rates the kernel's CAN driver set on ``channel`` (``ip -details -json link show``:
+    ``linkinfo.info_data.bittiming``), or None where it reports none: vcan, an interface that is
+    not there, no ``ip``, output it does not know."""
+    try:
+        r = run(["ip", "-details", "-json", "link", "show", "dev", channel], capture_output=True, text=True,
+                timeout=5)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    if r.returncode != 0:
+        return None
+    try:
+        info = json.loads(r.stdout)[0]["linkinfo"]
+        if info.get("info_kind") != "can":
+            return None
+        data = info.get("info_data") or {}
+        bitrate = data["bittiming"]["bitrate"]
+        data_bitrate = (data.get("data_bittiming") or {}).get("bitrate")
+        fd = "FD" in (data.get("ctrlmode") or [])
+    except (ValueError, LookupError, TypeError, AttributeError):
+        return None
+    if not isinstance(bitrate, int) or bitrate <= 0:
+        return None
+    return BitRates(bitrate, fd, data_bitrate if isinstance(data_bitrate, int) and data_bitrate > 0 else None)
 
 
 @dataclass(frozen=True)

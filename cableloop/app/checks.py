@@ -11,7 +11,7 @@ from cableloop.controller.preflight import PreflightReport, preflight
 from cableloop.controller.timing import FEEDBACK_WAIT
 from cableloop.controller.trajectory import Trajectory
 from cableloop.errors import ConfigError
-from cableloop.firmware_iface.bus import BusChoice, bus_kwargs, has_wire
+from cableloop.firmware_iface.bus import BusChoice, bus_kwargs, has_wire, socketcan_bit_rates
 from cableloop.firmware_iface.busload import cycle_window
 from cableloop.mechanism.geometry import Mechanism
 
@@ -37,6 +37,10 @@ class BusTiming:
     channel: str
     wire: bool
     """frames take bit time on a wire (``firmware_iface.bus.has_wire``)"""
+    bitrate: int
+    """bit/s the window is computed at"""
+    bitrate_from: str
+    """``"ip link"`` (a SocketCAN interface's own bit timing) or ``"config"`` (``[can]`` and the command line)"""
     least_us: float
     """µs, the CMD and every FB back to back without stuff bits"""
     most_us: float
@@ -47,9 +51,9 @@ class BusTiming:
     """said on stderr and in the summary: feedback can be late on this bus (or would be on a wire)"""
 
     def to_json(self) -> dict[str, Any]:
-        return {"interface": self.interface, "channel": self.channel, "wire": self.wire,
-                "cycle_least_us": self.least_us, "cycle_most_us": self.most_us, "feedback_wait_us": self.wait_us,
-                "warning": self.warning}
+        return {"interface": self.interface, "channel": self.channel, "wire": self.wire, "bitrate": self.bitrate,
+                "bitrate_from": self.bitrate_from, "cycle_least_us": self.least_us, "cycle_most_us": self.most_us,
+                "feedback_wait_us": self.wait_us, "warning": self.warning}
 
 
 def check_bus_timing(cfg: Config, n_nodes: int, choice: BusChoice | None = None, interface: str | None = None,
@@ -65,24 +69,42 @@ def check_bus_timing(cfg: Config, n_nodes: int, choice: BusChoice | None = None,
     bitrate = int(kw.get("bitrate") or given.bitrate or cfg.can.bitrate)
     fd = bool(kw.get("fd", cfg.can.fd if given.fd is None else given.fd))
     data_bitrate = int(kw.get("data_bitrate") or given.data_bitrate or cfg.can.data_bitrate)
+    wire = has_wire(iface, chan)
+    source, notes = "config", []
+    real = socketcan_bit_rates(chan) if iface == "socketcan" and wire else None
+    if real is not None:  # SocketCAN's bit timing is the interface's (`ip link`), not the config's
+        source = "ip link"
+        if real.bitrate != bitrate:
+            notes.append(f"the config says {bitrate / 1e6:g} Mbit/s, {chan} runs at {real.bitrate / 1e6:g} Mbit/s "
+                         "(ip link): checked at the interface's rate; set [can] bitrate to it")
+            bitrate = real.bitrate
+        if fd and not real.fd:
+            notes.append(f"[can] fd is on but {chan} is not in FD mode (ip link ... fd on)")
+        data_bitrate = real.data_bitrate or data_bitrate
     w = cycle_window(n_nodes, bitrate, fd, data_bitrate)
     wait = FEEDBACK_WAIT * cfg.control.period
-    wire = has_wire(iface, chan)
     kind = f"CAN FD (data {data_bitrate / 1e6:g} Mbit/s)" if fd else "classic CAN"
     bus = f"{bitrate / 1e6:g} Mbit/s {kind}"
     what = (f"one cycle's CMD and {n_nodes} FB frames take {w.least * 1e6:.0f}-{w.most * 1e6:.0f} µs on {bus} "
             f"(no stuffing - worst-case stuffing behind a STATUS frame), the feedback wait at [control] rate "
             f"{cfg.control.rate:g} Hz is {wait * 1e6:.0f} µs ({FEEDBACK_WAIT:g}·T)")
-    fix = "lower [control] rate, raise [can] bitrate, or set [can] fd = true with a faster [can] data_bitrate"
-    if iface == "socketcan":
-        fix += " ([can] bitrate or --bitrate must say the rate `ip link` set on the interface)"
+    if real is not None:
+        fix = (f"lower [control] rate, or give {chan} a faster bit rate (ip link set {chan} type can bitrate ..., "
+               "or dbitrate ... fd on with [can] fd = true) and [can] the same")
+    else:
+        fix = "lower [control] rate, raise [can] bitrate, or set [can] fd = true with a faster [can] data_bitrate"
+        if iface == "socketcan":
+            fix += " ([can] bitrate or --bitrate must say the rate `ip link` set on the interface)"
     warning = None
     if w.least > wait:
         if wire:
-            raise ConfigError(f"[control] rate: {what}: every cycle's feedback would come late; {fix}")
+            raise ConfigError("; ".join([f"[control] rate: {what}: every cycle's feedback would come late"] + notes
+                                        + [fix]))
         warning = (f"{what}: on a wire every cycle's feedback would come late ({iface} has no bit timing, so "
                    f"this run cannot show it); {fix}")
     elif w.most > wait and wire:
         warning = (f"{what}: some cycles' feedback can come late (they run on the prediction; the nodes' own "
                    "reply time comes on top)")
-    return BusTiming(iface, chan, wire, w.least * 1e6, w.most * 1e6, wait * 1e6, warning)
+    if notes:
+        warning = "; ".join(notes + ([warning] if warning else []))
+    return BusTiming(iface, chan, wire, bitrate, source, w.least * 1e6, w.most * 1e6, wait * 1e6, warning)

@@ -6,6 +6,7 @@ import json
 import pytest
 
 import cableloop.app.run
+from cableloop.app import compose
 from cableloop.cli import main
 from tests.conftest import CONFIGS
 
@@ -62,3 +63,57 @@ def test_a_worst_case_that_does_not_fit_is_said(capsys):
     assert "396-615 µs" in err and "some cycles' feedback can come late" in err
     assert main(["run", str(CONFIGS / "planar.toml"), "-i", "pcan", "-c", "PCAN_USBBUS1", "--dry-run"]) == 0
     assert "bus timing" not in capsys.readouterr().err  # planar: 500 µs at most
+
+
+def test_on_socketcan_the_interfaces_own_bit_rate_counts(capsys, tmp_path, monkeypatch, opened):
+    from cableloop.app import checks
+    from cableloop.firmware_iface.bus import BitRates
+
+    monkeypatch.setattr(checks, "socketcan_bit_rates", lambda ch: BitRates(250_000, False, None))
+    # planar at 1 kHz fits at the config's 1 Mbit/s (301 µs), not at can0's 250 kbit/s (1204 µs)
+    rc = main(["run", str(CONFIGS / "planar.toml"), "-i", "socketcan", "-c", "can0", "--periods", "1"])
+    err = capsys.readouterr().err
+    assert rc == 2 and opened == []
+    assert "1204-2000 µs on 0.25 Mbit/s classic CAN" in err and "can0 runs at 0.25 Mbit/s (ip link)" in err
+    assert "ip link set can0 type can bitrate" in err
+    # planar at 2 kHz: refused at the config's 1 Mbit/s, accepted on an interface at 2 Mbit/s (150.5 µs)
+    monkeypatch.setattr(checks, "socketcan_bit_rates", lambda ch: BitRates(2_000_000, False, None))
+    cfg = compose.load(_at(tmp_path, "planar", 2000.0)).cfg
+    t = checks.check_bus_timing(cfg, 2, None, "socketcan", "can0")
+    assert (t.bitrate, t.bitrate_from, t.least_us) == (2_000_000, "ip link", pytest.approx(150.5))
+    assert t.warning.startswith("the config says 1 Mbit/s, can0 runs at 2 Mbit/s (ip link)")
+
+
+CAN_JSON = ('[{"ifname":"can0","linkinfo":{"info_kind":"can","info_data":{"ctrlmode":%s,"state":"ERROR-ACTIVE",'
+            '"bittiming":{"bitrate":%d,"sample_point":"0.875"}%s}}}]')
+
+
+@pytest.mark.parametrize("stdout,rc,expect", [
+    (CAN_JSON % ('["BERR-REPORTING"]', 500000, ""), 0, (500000, False, None)),
+    (CAN_JSON % ('["FD"]', 1000000, ',"data_bittiming":{"bitrate":5000000}'), 0, (1000000, True, 5000000)),
+    ('[{"ifname":"vcan0","linkinfo":{"info_kind":"vcan"}}]', 0, None),
+    ('[{"ifname":"can0","linkinfo":{"info_kind":"can","info_data":{"ctrlmode":[]}}}]', 0, None),  # interface down
+    ("not json", 0, None),
+    ("", 1, None),  # Device "can9" does not exist
+])
+def test_socketcan_bit_rates_from_ip_link(stdout, rc, expect):
+    import subprocess
+
+    from cableloop.firmware_iface.bus import socketcan_bit_rates
+
+    def run(cmd, **kw):
+        assert cmd == ["ip", "-details", "-json", "link", "show", "dev", "can0"]
+        return subprocess.CompletedProcess(cmd, rc, stdout, "")
+
+    got = socketcan_bit_rates("can0", run)
+    assert (None if got is None else (got.bitrate, got.fd, got.data_bitrate)) == expect
+
+
+def test_socketcan_bit_rates_of_an_interface_that_is_not_can():
+    from cableloop.firmware_iface.bus import socketcan_bit_rates
+
+    def missing(cmd, **kw):
+        raise FileNotFoundError(cmd[0])
+
+    assert socketcan_bit_rates("lo") is None  # this machine's `ip`, a loopback: no CAN bit timing
+    assert socketcan_bit_rates("can0", missing) is None  # no `ip` at all
