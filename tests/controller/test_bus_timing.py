@@ -19,6 +19,15 @@ def _at(tmp_path, name: str, rate: float):
     return path
 
 
+@pytest.fixture(autouse=True)
+def no_interface_rates(monkeypatch):
+    """``can0`` here is a name, not this machine's interface (were there one): its bit rates are the
+    config's unless a test says what ``ip link`` reports."""
+    from cableloop.app import checks
+
+    monkeypatch.setattr(checks, "socketcan_bit_rates", lambda ch: None)
+
+
 @pytest.fixture
 def opened(monkeypatch):
     """What the run opened or changed: the bus, SCHED_FIFO."""
