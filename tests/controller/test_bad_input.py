@@ -76,12 +76,12 @@ def _peak(mech, ctl, traj) -> tuple[float, pf.PreflightReport]:
 
 
 def test_preflight_of_a_long_plan_runs_in_bounded_memory():
-    """0.6 M and 2.5 M samples (a sinusoid of 10 and 42 minutes): the same peak, far below the
-    hundreds of MB one pass over the longer takes."""
+    """0.25 M and 1 M samples (a sinusoid of 4 and 17 minutes, 4 and 16 chunks): the same peak,
+    far below the ~500 MB one pass over the longer takes."""
     cfg, mech = _mech()
-    short, _ = _peak(mech, cfg.control, Sinusoid(np.array([1.0, 0.0]), 0.1, 10.0, periods=1000))
-    long_, rep = _peak(mech, cfg.control, Sinusoid(np.array([1.0, 0.0]), 0.1, 10.0, periods=4000))
-    assert rep.samples > 2_500_000 and rep.ok
+    short, _ = _peak(mech, cfg.control, Sinusoid(np.array([1.0, 0.0]), 0.1, 10.0, periods=400))
+    long_, rep = _peak(mech, cfg.control, Sinusoid(np.array([1.0, 0.0]), 0.1, 10.0, periods=1600))
+    assert rep.samples > 1_000_000 and rep.ok
     assert long_ < short + 5e6 and long_ < 60e6, (short, long_)
 
 

@@ -15,6 +15,8 @@ from cableloop.mechanism.geometry import Mechanism
 from cableloop.mechanism.modes import rigid_modes
 from tests.conftest import CONFIGS
 
+pytestmark = pytest.mark.xdist_group("identify")  # one worker: each config's experiment runs once
+
 HIDDEN = {
     "planar": {"mechanism": {"end_effector_mass": 0.29, "actuator_mass": [0.56, 0.53]},
                "spring": {"preload": [17.5, 18.4], "stiffness": [40.0, 30.0]},
