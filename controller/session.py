@@ -75,6 +75,9 @@ class RealtimeDriver:
     def __init__(self, pacer: Pacer, feedback_wait: float) -> None:
         self.pacer, self.feedback_wait = pacer, feedback_wait
         self.started = False
+        self.feedback_times: list[float] = []
+        """s, per cycle whose every FB came: from the SYNC handed to the bus to the last one read
+        (the margin the bus, the nodes and this process leave inside ``feedback_wait``)"""
 
     def wait_next(self) -> float:
         if not self.started:
@@ -83,7 +86,10 @@ class RealtimeDriver:
         return self.pacer.wait()
 
     def exchange(self, ctrl: Controller) -> None:
-        ctrl.master.collect(ctrl.master.clock() + self.feedback_wait)
+        m = ctrl.master
+        t0 = m.clock()
+        if m.collect(t0 + self.feedback_wait):
+            self.feedback_times.append(m.clock() - t0)
 
     def idle(self, ctrl: Controller, until: Callable[[], bool], timeout: float) -> bool:
         try:

@@ -106,6 +106,9 @@ def run_realtime(cfg: Config | compose.Rig, traj: Trajectory, *, force: bool = F
         s["mode"] = "realtime"
         s["realtime_measures"] = rt
         s["bus_timing"] = bus_timing.to_json()
+        # the SYNC to the cycle's last FB read, over the cycles whose feedback all came
+        s["feedback_us"] = {**rt_timing.percentiles_us(driver.feedback_times), "cycles": len(driver.feedback_times),
+                            "wait": driver.feedback_wait * 1e6}
         # the loop's time runnable without a CPU: a busy host's share of any deadline misses
         s["run_queue_wait_s"] = None if wait0 is None or wait1 is None else wait1 - wait0
         # what the deadline misses lost (Σ period - T) and how much of it the loop waited for a CPU

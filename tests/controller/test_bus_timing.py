@@ -126,3 +126,32 @@ def test_socketcan_bit_rates_of_an_interface_that_is_not_can():
 
     assert socketcan_bit_rates("lo") is None  # this machine's `ip`, a loopback: no CAN bit timing
     assert socketcan_bit_rates("can0", missing) is None  # no `ip` at all
+
+
+def test_the_realtime_driver_times_each_cycles_feedback():
+    """SYNC handed to the bus → the last FB read, on the master's clock, for the cycles whose feedback
+    all came; the wait it gives ``collect`` is ``feedback_wait`` after the SYNC."""
+    from types import SimpleNamespace
+
+    from cableloop.controller.session import RealtimeDriver
+
+    class Master:
+        def __init__(self):
+            self.t, self.deadlines = 10.0, []
+            self.answers = iter([(120e-6, True), (600e-6, False), (340e-6, True)])  # time taken, all came
+
+        def clock(self):
+            return self.t
+
+        def collect(self, deadline):
+            self.deadlines.append(deadline - self.t)
+            took, ok = next(self.answers)
+            self.t += took
+            return ok
+
+    d = RealtimeDriver(pacer=None, feedback_wait=600e-6)
+    ctrl = SimpleNamespace(master=Master())
+    for _ in range(3):
+        d.exchange(ctrl)
+    assert d.feedback_times == pytest.approx([120e-6, 340e-6])
+    assert ctrl.master.deadlines == pytest.approx([600e-6] * 3)

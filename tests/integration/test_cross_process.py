@@ -98,6 +98,9 @@ def _check_two_process_run(out: Path, stalls: Stalls) -> None:
     sim = json.loads((out / "sim.json").read_text())
     rc = (out / "run.rc").read_text().strip()
     assert run["bus_timing"]["interface"] == "udp_multicast" and run["bus_timing"]["wire"] is False, run["bus_timing"]
+    fb = run["feedback_us"]  # the cycles whose feedback all came, each within what the loop waited (or read after)
+    assert fb["wait"] == pytest.approx(run["bus_timing"]["feedback_wait_us"])
+    assert fb["cycles"] <= run["cycles"] and (fb["cycles"] == 0 or 0 < fb["p50"] <= fb["max"]), fb
     why = (f"{stalls.summary()}; run-queue wait run {run.get('run_queue_wait_s')} s, "
            f"sim {sim.get('run_queue_wait_s')} s; run timing {json.dumps(run.get('timing'))}")
     if run.get("estop"):
@@ -119,6 +122,8 @@ def _check_two_process_run(out: Path, stalls: Stalls) -> None:
     assert rc in ("0", "6"), (out / "run.err").read_text() + why
     assert run["estop"] is None and (run["completed"] or run["guard"]["stopped"])
     assert run["cycles"] == sim["cmds"]  # every SYNC crossed the process boundary and was applied
+    # every cycle is timed from its SYNC to its last FB but those the loop saw without all feedback
+    assert run["feedback_us"]["cycles"] == run["cycles"] - run["late_feedback_cycles"], (run["feedback_us"], why)
     # the plant's dt from the kernel's time stamps of our own CMDs coming back (the instant the
     # simulator's nodes sample at), every cycle after the first but those a stall of the sender
     # between wake and send leaves without a usable echo interval (under 0.2·T): 1 %, or up to a
