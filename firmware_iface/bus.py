@@ -19,7 +19,7 @@ from cableloop.config import CanSection
 from cableloop.errors import CableloopError
 
 __all__ = ["BusOpenError", "BusChoice", "Link", "EchoSource", "open_link", "open_bus", "bus_kwargs", "VCAN_HELP",
-           "OwnEchoFilter", "has_wire", "SYSFS_NET", "BitRates", "socketcan_bit_rates"]
+           "OwnEchoFilter", "has_wire", "SYSFS_NET", "BitRates", "socketcan_bit_rates", "ResolvedBus", "resolve_bus"]
 
 log = logging.getLogger(__name__)
 
@@ -114,10 +114,23 @@ def _python_can_config() -> dict[str, Any]:
     return {k: v for k, v in found.items() if v is not None}
 
 
-def bus_kwargs(sec: CanSection, interface: str | None = None, channel: str | None = None,
-               own_echoes: bool = False, choice: BusChoice | None = None,
-               use_python_can_config: bool = True) -> dict[str, Any]:
-    """``can.Bus`` keyword arguments for ``[can]`` with the command line's ``choice`` over it."""
+@dataclass(frozen=True)
+class ResolvedBus:
+    """The bus a ``[can]`` section and the command line name: interface, channel and bit timing."""
+
+    interface: str
+    channel: Any
+    """as named (python-can's configuration may give an adapter's channel as a number)"""
+    bitrate: int
+    """bit/s (on SocketCAN what the config says: the interface's own is set by ``ip link``)"""
+    fd: bool
+    data_bitrate: int
+
+
+def resolve_bus(sec: CanSection, interface: str | None = None, channel: str | None = None,
+                choice: BusChoice | None = None, use_python_can_config: bool = True) -> ResolvedBus:
+    """The explicit ``interface``/``channel`` over the command line's ``choice`` over ``[can]`` over
+    python-can's own configuration, else the in-process ``virtual`` bus."""
     ch_ = choice or BusChoice()
     iface = interface or ch_.interface or sec.interface
     ch = channel or ch_.channel or (sec.channel if sec.interface is None or iface == sec.interface else None)
@@ -126,33 +139,40 @@ def bus_kwargs(sec: CanSection, interface: str | None = None, channel: str | Non
         extra = _python_can_config()
         iface = extra.pop("interface", None)
         ch = ch or extra.pop("channel", None)
-        extra.pop("channel", None)
     iface = iface or "virtual"
     ch = ch or "cableloop"
-    bitrate = ch_.bitrate or extra.pop("bitrate", None) or sec.bitrate
-    fd = sec.fd if ch_.fd is None else ch_.fd
-    data_bitrate = ch_.data_bitrate or extra.pop("data_bitrate", None) or sec.data_bitrate
-    kw: dict[str, Any] = {"interface": iface, "channel": ch}
-    if iface == "socketcan":
-        kw["fd"] = fd
+    if iface == "udp_multicast" and ch == "cableloop":
+        from can.interfaces.udp_multicast import UdpMulticastBus
+
+        ch = UdpMulticastBus.DEFAULT_GROUP_IPv4
+    return ResolvedBus(iface, ch, int(ch_.bitrate or extra.get("bitrate") or sec.bitrate),
+                       bool(sec.fd if ch_.fd is None else ch_.fd),
+                       int(ch_.data_bitrate or extra.get("data_bitrate") or sec.data_bitrate))
+
+
+def bus_kwargs(sec: CanSection, interface: str | None = None, channel: str | None = None,
+               own_echoes: bool = False, choice: BusChoice | None = None,
+               use_python_can_config: bool = True) -> dict[str, Any]:
+    """``can.Bus`` keyword arguments for ``[can]`` with the command line's ``choice`` over it
+    (:func:`resolve_bus`)."""
+    r = resolve_bus(sec, interface, channel, choice, use_python_can_config)
+    kw: dict[str, Any] = {"interface": r.interface, "channel": r.channel}
+    if r.interface == "socketcan":
+        kw["fd"] = r.fd
         if own_echoes:
             kw["receive_own_messages"] = True
-    elif iface == "udp_multicast":
+    elif r.interface == "udp_multicast":
         # Only ever inside a private network namespace (docs/hil.md): the group must not leave the host.
-        if ch == "cableloop":
-            from can.interfaces.udp_multicast import UdpMulticastBus
-
-            kw["channel"] = UdpMulticastBus.DEFAULT_GROUP_IPv4
-        kw["fd"] = fd
+        kw["fd"] = r.fd
         kw["hop_limit"] = 0
-    elif iface == "virtual":
+    elif r.interface == "virtual":
         kw["receive_own_messages"] = False
     else:
-        kw["bitrate"] = bitrate
-        if fd:
+        kw["bitrate"] = r.bitrate
+        if r.fd:
             kw["fd"] = True
-            kw["data_bitrate"] = data_bitrate
-    kw.update(ch_.options)
+            kw["data_bitrate"] = r.data_bitrate
+    kw.update((choice or BusChoice()).options)
     return kw
 
 

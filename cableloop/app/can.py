@@ -236,11 +236,11 @@ def _moves_hardware(msg: can.Message) -> bool:
 def _replay(args: argparse.Namespace) -> int:
     import can
 
-    from cableloop.firmware_iface.bus import bus_kwargs, open_bus
+    from cableloop.firmware_iface.bus import open_bus, resolve_bus
 
     cfg = load(args.config).cfg
     choice = bus_choice(args)
-    iface = bus_kwargs(cfg.can, choice=choice)["interface"]
+    iface = resolve_bus(cfg.can, choice=choice).interface
     if iface != "virtual" and not args.live:
         raise ConfigError(f"--live: replaying onto a {iface} bus may reach powered nodes; say --live to do it "
                           "(enable and force frames are stripped unless --all-frames)")

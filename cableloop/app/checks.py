@@ -11,7 +11,7 @@ from cableloop.controller.preflight import PreflightReport, preflight
 from cableloop.controller.timing import FEEDBACK_WAIT
 from cableloop.controller.trajectory import Trajectory
 from cableloop.errors import ConfigError
-from cableloop.firmware_iface.bus import BusChoice, bus_kwargs, has_wire, socketcan_bit_rates
+from cableloop.firmware_iface.bus import BusChoice, has_wire, resolve_bus, socketcan_bit_rates
 from cableloop.firmware_iface.busload import cycle_window
 from cableloop.mechanism.geometry import Mechanism
 
@@ -63,12 +63,8 @@ def check_bus_timing(cfg: Config, n_nodes: int, choice: BusChoice | None = None,
     feedback would come late and the loop would run on predictions until its feedback timeout.
     Where only the worst case does not fit on a wire (bit stuffing, a STATUS frame in the way), or
     the bus has no wire and the cycle would not fit on one, the result carries a warning."""
-    kw = bus_kwargs(cfg.can, interface, channel, choice=choice)
-    given = choice or BusChoice()
-    iface, chan = str(kw["interface"]), str(kw["channel"])
-    bitrate = int(kw.get("bitrate") or given.bitrate or cfg.can.bitrate)
-    fd = bool(kw.get("fd", cfg.can.fd if given.fd is None else given.fd))
-    data_bitrate = int(kw.get("data_bitrate") or given.data_bitrate or cfg.can.data_bitrate)
+    bus = resolve_bus(cfg.can, interface, channel, choice)
+    iface, chan, bitrate, fd, data_bitrate = bus.interface, str(bus.channel), bus.bitrate, bus.fd, bus.data_bitrate
     wire = has_wire(iface, chan)
     source, notes = "config", []
     real = socketcan_bit_rates(chan) if iface == "socketcan" and wire else None
@@ -84,8 +80,8 @@ def check_bus_timing(cfg: Config, n_nodes: int, choice: BusChoice | None = None,
     w = cycle_window(n_nodes, bitrate, fd, data_bitrate)
     wait = FEEDBACK_WAIT * cfg.control.period
     kind = f"CAN FD (data {data_bitrate / 1e6:g} Mbit/s)" if fd else "classic CAN"
-    bus = f"{bitrate / 1e6:g} Mbit/s {kind}"
-    what = (f"one cycle's CMD and {n_nodes} FB frames take {w.least * 1e6:.0f}-{w.most * 1e6:.0f} µs on {bus} "
+    what = (f"one cycle's CMD and {n_nodes} FB frames take {w.least * 1e6:.0f}-{w.most * 1e6:.0f} µs on "
+            f"{bitrate / 1e6:g} Mbit/s {kind} "
             f"(no stuffing - worst-case stuffing behind a STATUS frame), the feedback wait at [control] rate "
             f"{cfg.control.rate:g} Hz is {wait * 1e6:.0f} µs ({FEEDBACK_WAIT:g}·T)")
     if real is not None:

@@ -31,7 +31,7 @@ from cableloop.controller.session import run_session
 from cableloop.controller.summary import summarise
 from cableloop.controller.timing import process_age
 from cableloop.controller.trajectory import Sinusoid, Trajectory
-from cableloop.firmware_iface.bus import BusChoice, bus_kwargs, open_link
+from cableloop.firmware_iface.bus import BusChoice, open_link, resolve_bus
 from cableloop.firmware_iface.canlog import TapBus
 from cableloop.hil_sim.sim import Simulator
 
@@ -82,7 +82,7 @@ def run_hil(cfg: Config | compose.Rig, traj: Trajectory, *, force: bool = False,
     cfg = rig.cfg
     rep = checked_preflight(rig.mech, cfg.control, traj)
     require_feasible(rep, force)
-    iface = bus_kwargs(cfg.can, interface, channel, choice=choice, use_python_can_config=False)["interface"]
+    iface = resolve_bus(cfg.can, interface, channel, choice, use_python_can_config=False).interface
     if iface == "virtual" and channel is None and (choice is None or choice.channel is None):
         channel = f"cableloop-hil-{os.getpid()}-{next(_channels)}"  # private in-process channel
     # In-process by design: python-can's own configuration (~/.canrc) never sends a HIL run to a
