@@ -6,6 +6,11 @@ Sampled at the control rate, with the paper's rigid model:
   tension_margin``;
 - every actuator force of Eq. 11 within ``force_limit``, every actuator
   displacement (Eqs. 1-2) within ``stroke_limit``;
+- the plan resolved by the sampling (refused otherwise, whatever ``--force``):
+  the checks above and the controller see the plan only at its samples, so
+  between two samples it must not accelerate beyond what they show
+  (:func:`unresolved_accel`; a 1 ms move sampled at 1 kHz is a step the
+  samples hide);
 - resonance (a warning: flagged, not refused): the trajectory's dominant
   frequency near a lightly damped mode of the closed loop the controller runs
   (its gains at its rate, :mod:`controller.resonance`). The open-loop
@@ -58,7 +63,8 @@ from cableloop.mechanism.modes import force_frequencies, g_matrix
 from cableloop.mechanism.statics import in_workspace
 
 __all__ = ["PreflightReport", "preflight", "require_feasible", "KD_T_MAX", "DOB_T_MAX", "NYQUIST_POLE_MIN",
-           "estimator_gain", "estimator_poles"]
+           "estimator_gain", "estimator_poles",
+           "unresolved_accel"]
 
 DOB_T_MAX = 0.05
 """largest ω_b·T of the disturbance estimate (``[control] disturbance_bandwidth`` × the period): an
@@ -109,6 +115,9 @@ class PreflightReport:
     min_move_time: float | None = None  # s, shortest feasible duration of a refused quintic move
     optimal_move_time: float | None = None  # s, the time-optimal duration of that move (cableloop plan)
     min_force_omega: float | None = None  # rad/s, force mode (rigid_modes) along the path
+    unresolved_accel: float = 0.0
+    """m/s², the most the plan's acceleration between two samples lies outside theirs
+    (:func:`unresolved_accel`); refused above ``tension_margin / mp``"""
     loop_modes: list[dict[str, Any]] = field(default_factory=list)
     """the closed loop's modes (controller.resonance): name, omega (rad/s), zeta, pole"""
     notes: list[str] = field(default_factory=list)
@@ -117,7 +126,7 @@ class PreflightReport:
     warnings: list[str] = field(default_factory=list)
     hard_problems: list[str] = field(default_factory=list)
     """the problems ``--force`` cannot override: hull and static workspace, stroke, actuator
-    force, a non-finite plan (each is also in ``problems``)"""
+    force, a non-finite plan, one the sampling does not resolve (each is also in ``problems``)"""
 
     @property
     def ok(self) -> bool:
@@ -141,15 +150,41 @@ class _Extremes:
     outside_hull: tuple[float, list[float]] | None = None
     outside_static: tuple[float, list[float]] | None = None
     fmin: tuple[float, float, int, list[float]] = (math.inf, 0.0, 0, [])
+    unresolved: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """(m/s², from, to s): the largest :func:`unresolved_accel` and its interval"""
     fm_max: tuple[float, float] = (0.0, 0.0)
     stroke: tuple[float, float] = (0.0, 0.0)
     path: list[np.ndarray] = field(default_factory=list)
     """static poses for section 6 (≤ 200 over the plan)"""
 
 
+def unresolved_accel(t: np.ndarray, p: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+    """m/s², per interval between consecutive samples ``t`` (M,) of ``p, ṗ, p̈`` (M, d): how far
+    the plan's acceleration between them must lie outside the range of the two sampled ones.
+
+    Over an interval of length h, three weighted means of ``p̈`` follow from the samples alone:
+    ``Δṗ/h`` (uniform weight), ``2(Δp − ṗ₀h)/h²`` (weight 2(1 − s)) and ``2(ṗ₁h − Δp)/h²``
+    (weight 2s). A mean lies within the range of what it averages, so each one's distance
+    outside ``[min(p̈₀, p̈₁), max(p̈₀, p̈₁)]`` is a lower bound on how far the acceleration
+    between the samples leaves what the samples show (per axis; the norm over the axes). It is
+    zero for an acceleration that is linear or steps between the samples, ``~|p⁗|h²/8`` at
+    a smooth extremum, and ``2|Δp|/h²`` for a move the samples do not see at all. Intervals of
+    zero length (samples clipped to the plan's end) give 0."""
+    h = np.diff(t)
+    live = h > 0
+    hh = np.where(live, h, 1.0)[:, None]
+    dp, dv = np.diff(p, axis=0), np.diff(v, axis=0)
+    lo, hi = np.minimum(a[:-1], a[1:]), np.maximum(a[:-1], a[1:])
+    out = np.zeros_like(dp)
+    for m in (dv / hh, 2.0 * (dp - v[:-1] * hh) / (hh * hh), 2.0 * (v[1:] * hh - dp) / (hh * hh)):
+        out = np.maximum(out, np.maximum(m - hi, lo - m))
+    return np.where(live, np.linalg.norm(out, axis=-1), 0.0)
+
+
 def _scan(mech: Mechanism, traj: Trajectory, dt: float, count: int) -> _Extremes:
     ex = _Extremes()
     pick = set(np.unique(np.linspace(0, count - 1, min(count, 200)).astype(int)).tolist())
+    last: tuple[np.ndarray, ...] | None = None  # the previous chunk's last sample (t, p, ṗ, p̈): intervals span chunks
     for i0 in range(0, count, CHUNK):
         t = np.arange(i0, min(count, i0 + CHUNK)) * dt
         s = traj.sample(t)
@@ -162,6 +197,14 @@ def _scan(mech: Mechanism, traj: Trajectory, dt: float, count: int) -> _Extremes
             i = int(np.argmin(inside))
             ex.outside_hull = (float(t[i]), np.round(s.p[i], 5).tolist())
             return ex
+        cur = (np.broadcast_to(s.t, t.shape), s.p, s.v, s.a)
+        joined = cur if last is None else tuple(np.concatenate([x, y]) for x, y in zip(last, cur))
+        u = unresolved_accel(*joined)
+        if len(u):
+            i = int(np.argmax(u))
+            if u[i] > ex.unresolved[0]:
+                ex.unresolved = (float(u[i]), float(joined[0][i]), float(joined[0][i + 1]))
+        last = tuple(x[-1:] for x in cur)
         static_ok = in_workspace(mech, s.p)
         if ex.outside_static is None and not np.all(static_ok):
             i = int(np.argmin(static_ok))
@@ -202,7 +245,8 @@ def _min_force_omega(mech: Mechanism, pts: np.ndarray) -> float | None:
 
 def preflight(mech: Mechanism, ctl: ControlSection, traj: Trajectory, dt: float | None = None) -> PreflightReport:
     """Check ``traj`` against the limits of ``[control]``; never raises for a limit. The plan is
-    sampled every ``dt`` (default T) in chunks of :data:`CHUNK` samples (bounded memory)."""
+    sampled every ``dt`` (default T) as the loop samples it, up to the first sample at or past its
+    end, in chunks of :data:`CHUNK` samples (bounded memory)."""
     dt = ctl.period if dt is None else dt
     problems: list[str] = []
     hard: list[str] = []
@@ -216,7 +260,7 @@ def preflight(mech: Mechanism, ctl: ControlSection, traj: Trajectory, dt: float 
         refuse(f"the plan lasts {traj.duration:.6g} s, longer than a plan may be ({MAX_PLAN_DURATION:g} s)")
         return PreflightReport(0, traj.duration, nan, 0.0, "", nan, nan, nan, nan, problems=problems,
                                hard_problems=hard)
-    count = int(math.floor(traj.duration / dt + 0.5)) + 1  # np.arange(0, duration + dt/2, dt)
+    count = int(math.ceil(traj.duration / dt - 1e-9)) + 1  # up to the first sample at or past the end
     ex = _scan(mech, traj, dt, count)
     if ex.nonfinite is not None:
         refuse(f"the plan is not finite (NaN or inf) at t = {ex.nonfinite:.4f} s")
@@ -239,6 +283,12 @@ def preflight(mech: Mechanism, ctl: ControlSection, traj: Trajectory, dt: float 
     if fm_max > ctl.force_limit:
         refuse(f"actuator force {fm_max:.4g} N > force_limit {ctl.force_limit:g} N (Eq. 11) "
                f"at t = {ex.fm_max[1]:.4f} s")
+    z, z0, z1 = ex.unresolved
+    if mech.mp * z > ctl.tension_margin:
+        refuse(f"the plan is not resolved at the control period {dt:g} s: between t = {z0:.6g} and {z1:.6g} s "
+               f"its acceleration leaves what the samples show by at least {z:.4g} m/s² (mp × that = "
+               f"{mech.mp * z:.3g} N > tension_margin {ctl.tension_margin:g} N), a motion the force checks and "
+               "the controller do not see: give it more time")
     stroke = ex.stroke[0]
     if stroke > ctl.stroke_limit:
         refuse(f"actuator displacement {stroke:.4g} m > stroke_limit {ctl.stroke_limit:g} m "
@@ -283,8 +333,8 @@ def preflight(mech: Mechanism, ctl: ControlSection, traj: Trajectory, dt: float 
                         f"process_accel = {ctl.process_accel:g} m/s^2 at {ctl.rate:g} Hz; sample timing jitter "
                         f"excites it: set sigma_lm to include jitter x speed, lower process_accel, or raise the rate")
     rep = PreflightReport(count, traj.duration, fmin, t_fmin, cable, fm_max, stroke, w_dom, w_nat,
-                          min_force_omega=w_force, loop_modes=[m.as_dict() for m in modes], notes=notes,
-                          problems=problems, warnings=warnings, hard_problems=hard)
+                          min_force_omega=w_force, unresolved_accel=z, loop_modes=[m.as_dict() for m in modes],
+                          notes=notes, problems=problems, warnings=warnings, hard_problems=hard)
     if isinstance(traj, Sinusoid):
         try:
             lim = feasible_frequency(mech, traj.direction, traj.amplitude, margin=ctl.tension_margin)

@@ -45,7 +45,8 @@ def _common(p: argparse.ArgumentParser) -> None:
     _traj_args(p)
     p.add_argument("--force", action="store_true",
                    help="run a trajectory the pre-flight refuses for a soft limit (feasible frequency, cable-force "
-                        "margin, gains); hard limits (workspace, stroke, force, non-finite plan) always refuse")
+                        "margin, gains); hard limits (workspace, stroke, force, non-finite or unresolved plan) "
+                        "always refuse")
     p.add_argument("--duration", type=float, default=None, help="s: then run the plan down to a smooth stop (exit 6)")
     p.add_argument("--can-log", default=None, metavar="FILE", help="write every frame (candump .log)")
     p.add_argument("--plot", default=None, metavar="PNG", help="plot plan, estimate (and truth), tensions")

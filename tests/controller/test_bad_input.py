@@ -98,7 +98,7 @@ def test_the_chunked_preflight_gives_the_verdict_of_one_pass(monkeypatch, traj):
     many = pf.preflight(mech, strict, traj)
     assert one.as_dict() == many.as_dict()
     # and the one pass is what direct evaluation over every sample says
-    t = np.arange(0.0, traj.duration + 0.5e-3, 1e-3)
+    t = np.arange(0.0, traj.duration + 1e-3 - 1e-12, 1e-3)  # up to the first sample at or past the end
     s = traj.sample(t)
     from cableloop.mechanism.dynamics import actuator_force, dynamic_cable_forces
 
