@@ -197,6 +197,11 @@ class ControlSection:
                                          doc="rad/s, bandwidth of the estimator's disturbance estimate (the "
                                              "acceleration the model leaves unexplained, cancelled by the law; "
                                              "0: off)")
+    correction_slew: float = _spec("float", default=2000.0, check=non_negative,
+                                   doc="N/s, the most the law's feedback correction (kp e + kd ė - b̂ through Eq. "
+                                       "11) may change on any actuator, per second: a jump of the estimate (a "
+                                       "stall, late feedback) is corrected over a few cycles, not in one step "
+                                       "that rings the cable mode (0: no limit)")
     guard_cycles: int = _spec("int", default=3, check=positive, doc="cycles below the margin before the guard acts")
     tracking_limit: float = _spec("float", default=0.02, check=positive,
                                   doc="m, |estimate - plan| beyond this for tracking_cycles cycles: e-stop")

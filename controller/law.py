@@ -6,6 +6,13 @@
              + friction(plan's carriage speeds, mid-interval)
     fa, fb = Eq. 10 at (p1, a_cmd): the tensions this command is predicted to produce
 
+The correction ``c = kp e + kd ė - b̂`` may change by at most ``corr_step`` newtons of ``Bm c``
+(on the actuator that changes most) from the last cycle's, the whole change scaled down as
+one (its direction kept), and Eq. 10 is predicted at the limited correction. A step in the
+actuator forces rings the lightly damped cable mode, which slackens a cable that Eq. 10
+predicts taut: after a stall of the loop (the nodes hold the last forces), a burst of late
+feedback or any jump of the estimate the error is corrected over a few cycles instead of in one.
+
 ``b̂`` is the estimator's disturbance estimate (m/s², :func:`controller.estimator.ekf_step_kernel`):
 the acceleration the model leaves unexplained, cancelled through ``Bm`` like the error terms.
 The plan enters time-scaled by the tension guard (``τ̇ = s``): ṗ = p'(τ) s,
@@ -15,18 +22,21 @@ p̈ = p''(τ) s² + p'(τ) ṡ. Same arithmetic as the reference functions of
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
+
 import numpy as np
 
 from cableloop._jit import njit
 from cableloop.controller.estimator import EkfStep, ekf_step_kernel
 from cableloop.mechanism.fast import PointModel, k_forward_accel, k_friction, k_mv, k_terms
 
-__all__ = ["control_law", "ekf_and_law"]
+__all__ = ["control_law", "ekf_and_law", "CorrectionLimit"]
 
 
 @njit(cache=True)
 def _law(A, B, la0, lb0, mp, mm, fo, k, p_hat, v_hat, fm_now, T, r_p, r_v, r_a, m_p, m_v, m_a, s, sdot,
-         kp, kd, bias, fr):
+         kp, kd, bias, fr, corr_prev, corr_out, corr_step):
     a_now = k_forward_accel(A, B, la0, lb0, mp, mm, fo, k, p_hat, v_hat, fm_now - k_friction(A, B, p_hat, v_hat, fr),
                             np.zeros(p_hat.shape[0])) + bias
     p1 = p_hat + v_hat * T + 0.5 * a_now * T * T
@@ -35,31 +45,68 @@ def _law(A, B, la0, lb0, mp, mm, fo, k, p_hat, v_hat, fm_now, T, r_p, r_v, r_a, 
     a_d = r_a * s * s + r_v * sdot
     corr = kp * (r_p - p1) + kd * (v_d - v1) - bias
     fm_ff, _, _, Bm, _, _, _ = k_terms(A, B, la0, lb0, mp, mm, fo, k, m_p, m_v * s, m_a * s * s + m_v * sdot)
+    d = corr.shape[0]
+    if corr_step < np.inf:  # the change of Bm c since the last cycle, at most corr_step N on any actuator
+        big = 0.0
+        for i in range(Bm.shape[0]):
+            dF = 0.0
+            for j in range(d):
+                dF += Bm[i, j] * (corr[j] - corr_prev[j])
+            big = max(big, abs(dF))
+        if big > corr_step:
+            f = corr_step / big
+            for j in range(d):
+                corr[j] = corr_prev[j] + f * (corr[j] - corr_prev[j])
+    for j in range(d):
+        corr_out[j] = corr[j]
     fm = fm_ff + k_mv(Bm, corr) + k_friction(A, B, m_p, m_v * s, fr)
     _, fa, fb, _, _, _, _ = k_terms(A, B, la0, lb0, mp, mm, fo, k, p1, v1, a_d + corr)
     return fm, fa, fb
 
 
+@dataclass
+class CorrectionLimit:
+    """The correction's state between cycles for ``corr_step`` (module docstring): ``prev``, the
+    last cycle's limited correction (m/s², d), and ``out``, where a law call writes this cycle's;
+    the caller :meth:`commit` s once per cycle (a run-down evaluates the law twice)."""
+
+    step: float
+    """N per cycle on any actuator (inf: no limit)"""
+    prev: np.ndarray
+    out: np.ndarray
+
+    @classmethod
+    def per_second(cls, slew: float, T: float, d: int) -> CorrectionLimit:
+        """From a rate ``slew`` (N/s; 0: no limit) at period ``T``."""
+        return cls(slew * T if slew > 0 else math.inf, np.zeros(d), np.zeros(d))
+
+    def commit(self) -> None:
+        self.prev, self.out = self.out, self.prev
+
+
 def control_law(model: PointModel, p_hat: np.ndarray, v_hat: np.ndarray, fm_now: np.ndarray, T: float,
                 ref: tuple[np.ndarray, np.ndarray, np.ndarray], mid: tuple[np.ndarray, np.ndarray, np.ndarray],
                 s: float, sdot: float, kp: float, kd: float, bias: np.ndarray | None = None,
-                friction: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                friction: np.ndarray | None = None, limit: CorrectionLimit | None = None
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(fm, fa, fb) for this cycle; ``ref`` = plan (p, p', p'') at the next SYNC, ``mid`` at
     the middle of the period the force will be held (zero-order hold); ``bias``: b̂ (m/s²,
     default none); ``friction``: the carriages' [Coulomb N, viscous N·s/m], (2,) or (2, n) per carriage
-    (default none)."""
-    b = np.zeros(p_hat.shape[0]) if bias is None else np.asarray(bias, dtype=float)
+    (default none); ``limit``: the correction's step limit (default none)."""
+    d = p_hat.shape[0]
+    b = np.zeros(d) if bias is None else np.asarray(bias, dtype=float)
     n = model.mech.n
     fr = np.zeros((2, n)) if friction is None else np.asarray(friction, dtype=float)
     if fr.ndim == 1:
         fr = np.ascontiguousarray(np.repeat(fr[:, None], n, axis=1))
+    lim = CorrectionLimit(math.inf, np.zeros(d), np.zeros(d)) if limit is None else limit
     return _law(*model.geometry, *model.params, p_hat, v_hat, fm_now, float(T), ref[0], ref[1], ref[2], mid[0], mid[1],
-                mid[2], float(s), float(sdot), float(kp), float(kd), b, fr)
+                mid[2], float(s), float(sdot), float(kp), float(kd), b, fr, lim.prev, lim.out, float(lim.step))
 
 
 @njit(cache=True)
 def _ekf_law(A, B, la0, lb0, mp, mm, fo, k, x, P, predict, dt, q, fm_prev, z, valid, r, kc, gate, out, bias,
-             bias_gain, fr, fm_now, T, r_p, r_v, r_a, m_p, m_v, m_a, s, sdot, kp, kd):
+             bias_gain, fr, fm_now, T, r_p, r_v, r_a, m_p, m_v, m_a, s, sdot, kp, kd, corr_prev, corr_out, corr_step):
     """The cycle's two kernels in one call: the EKF step (``estimator.ekf_step_kernel``, in
     place on ``x``, ``P``), then :func:`_law` at the new estimate; also returns that
     estimate ``p̂, v̂`` (fresh arrays); the law uses the updated disturbance estimate."""
@@ -68,15 +115,19 @@ def _ekf_law(A, B, la0, lb0, mp, mm, fo, k, x, P, predict, dt, q, fm_prev, z, va
     d = x.shape[0] // 2
     p_hat, v_hat = x[:d].copy(), x[d:].copy()
     fm, fa, fb = _law(A, B, la0, lb0, mp, mm, fo, k, p_hat, v_hat, fm_now, T, r_p, r_v, r_a, m_p, m_v, m_a, s,
-                      sdot, kp, kd, bias[:d], fr)
+                      sdot, kp, kd, bias[:d], fr, corr_prev, corr_out, corr_step)
     return fm, fa, fb, p_hat, v_hat
 
 
 def ekf_and_law(model: PointModel, ekf_args: EkfStep, fm_now: np.ndarray, T: float,
                 ref: tuple[np.ndarray, np.ndarray, np.ndarray], mid: tuple[np.ndarray, np.ndarray, np.ndarray],
-                s: float, sdot: float, kp: float, kd: float) -> tuple[np.ndarray, ...]:
+                s: float, sdot: float, kp: float, kd: float, limit: CorrectionLimit | None = None
+                ) -> tuple[np.ndarray, ...]:
     """EKF update (``ekf_args`` from ``CableEKF.kernel_update``) and :func:`control_law` at the
     updated estimate, in one compiled call (the per-cycle path of the compiled backend):
-    ``(fm, fa, fb, p̂, v̂)``."""
+    ``(fm, fa, fb, p̂, v̂)``; ``limit`` as there (default none)."""
+    if limit is None:
+        d = model.mech.d
+        limit = CorrectionLimit(math.inf, np.zeros(d), np.zeros(d))
     return _ekf_law(*model.geometry, *model.params, *ekf_args, fm_now, float(T), ref[0], ref[1], ref[2], mid[0], mid[1],
-                    mid[2], float(s), float(sdot), float(kp), float(kd))
+                    mid[2], float(s), float(sdot), float(kp), float(kd), limit.prev, limit.out, float(limit.step))

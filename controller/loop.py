@@ -31,7 +31,7 @@ import numpy as np
 
 from cableloop.config import ControlSection, per_actuator
 from cableloop.controller.estimator import CableEKF
-from cableloop.controller.law import control_law, ekf_and_law
+from cableloop.controller.law import CorrectionLimit, control_law, ekf_and_law
 from cableloop.controller.safety import EstopReason, SafetyStop, TensionGuard, WindowCount
 from cableloop.controller.timing import CycleStats
 from cableloop.controller.trajectory import Trajectory, Triple, sample1, sample2
@@ -180,6 +180,8 @@ class Controller:
             warm.predict(np.zeros(self.mech.n))
             ekf_and_law(self.model, warm.kernel_update(np.zeros(self.mech.n), np.zeros(self.mech.n)),
                         np.zeros(self.mech.n), self.T, (z, z, z), (z, z, z), 1.0, 0.0, 0.0, 0.0)
+        self._corr = CorrectionLimit.per_second(c.correction_slew, self.T, self.mech.d)
+        """the law's correction between cycles: its change limited to ``correction_slew``"""
         self.guard = TensionGuard(c.tension_margin, c.guard_decel, c.guard_cycles)
         self.stats = CycleStats(self.T, c.deadline_factor)
         self.run_queue: Callable[[], float | None] | None = None
@@ -414,7 +416,7 @@ class Controller:
             return
         plan = self._plan()
         fm, fa, fb = control_law(self.model, p_hat, v_hat, self.fm_applied, self.T, plan[1], plan[2],
-                                 self.guard.s, self.guard.sdot, c.kp, c.kd, self.ekf.bias, self._friction)
+                                 self.guard.s, self.guard.sdot, c.kp, c.kd, self.ekf.bias, self._friction, self._corr)
         self._apply_law(t0, plan, p_hat, v_hat, fm, fa, fb)
 
     def _stop(self, reason: EstopReason, detail: str) -> None:
@@ -526,7 +528,7 @@ class Controller:
         plan = self._plan()
         args = self.ekf.kernel_update(self.lm, self.delta, valid)
         fm, fa, fb, p_hat, v_hat = ekf_and_law(self.model, args, self.fm_applied, self.T, plan[1], plan[2],
-                                               self.guard.s, self.guard.sdot, c.kp, c.kd)
+                                               self.guard.s, self.guard.sdot, c.kp, c.kd, self._corr)
         self._gate_check()
         self._credible(p_hat)  # refuses a non-credible estimate before its forces are used
         self._apply_law(t0, plan, p_hat, v_hat, fm, fa, fb)
@@ -555,6 +557,7 @@ class Controller:
         sdot_next = None
         if g.tripped_at is not None and g.s > 0.0:
             fm, fa, fb, sdot_next = self._stopping_law(plan, p_hat, v_hat, fm, fa, fb)
+        self._corr.commit()  # this cycle's correction is the next one's reference (once, whatever ran)
         fm_list = fm.tolist()
         tension = np.concatenate((fa, fb))
         t_list = tension.tolist()
@@ -599,7 +602,7 @@ class Controller:
 
         def law(sdot: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             return control_law(self.model, p_hat, v_hat, self.fm_applied, self.T, plan[1], plan[2], g.s, sdot,
-                               c.kp, c.kd, self.ekf.bias, self._friction)
+                               c.kp, c.kd, self.ekf.bias, self._friction, self._corr)
 
         m0, a0, b0 = law(0.0)
         mw, aw, bw = (fm, fa, fb) if g.sdot == want else law(want)

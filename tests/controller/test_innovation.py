@@ -108,12 +108,16 @@ def test_one_implausible_frame_is_refused_not_fused():
 
 
 def test_without_the_gate_the_same_frame_is_fused():
-    """The gate is what protects the run: with it open the frame moves the carriage mm off."""
+    """The gate is what protects the run: with it open the frame is fused and moves the carriage
+    off the plan: 0.2 mm against the gated run's < 0.1 mm with the correction limit spreading the
+    estimate's jump over cycles (``correction_slew``), over 0.5 mm without it."""
     cfg = frictionless(load_config(CONFIGS / "planar.toml"))
     cfg = dataclasses.replace(cfg, control=dataclasses.replace(cfg.control, innovation_gate=1e300))
     s = _spike(cfg)
     assert s["innovation"]["gated_cycles"] == {"1": 0, "2": 0}
-    assert s["tracking_max"]["truth"] > 5e-4
+    assert s["tracking_max"]["truth"] > 1.5e-4
+    unlimited = _spike(dataclasses.replace(cfg, control=dataclasses.replace(cfg.control, correction_slew=0.0)))
+    assert unlimited["tracking_max"]["truth"] > 5e-4
 
 
 def test_innovation_cycles_is_the_persistence_of_the_gate():
