@@ -38,7 +38,7 @@ from toppra.interpolator import AbstractGeometricPath
 
 from cableloop.config import ControlSection
 from cableloop.controller.plan_limits import ACTUATOR_SPEED, HEADROOM, PlanLimits
-from cableloop.controller.preflight import PreflightReport, preflight
+from cableloop.controller.preflight import PreflightReport, elastic_accel, path_cable_mode, preflight
 from cableloop.controller.trajectory import CSV_MAX_BYTES, MAX_PLAN_DURATION, Quintic, Trajectory, Waypoints
 from cableloop.errors import ConfigError, InfeasibleError
 from cableloop.mechanism.dynamics import actuator_force, dynamic_cable_forces
@@ -265,19 +265,25 @@ def _passes(mech: Mechanism, ctl: ControlSection, lim: PlanLimits, traj: Traject
     rep = preflight(mech, ctl, traj)
     s = traj.sample(np.arange(0.0, traj.duration + 0.5 * ctl.period, ctl.period))
     vmax, lmd = _speeds(mech, s.p, s.v)
-    ok = (not rep.hard_problems and rep.min_cable_force >= lim.margin and rep.max_actuator_force <= lim.force_limit
+    elastic = rep.min_cable_force if rep.min_cable_force_elastic is None else rep.min_cable_force_elastic
+    ok = (not rep.hard_problems and min(rep.min_cable_force, elastic) >= lim.margin
+          and rep.max_actuator_force <= lim.force_limit
           and vmax <= lim.speed_limit * (1 + 1e-9) and lmd <= lim.actuator_speed * (1 + 1e-9))
     return ok, rep
 
 
-def _binding(mech: Mechanism, lim: PlanLimits, traj: Waypoints, dt: float) -> list[dict[str, Any]]:
-    """Per sample, the constraint with the least relative slack (below 3 %; else ``jerk``), as parts."""
+def _binding(mech: Mechanism, lim: PlanLimits, traj: Waypoints, dt: float, omega: float = math.inf
+             ) -> list[dict[str, Any]]:
+    """Per sample, the constraint with the least relative slack (below 3 %; else ``jerk``), as parts;
+    a cable's force is the lower of Eq. 10's and the elastic one (cable mode ``omega``, rad/s)."""
     t = np.arange(0.0, traj.duration + 0.5 * dt, dt)
     s = traj.sample(t)
     n = mech.n
     fa, fb = dynamic_cable_forces(mech, s.p, s.a)
+    ea, eb = dynamic_cable_forces(mech, s.p, elastic_accel(s.a, omega, dt))
     fa0, fb0 = dynamic_cable_forces(mech, s.p, np.zeros_like(s.a))
-    f, f0 = np.concatenate([fa, fb], -1), np.concatenate([fa0, fb0], -1)
+    f = np.minimum(np.concatenate([fa, fb], -1), np.concatenate([ea, eb], -1))
+    f0 = np.concatenate([fa0, fb0], -1)
     cable = (f - lim.margin) / np.maximum(f0 - lim.margin, 1e-9)
     act = 1.0 - np.abs(actuator_force(mech, s.p, s.v, s.a)) / lim.force_limit
     speed = 1.0 - np.linalg.norm(s.v, axis=-1, keepdims=True) / lim.speed_limit
@@ -360,7 +366,7 @@ def plan(mech: Mechanism, ctl: ControlSection, path: GeometricPath, lim: PlanLim
     note("done")
     return Plan(t, p, path.length, float(t[-1]), rigid, window, stretch, rep.min_cable_force, rep.min_cable,
                 rep.max_actuator_force, vmax, lmd, _jerk(smp.p, ctl.period),
-                _binding(mech, lim, traj, ctl.period), rep)
+                _binding(mech, lim, traj, ctl.period, path_cable_mode(mech, ctl.cable_stiffness, traj)), rep)
 
 
 def load_path(path: Path, dim: int) -> GeometricPath:

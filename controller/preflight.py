@@ -6,6 +6,11 @@ Sampled at the control rate, with the paper's rigid model:
   tension_margin``;
 - every actuator force of Eq. 11 within ``force_limit``, every actuator
   displacement (Eqs. 1-2) within ``stroke_limit``;
+- the cable forces again with the cables' elasticity (``[control] cable_stiffness``; a soft
+  limit): Eq. 10 at the acceleration the end-effector follows on its elastic cables, the plan's
+  acceleration through the undamped cable mode (:mod:`mechanism.cable_mode`). A step in the
+  plan's jerk (the start and end of a quintic move) rings that mode, and the cable forces swing
+  about their rigid values by ~``mp·Δjerk/ω`` (module :func:`_elastic_filter`);
 - the plan resolved by the sampling (refused otherwise, whatever ``--force``):
   the checks above and the controller see the plan only at its samples, so
   between two samples it must not accelerate beyond what they show
@@ -55,6 +60,7 @@ from cableloop.config import ControlSection
 from cableloop.controller.resonance import ZETA_LIGHT, loop_modes, near
 from cableloop.controller.trajectory import MAX_PLAN_DURATION, Sinusoid, Trajectory, dominant_frequency
 from cableloop.errors import InfeasibleError, WorkspaceError
+from cableloop.mechanism.cable_mode import cable_mode
 from cableloop.mechanism.dynamics import actuator_force, dynamic_cable_forces
 from cableloop.mechanism.frequency import feasible_frequency
 from cableloop.mechanism.geometry import Mechanism
@@ -64,7 +70,7 @@ from cableloop.mechanism.statics import in_workspace
 
 __all__ = ["PreflightReport", "preflight", "require_feasible", "KD_T_MAX", "DOB_T_MAX", "NYQUIST_POLE_MIN",
            "estimator_gain", "estimator_poles",
-           "unresolved_accel"]
+           "unresolved_accel", "elastic_accel", "path_cable_mode"]
 
 DOB_T_MAX = 0.05
 """largest ω_b·T of the disturbance estimate (``[control] disturbance_bandwidth`` × the period): an
@@ -115,6 +121,10 @@ class PreflightReport:
     min_move_time: float | None = None  # s, shortest feasible duration of a refused quintic move
     optimal_move_time: float | None = None  # s, the time-optimal duration of that move (cableloop plan)
     min_force_omega: float | None = None  # rad/s, force mode (rigid_modes) along the path
+    min_cable_force_elastic: float | None = None
+    """N, Eq. 10 at the acceleration through the cable mode (None: rigid cables, ``cable_stiffness`` 0)"""
+    cable_mode_omega: float | None = None
+    """rad/s, the slowest cable mode along the path (:func:`mechanism.cable_mode.cable_mode`)"""
     unresolved_accel: float = 0.0
     """m/s², the most the plan's acceleration between two samples lies outside theirs
     (:func:`unresolved_accel`); refused above ``tension_margin / mp``"""
@@ -150,6 +160,8 @@ class _Extremes:
     outside_hull: tuple[float, list[float]] | None = None
     outside_static: tuple[float, list[float]] | None = None
     fmin: tuple[float, float, int, list[float]] = (math.inf, 0.0, 0, [])
+    fmin_elastic: tuple[float, float, int, list[float]] = (math.inf, 0.0, 0, [])
+    """as ``fmin``, with the elastic cables (:func:`_elastic_filter`)"""
     unresolved: tuple[float, float, float] = (0.0, 0.0, 0.0)
     """(m/s², from, to s): the largest :func:`unresolved_accel` and its interval"""
     fm_max: tuple[float, float] = (0.0, 0.0)
@@ -181,8 +193,48 @@ def unresolved_accel(t: np.ndarray, p: np.ndarray, v: np.ndarray, a: np.ndarray)
     return np.where(live, np.linalg.norm(out, axis=-1), 0.0)
 
 
-def _scan(mech: Mechanism, traj: Trajectory, dt: float, count: int) -> _Extremes:
+def _elastic_filter(omega: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(b, a)`` of ``H(s) = ω²/(s² + ω²)`` sampled every ``dt`` with a first-order hold (exact for
+    an acceleration linear between samples, as a quintic's is at its jerk steps): the end-effector
+    on its cables driven by the plan's acceleration, undamped (the cables' own damping is the
+    plant's, not in the config; without it a ringing never decays, which errs on the safe side)."""
+    from scipy.signal import cont2discrete
+
+    num, den, _ = cont2discrete(([omega * omega], [1.0, 0.0, omega * omega]), dt, method="foh")
+    return np.asarray(num, dtype=float).ravel(), np.asarray(den, dtype=float)
+
+
+def elastic_accel(a: np.ndarray, omega: float, dt: float) -> np.ndarray:
+    """The acceleration the end-effector follows on elastic cables (:func:`_elastic_filter`) for
+    plan accelerations ``a`` (M, d) every ``dt``, at rest at the first; ``a`` itself for rigid
+    cables (``omega`` inf)."""
+    if not math.isfinite(omega):
+        return a
+    from scipy.signal import lfilter, lfilter_zi
+
+    b, den = _elastic_filter(omega, dt)
+    return lfilter(b, den, a, axis=0, zi=lfilter_zi(b, den)[:, None] * a[:1])[0]
+
+
+def _fmin_update(ex_f: tuple[float, float, int, list[float]], mech: Mechanism, t: np.ndarray, p: np.ndarray,
+                 a: np.ndarray) -> tuple[float, float, int, list[float]]:
+    """The running minimum of Eq. 10's cable forces over samples ``t`` at ``p``, ``a``."""
+    fa, fb = dynamic_cable_forces(mech, p, a)
+    f = np.concatenate([fa, fb], axis=-1)
+    k = int(np.argmin(f.min(axis=-1)))
+    j = int(np.argmin(f[k]))
+    if f[k, j] < ex_f[0]:
+        return float(f[k, j]), float(t[k]), j, np.round(p[k], 5).tolist()
+    return ex_f
+
+
+def _scan(mech: Mechanism, traj: Trajectory, dt: float, count: int, omega: float = math.inf) -> _Extremes:
+    """The sampled checks over ``count`` samples every ``dt``; with a finite cable mode ``omega``
+    (rad/s) also the elastic cable forces, on to one period of that mode after the plan's end
+    (a jerk step at the end rings on while the end-effector holds)."""
     ex = _Extremes()
+    filt = _elastic_filter(omega, dt) if math.isfinite(omega) else None
+    zi: np.ndarray | None = None
     pick = set(np.unique(np.linspace(0, count - 1, min(count, 200)).astype(int)).tolist())
     last: tuple[np.ndarray, ...] | None = None  # the previous chunk's last sample (t, p, ṗ, p̈): intervals span chunks
     for i0 in range(0, count, CHUNK):
@@ -209,12 +261,14 @@ def _scan(mech: Mechanism, traj: Trajectory, dt: float, count: int) -> _Extremes
         if ex.outside_static is None and not np.all(static_ok):
             i = int(np.argmin(static_ok))
             ex.outside_static = (float(t[i]), np.round(s.p[i], 5).tolist())
-        fa, fb = dynamic_cable_forces(mech, s.p, s.a)
-        f = np.concatenate([fa, fb], axis=-1)
-        k = int(np.argmin(f.min(axis=-1)))
-        j = int(np.argmin(f[k]))
-        if f[k, j] < ex.fmin[0]:
-            ex.fmin = (float(f[k, j]), float(t[k]), j, np.round(s.p[k], 5).tolist())
+        ex.fmin = _fmin_update(ex.fmin, mech, t, s.p, s.a)
+        if filt is not None:
+            from scipy.signal import lfilter, lfilter_zi
+
+            if zi is None:  # at rest at the first sample's acceleration
+                zi = lfilter_zi(*filt)[:, None] * s.a[:1]
+            a_el, zi = lfilter(filt[0], filt[1], s.a, axis=0, zi=zi)
+            ex.fmin_elastic = _fmin_update(ex.fmin_elastic, mech, t, s.p, a_el)
         fm = np.max(np.abs(actuator_force(mech, s.p, s.v, s.a)), axis=-1)
         i = int(np.argmax(fm))
         if fm[i] > ex.fm_max[0]:
@@ -227,6 +281,14 @@ def _scan(mech: Mechanism, traj: Trajectory, dt: float, count: int) -> _Extremes
         for g in sorted(pick.intersection(range(i0, i0 + len(t)))):
             if static_ok[g - i0]:
                 ex.path.append(s.p[g - i0].copy())  # a copy: a view would keep the chunk alive
+    if filt is not None and zi is not None and last is not None:
+        tail = int(math.ceil(2.0 * math.pi / omega / dt)) + 1
+        t_end = float(last[0][0]) + dt * np.arange(1, tail + 1)
+        a_end = np.repeat(last[3], tail, axis=0)
+        from scipy.signal import lfilter
+
+        a_el, _ = lfilter(filt[0], filt[1], a_end, axis=0, zi=zi)
+        ex.fmin_elastic = _fmin_update(ex.fmin_elastic, mech, t_end, np.repeat(last[1], tail, axis=0), a_el)
     return ex
 
 
@@ -241,6 +303,20 @@ def _min_force_omega(mech: Mechanism, pts: np.ndarray) -> float | None:
         return None
     pick = np.unique(np.linspace(0, len(pts) - 1, min(len(pts), FORCE_MODE_POSES)).astype(int))
     return float(force_frequencies(mech, pts[pick])[0].min())
+
+
+CABLE_MODE_POSES = 25
+"""poses of the plan (evenly in time) where the cable mode is evaluated; the slowest is used"""
+
+
+def path_cable_mode(mech: Mechanism, kc: float, traj: Trajectory) -> float:
+    """rad/s: the slowest cable mode over :data:`CABLE_MODE_POSES` poses of the plan inside the hull
+    (inf for rigid cables; a plan leaving the hull is refused by the scan)."""
+    if not kc > 0:
+        return math.inf
+    pts = traj.sample(np.linspace(0.0, traj.duration, CABLE_MODE_POSES)).p
+    pts = pts[np.isfinite(pts).all(axis=-1) & mech.contains(pts, margin=1e-6)]
+    return min((cable_mode(mech, kc, q) for q in pts), default=cable_mode(mech, kc))
 
 
 def preflight(mech: Mechanism, ctl: ControlSection, traj: Trajectory, dt: float | None = None) -> PreflightReport:
@@ -261,7 +337,8 @@ def preflight(mech: Mechanism, ctl: ControlSection, traj: Trajectory, dt: float 
         return PreflightReport(0, traj.duration, nan, 0.0, "", nan, nan, nan, nan, problems=problems,
                                hard_problems=hard)
     count = int(math.ceil(traj.duration / dt - 1e-9)) + 1  # up to the first sample at or past the end
-    ex = _scan(mech, traj, dt, count)
+    omega = path_cable_mode(mech, ctl.cable_stiffness, traj)
+    ex = _scan(mech, traj, dt, count, omega)
     if ex.nonfinite is not None:
         refuse(f"the plan is not finite (NaN or inf) at t = {ex.nonfinite:.4f} s")
         return PreflightReport(count, traj.duration, nan, ex.nonfinite, "", nan, nan, nan, nan,
@@ -279,6 +356,13 @@ def preflight(mech: Mechanism, ctl: ControlSection, traj: Trajectory, dt: float 
     if fmin < ctl.tension_margin:
         problems.append(f"cable {cable} force {fmin:.4g} N < tension_margin {ctl.tension_margin:g} N "
                         f"(Eq. 10) at t = {t_fmin:.4f} s, p = {p_fmin} m")
+    fe, t_fe, je, p_fe = ex.fmin_elastic
+    if math.isfinite(omega) and fmin >= ctl.tension_margin and fe < ctl.tension_margin:
+        problems.append(f"cable {('fa' if je < n else 'fb') + str(je % n + 1)} force {fe:.4g} N < tension_margin "
+                        f"{ctl.tension_margin:g} N at t = {t_fe:.4f} s, p = {p_fe} m on elastic cables: the "
+                        f"plan's jerk steps ring the cable mode ({omega:.0f} rad/s at cable_stiffness "
+                        f"{ctl.cable_stiffness:g} N/m), which Eq. 10 ({fmin:.4g} N) does not see; give the "
+                        "move more time or a smoother start and end")
     fm_max = ex.fm_max[0]
     if fm_max > ctl.force_limit:
         refuse(f"actuator force {fm_max:.4g} N > force_limit {ctl.force_limit:g} N (Eq. 11) "
@@ -333,7 +417,10 @@ def preflight(mech: Mechanism, ctl: ControlSection, traj: Trajectory, dt: float 
                         f"process_accel = {ctl.process_accel:g} m/s^2 at {ctl.rate:g} Hz; sample timing jitter "
                         f"excites it: set sigma_lm to include jitter x speed, lower process_accel, or raise the rate")
     rep = PreflightReport(count, traj.duration, fmin, t_fmin, cable, fm_max, stroke, w_dom, w_nat,
-                          min_force_omega=w_force, unresolved_accel=z, loop_modes=[m.as_dict() for m in modes],
+                          min_force_omega=w_force, unresolved_accel=z,
+                          min_cable_force_elastic=fe if math.isfinite(omega) else None,
+                          cable_mode_omega=omega if math.isfinite(omega) else None,
+                          loop_modes=[m.as_dict() for m in modes],
                           notes=notes, problems=problems, warnings=warnings, hard_problems=hard)
     if isinstance(traj, Sinusoid):
         try:

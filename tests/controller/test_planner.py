@@ -62,7 +62,8 @@ def test_straight_moves_are_tight_and_beat_the_quintic(kind):
         pl = plan(mech, ctl, GeometricPath(np.stack([mech.p_ref, end])), lim)
         traj = pl.trajectory()
         fmin, fm = _forces(mech, traj)  # densely, 4x the pre-flight's rate
-        assert lim.margin - 0.01 <= fmin <= lim.margin + 0.03, fmin  # at the margin: tight, not beyond
+        elastic = preflight(mech, ctl, traj).min_cable_force_elastic  # the cable mode's ringing besides
+        assert lim.margin - 0.01 <= min(fmin, elastic) <= lim.margin + 0.03, (fmin, elastic)  # tight, not beyond
         assert fm <= ctl.force_limit
         assert np.linalg.norm(traj.sample(traj.duration).p - end) < 1e-9
         # 1.1x faster: refused by the pre-flight at the config's own margin
@@ -71,11 +72,13 @@ def test_straight_moves_are_tight_and_beat_the_quintic(kind):
         # the shortest quintic move under the same limits, checked apart: feasible at q, not 1 % faster
         q = shortest_quintic(mech, ctl, lim, mech.p_ref, end)
         assert _forces(mech, Quintic(mech.p_ref, end, q))[0] >= lim.margin - 1e-3
-        assert _forces(mech, Quintic(mech.p_ref, end, 0.99 * q))[0] < lim.margin
+        faster = preflight(mech, ctl, Quintic(mech.p_ref, end, 0.99 * q))
+        assert min(faster.min_cable_force, faster.min_cable_force_elastic) < lim.margin
         assert pl.rigid_duration <= 0.85 * q, (pl.rigid_duration, q)  # the time-optimal timing
-        # smoothing costs its window (and a stretch of under 2 %): the price of cables that do not ring
-        assert pl.duration <= 1.02 * (pl.rigid_duration + lim.smooth) + 0.002, (pl.duration, pl.rigid_duration)
-        assert pl.stretch <= 1.02  # the solver's timing itself meets the limits; the check only confirms
+        # smoothing costs its window, and the elastic check a stretch of under 3 %: the price of cables
+        # that do not ring
+        assert pl.duration <= 1.03 * (pl.rigid_duration + lim.smooth) + 0.002, (pl.duration, pl.rigid_duration)
+        assert pl.stretch <= 1.03
         assert any(b["constraint"].startswith("cable") for b in pl.binding), pl.binding
 
 
@@ -103,7 +106,7 @@ def test_a_lap_of_a_circle_beats_the_best_constant_speed_lap(kind):
     lap = path.length / 3
     arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pl.p, axis=0), axis=1))])
     t1, t2 = np.interp([lap, 2 * lap], arc, pl.t)
-    assert t2 - t1 < 0.97 * lap / v, (t2 - t1, lap / v)
+    assert t2 - t1 < 0.99 * lap / v, (t2 - t1, lap / v)  # v is the rigid model's; the plan passes the elastic check too
     assert _forces(mech, pl.trajectory())[0] >= lim.margin - 0.01
 
 

@@ -30,7 +30,8 @@ PLANS = [
 def test_the_preflight_margin_is_the_configured_one(traj):
     cfg = load_config(CONFIGS / "planar.toml")
     mech = Mechanism.from_sections(cfg.mechanism, cfg.spring)
-    fmin = preflight(mech, cfg.control, traj).min_cable_force
+    rep = preflight(mech, cfg.control, traj)
+    fmin = min(rep.min_cable_force, rep.min_cable_force_elastic)  # the binding one: rigid or elastic cables
     assert 0.1 < fmin < 4.9
     above = dataclasses.replace(cfg.control, tension_margin=fmin + 0.01)
     below = dataclasses.replace(cfg.control, tension_margin=fmin - 0.01)

@@ -74,15 +74,22 @@ def test_planned_moves_and_laps_stay_taut(kind, plant, tmp_path):
 def test_the_quintic_at_its_limit_rings_where_the_plan_does_not():
     """Spatial, towards the (1,1,1) edge, cables as lightly damped as the smoothing is designed for
     (ζ ≈ 0.6 % on the end-effector-on-cable mode: `cable_damping` 0.02 per side): the shortest
-    feasible quintic move (rigid model) rings the cables far below the margin in the elastic plant;
-    the plan, faster in its rigid optimum and smoothed, does not."""
+    quintic move of the rigid model (``cable_stiffness`` 0) rings the cables far below the margin
+    in the elastic plant; the shortest of the pre-flight on elastic cables and the plan (faster in
+    its rigid optimum, and smoothed) do not."""
+    import dataclasses
+
     rig = compose.load(CONFIGS / "spatial.toml")
     rig = compose.with_plant(rig, apply_plant(rig.cfg, {"sim": {"cable_damping": 0.02}}, "light"), "light")
     mech, ctl = rig.mech, rig.cfg.control
     lim = PlanLimits.from_control(ctl, margin=ctl.tension_margin + HEADROOM)
     end = edge_point(rig, MOVES["spatial"][1])
+    rigid = shortest_quintic(mech, dataclasses.replace(ctl, cable_stiffness=0.0), lim, mech.p_ref, end)
     q = shortest_quintic(mech, ctl, lim, mech.p_ref, end)
-    sq = run_hil(rig, Quintic(mech.p_ref, end, q), force=True).summary
+    assert q > 1.05 * rigid
+    sr = run_hil(rig, Quintic(mech.p_ref, end, rigid), force=True).summary
+    sq = _check(rig, Quintic(mech.p_ref, end, q), lim.margin)
     pl = plan(mech, ctl, GeometricPath(np.stack([mech.p_ref, end])), lim)
     sp = _check(rig, pl.trajectory(), lim.margin)
-    assert sq["min_tension"] < lim.margin - 0.5 < sp["min_tension"], (sq["min_tension"], sp["min_tension"])
+    assert sr["min_tension"] < lim.margin - 0.5 < min(sq["min_tension"], sp["min_tension"]), \
+        (sr["min_tension"], sq["min_tension"], sp["min_tension"])
