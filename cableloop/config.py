@@ -202,6 +202,10 @@ class ControlSection:
                                        "11) may change on any actuator, per second: a jump of the estimate (a "
                                        "stall, late feedback) is corrected over a few cycles, not in one step "
                                        "that rings the cable mode (0: no limit)")
+    cable_notch_width: float = _spec("float", default=1.0, check=non_negative,
+                                     doc="relative -3 dB width (1/Q) of the notch on the feedback correction at "
+                                         "the cable mode (from cable_stiffness): no feedback gain at that lightly "
+                                         "damped mode, which a sensor reporting late would otherwise drive (0: off)")
     guard_cycles: int = _spec("int", default=3, check=positive, doc="cycles below the margin before the guard acts")
     tracking_limit: float = _spec("float", default=0.02, check=positive,
                                   doc="m, |estimate - plan| beyond this for tracking_cycles cycles: e-stop")

@@ -31,13 +31,14 @@ import numpy as np
 
 from cableloop.config import ControlSection, per_actuator
 from cableloop.controller.estimator import CableEKF
-from cableloop.controller.law import CorrectionLimit, control_law, ekf_and_law
+from cableloop.controller.law import CorrectionShaping, control_law, ekf_and_law
 from cableloop.controller.safety import EstopReason, SafetyStop, TensionGuard, WindowCount
 from cableloop.controller.timing import CycleStats
 from cableloop.controller.trajectory import Trajectory, Triple, sample1, sample2
 from cableloop.firmware_iface.e2e import E2E_REASONS
 from cableloop.firmware_iface.master import BusMaster
 from cableloop.firmware_iface.states import Fault, Mode, State
+from cableloop.mechanism.cable_mode import cable_mode
 from cableloop.mechanism.fast import PointModel, friction_table
 from cableloop.mechanism.geometry import Mechanism
 from cableloop.mechanism.kinematics import forward
@@ -180,8 +181,9 @@ class Controller:
             warm.predict(np.zeros(self.mech.n))
             ekf_and_law(self.model, warm.kernel_update(np.zeros(self.mech.n), np.zeros(self.mech.n)),
                         np.zeros(self.mech.n), self.T, (z, z, z), (z, z, z), 1.0, 0.0, 0.0, 0.0)
-        self._corr = CorrectionLimit.per_second(c.correction_slew, self.T, self.mech.d)
-        """the law's correction between cycles: its change limited to ``correction_slew``"""
+        self._corr = CorrectionShaping.from_control(self.mech.d, self.T, c.correction_slew,
+                                                    cable_mode(self.mech, c.cable_stiffness), c.cable_notch_width)
+        """the law's correction between cycles: notched at the cable mode, its change limited to ``correction_slew``"""
         self.guard = TensionGuard(c.tension_margin, c.guard_decel, c.guard_cycles)
         self.stats = CycleStats(self.T, c.deadline_factor)
         self.run_queue: Callable[[], float | None] | None = None

@@ -56,6 +56,7 @@ from typing import Any
 
 import numpy as np
 
+from cableloop._jit import njit
 from cableloop.config import ControlSection
 from cableloop.controller.resonance import ZETA_LIGHT, loop_modes, near
 from cableloop.controller.trajectory import MAX_PLAN_DURATION, Sinusoid, Trajectory, dominant_frequency
@@ -197,11 +198,32 @@ def _elastic_filter(omega: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """``(b, a)`` of ``H(s) = ω²/(s² + ω²)`` sampled every ``dt`` with a first-order hold (exact for
     an acceleration linear between samples, as a quintic's is at its jerk steps): the end-effector
     on its cables driven by the plan's acceleration, undamped (the cables' own damping is the
-    plant's, not in the config; without it a ringing never decays, which errs on the safe side)."""
-    from scipy.signal import cont2discrete
+    plant's, not in the config; without it a ringing never decays, which errs on the safe side).
 
-    num, den, _ = cont2discrete(([omega * omega], [1.0, 0.0, omega * omega]), dt, method="foh")
-    return np.asarray(num, dtype=float).ravel(), np.asarray(den, dtype=float)
+    ``H(z) = (z-1)²/(T z) · Z{H(s)/s²}`` with ``H(s)/s² = 1/s² - 1/(s² + ω²)``:
+    ``H(z) = 1 - σ (z-1)²/(z² - 2cz + 1)``, ``c = cos ωT``, ``σ = sin(ωT)/(ωT)``."""
+    c = math.cos(omega * dt)
+    sig = math.sin(omega * dt) / (omega * dt)
+    return np.array([1.0 - sig, 2.0 * (sig - c), 1.0 - sig]), np.array([1.0, -2.0 * c, 1.0])
+
+
+@njit(cache=True)
+def _biquad(b: np.ndarray, a: np.ndarray, x: np.ndarray, state: np.ndarray, y: np.ndarray) -> None:
+    """``y`` (M, d) = the biquad ``(b, a)`` (a[0] = 1) over ``x`` (M, d) per column, from ``state``
+    (4, d): the last two inputs and outputs, updated in place (a chunk continues the last)."""
+    for j in range(x.shape[1]):
+        x1, x2, y1, y2 = state[0, j], state[1, j], state[2, j], state[3, j]
+        for i in range(x.shape[0]):
+            v = b[0] * x[i, j] + b[1] * x1 + b[2] * x2 - a[1] * y1 - a[2] * y2
+            x2, x1, y2, y1 = x1, x[i, j], y1, v
+            y[i, j] = v
+        state[0, j], state[1, j], state[2, j], state[3, j] = x1, x2, y1, y2
+
+
+def _filter(filt: tuple[np.ndarray, np.ndarray], a: np.ndarray, state: np.ndarray) -> np.ndarray:
+    out = np.empty_like(a)
+    _biquad(filt[0], filt[1], np.ascontiguousarray(a, dtype=float), state, out)
+    return out
 
 
 def elastic_accel(a: np.ndarray, omega: float, dt: float) -> np.ndarray:
@@ -210,10 +232,7 @@ def elastic_accel(a: np.ndarray, omega: float, dt: float) -> np.ndarray:
     cables (``omega`` inf)."""
     if not math.isfinite(omega):
         return a
-    from scipy.signal import lfilter, lfilter_zi
-
-    b, den = _elastic_filter(omega, dt)
-    return lfilter(b, den, a, axis=0, zi=lfilter_zi(b, den)[:, None] * a[:1])[0]
+    return _filter(_elastic_filter(omega, dt), a, np.repeat(a[:1], 4, axis=0))
 
 
 def _fmin_update(ex_f: tuple[float, float, int, list[float]], mech: Mechanism, t: np.ndarray, p: np.ndarray,
@@ -263,12 +282,9 @@ def _scan(mech: Mechanism, traj: Trajectory, dt: float, count: int, omega: float
             ex.outside_static = (float(t[i]), np.round(s.p[i], 5).tolist())
         ex.fmin = _fmin_update(ex.fmin, mech, t, s.p, s.a)
         if filt is not None:
-            from scipy.signal import lfilter, lfilter_zi
-
             if zi is None:  # at rest at the first sample's acceleration
-                zi = lfilter_zi(*filt)[:, None] * s.a[:1]
-            a_el, zi = lfilter(filt[0], filt[1], s.a, axis=0, zi=zi)
-            ex.fmin_elastic = _fmin_update(ex.fmin_elastic, mech, t, s.p, a_el)
+                zi = np.repeat(np.atleast_2d(s.a[:1]), 4, axis=0).astype(float)
+            ex.fmin_elastic = _fmin_update(ex.fmin_elastic, mech, t, s.p, _filter(filt, s.a, zi))
         fm = np.max(np.abs(actuator_force(mech, s.p, s.v, s.a)), axis=-1)
         i = int(np.argmax(fm))
         if fm[i] > ex.fm_max[0]:
@@ -285,10 +301,8 @@ def _scan(mech: Mechanism, traj: Trajectory, dt: float, count: int, omega: float
         tail = int(math.ceil(2.0 * math.pi / omega / dt)) + 1
         t_end = float(last[0][0]) + dt * np.arange(1, tail + 1)
         a_end = np.repeat(last[3], tail, axis=0)
-        from scipy.signal import lfilter
-
-        a_el, _ = lfilter(filt[0], filt[1], a_end, axis=0, zi=zi)
-        ex.fmin_elastic = _fmin_update(ex.fmin_elastic, mech, t_end, np.repeat(last[1], tail, axis=0), a_el)
+        ex.fmin_elastic = _fmin_update(ex.fmin_elastic, mech, t_end, np.repeat(last[1], tail, axis=0),
+                                       _filter(filt, a_end, zi))
     return ex
 
 

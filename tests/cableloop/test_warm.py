@@ -24,7 +24,7 @@ def _kernels_in_source() -> set[str]:
     """``module.function`` of every ``@njit`` kernel that is not only inlined into others."""
     names = set()
     for f in ("mechanism/fast.py", "controller/estimator.py", "controller/law.py", "controller/trajectory.py",
-              "hil_sim/plant.py"):
+              "controller/preflight.py", "hil_sim/plant.py"):
         lines = (ROOT / f).read_text().splitlines()
         for i, line in enumerate(lines):
             if line.startswith("@njit") and 'inline="always"' not in line:

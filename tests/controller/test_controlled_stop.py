@@ -12,7 +12,7 @@ import pytest
 from cableloop.app.hil import run_hil
 from cableloop.config import load_config
 from cableloop.controller import loop
-from cableloop.controller.law import control_law
+from cableloop.controller.law import CorrectionShaping, control_law
 from cableloop.controller.safety import CONTROLLED, EstopReason, stop_category
 from cableloop.controller.trajectory import Sinusoid
 from cableloop.mechanism.frequency import direction_vector
@@ -55,8 +55,10 @@ def test_the_stopping_law_is_the_control_law_at_the_rate_it_chose(monkeypatch):
     def spy(self, plan, p_hat, v_hat, fm, fa, fb):
         out = real(self, plan, p_hat, v_hat, fm, fa, fb)
         c = self.control
+        sh = self._corr  # the correction's shaping as this cycle's law calls read it (committed after)
         direct = control_law(self.model, p_hat, v_hat, self.fm_applied, self.T, plan[1], plan[2], self.guard.s,
-                             out[3], c.kp, c.kd, self.ekf.bias, self._friction)
+                             out[3], c.kp, c.kd, self.ekf.bias, self._friction,
+                             CorrectionShaping(sh.shape, sh.hist.copy(), np.empty_like(sh.out)))
         seen.append((out, direct))
         return out
 

@@ -75,3 +75,36 @@ def test_a_sinusoid_is_judged_as_before():
     rep = preflight(mech, ctl, Sinusoid(e, amp, 0.9 * w, periods=2, ramp_periods=1))
     assert rep.ok
     assert rep.min_cable_force_elastic == pytest.approx(rep.min_cable_force, rel=0.02)
+
+
+def test_the_filter_is_scipys_first_order_hold_and_lfilter():
+    """The hand-written discretisation and recurrence against scipy.signal (which the package does
+    not import: a second of start-up): cont2discrete(foh) and lfilter from rest, over two chunks."""
+    from scipy.signal import cont2discrete, lfilter, lfilter_zi
+
+    from cableloop.controller.preflight import _elastic_filter, _filter, elastic_accel
+
+    for w, dt in ((576.0, 1e-3), (447.0, 5e-4), (3000.0, 1e-3)):
+        num, den, _ = cont2discrete(([w * w], [1.0, 0.0, w * w]), dt, method="foh")
+        b, a = _elastic_filter(w, dt)
+        np.testing.assert_allclose(b, np.ravel(num), rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(a, den, rtol=1e-12, atol=1e-14)
+        x = np.random.default_rng(3).normal(0, 5.0, (300, 3))
+        want = lfilter(b, a, x, axis=0, zi=lfilter_zi(b, a)[:, None] * x[:1])[0]
+        np.testing.assert_allclose(elastic_accel(x, w, dt), want, rtol=1e-9, atol=1e-9)
+        state = np.repeat(x[:1], 4, axis=0)
+        two = np.concatenate([_filter((b, a), x[:123], state), _filter((b, a), x[123:], state)])
+        np.testing.assert_allclose(two, want, rtol=1e-9, atol=1e-9)
+
+
+def test_a_run_imports_no_scipy_signal():
+    import subprocess
+    import sys
+
+    code = ("import sys, io, contextlib\nfrom cableloop.cli import main\n"
+            "with contextlib.redirect_stdout(io.StringIO()):\n"
+            f"    main(['hil', {str(CONFIGS / 'planar.toml')!r}, '--to', '0.05,0', '--move-time', '0.5', '--json'])\n"
+            "print('scipy.signal' in sys.modules)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.strip().splitlines()[-1] == "False"
