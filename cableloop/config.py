@@ -60,6 +60,14 @@ def _spec(
     return field(default=default, metadata=meta)
 
 
+SLEW_MIN = 100.0
+"""N/s, the smallest ``[control] correction_slew`` (0.1 N a cycle at 1 kHz; a tracking run's correction
+moves 0.14-0.3 N a cycle, p50)"""
+NOTCH_WIDTH_MAX = 2.0
+"""the widest ``[control] cable_notch_width`` (relative -3 dB width): at 2 the notch's band reaches down to
+0.4 of the cable mode"""
+
+
 def positive(v: float) -> str | None:
     return None if v > 0 else "expected a positive number"
 
@@ -197,12 +205,16 @@ class ControlSection:
                                          doc="rad/s, bandwidth of the estimator's disturbance estimate (the "
                                              "acceleration the model leaves unexplained, cancelled by the law; "
                                              "0: off)")
-    correction_slew: float = _spec("float", default=2000.0, check=non_negative,
+    correction_slew: float = _spec("float", default=2000.0, check=lambda v: None if v == 0 or v >= SLEW_MIN else (
+                                       f"expected 0 (no limit) or at least {SLEW_MIN:g} N/s: below that the feedback "
+                                       "cannot follow a normal run's correction"),
                                    doc="N/s, the most the law's feedback correction (kp e + kd ė - b̂ through Eq. "
                                        "11) may change on any actuator, per second: a jump of the estimate (a "
                                        "stall, late feedback) is corrected over a few cycles, not in one step "
                                        "that rings the cable mode (0: no limit)")
-    cable_notch_width: float = _spec("float", default=1.0, check=non_negative,
+    cable_notch_width: float = _spec("float", default=1.0, check=lambda v: None if 0 <= v <= NOTCH_WIDTH_MAX else (
+                                         f"expected a number in [0, {NOTCH_WIDTH_MAX:g}]: a wider notch takes phase "
+                                         "from the feedback's own band"),
                                      doc="relative -3 dB width (1/Q) of the notch on the feedback correction at "
                                          "the cable mode (from cable_stiffness): no feedback gain at that lightly "
                                          "damped mode, which a sensor reporting late would otherwise drive (0: off)")

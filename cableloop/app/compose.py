@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -93,6 +94,7 @@ def build(cfg: Config, plant: str | Path | None = None) -> Rig:
     if cfg.sim.gravity is not None and len(cfg.sim.gravity) != d:
         raise ConfigError(f"sim.gravity: expected a {d}-vector for a {cfg.mechanism.kind} mechanism")
     _safety_bounds(cfg)
+    _notch_band(cfg, mech)
     faults = parse_faults(cfg.sim.faults)
     check_faults(faults, n)
     rig = Rig(cfg, mech, cfg.control.period, tuple(ids) if ids else tuple(range(1, n + 1)), faults)
@@ -147,6 +149,19 @@ def _safety_bounds(cfg: Config) -> None:
     if not c.tension_margin > 0:
         raise ConfigError(f"control.tension_margin: expected a positive cable force (N), got {c.tension_margin:g}: "
                           "with 0 a plan may command slack cables")
+
+
+def _notch_band(cfg: Config, mech: Mechanism) -> None:
+    """The notch at the cable mode fits below the Nyquist frequency (its band's upper edge, in
+    rad a sample, under π) when the mode does (a mode above 0.9 of Nyquist gets no notch)."""
+    from cableloop.mechanism.cable_mode import cable_mode
+
+    c = cfg.control
+    w = cable_mode(mech, c.cable_stiffness) * c.period
+    if c.cable_notch_width > 0 and w < 0.9 * math.pi and c.cable_notch_width * w >= 0.9 * math.pi:
+        raise ConfigError(f"control.cable_notch_width: {c.cable_notch_width:g} around the cable mode at "
+                          f"{w / c.period:.0f} rad/s reaches beyond the Nyquist frequency at control.rate "
+                          f"{c.rate:g} Hz: at most {0.9 * math.pi / w:.3g}")
 
 
 def with_node_impl(rig: Rig, impl: str | None) -> Rig:

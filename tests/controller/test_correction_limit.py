@@ -97,12 +97,21 @@ def test_the_limit_leaves_a_nominal_run_alone():
     assert on["min_tension"] == pytest.approx(off["min_tension"], rel=1e-6)
 
 
-def test_a_negative_slew_is_refused_naming_the_key(tmp_path):
-    text = (CONFIGS / "planar.toml").read_text().replace("[control]", "[control]\ncorrection_slew = -1.0", 1)
+@pytest.mark.parametrize("line, key", [
+    ("correction_slew = -1.0", "correction_slew"),
+    ("correction_slew = 1e-9", "correction_slew"),  # the feedback frozen
+    ("cable_notch_width = -0.5", "cable_notch_width"),
+    ("cable_notch_width = 10.0", "cable_notch_width"),  # its band over Nyquist: an unstable biquad
+    ("rate = 250.0\nkd = 40.0\ndisturbance_bandwidth = 10.0\ncable_notch_width = 2.0", "cable_notch_width"),
+])
+def test_bad_shaping_settings_are_refused_naming_the_key(tmp_path, line, key):
+    text = (CONFIGS / "planar.toml").read_text().replace("rate = 1000.0", "", 1)
+    if "rate =" not in line:
+        line += "\nrate = 1000.0"
     p = tmp_path / "bad.toml"
-    p.write_text(text)
-    with pytest.raises(ConfigError, match="correction_slew"):
-        load_config(p)
+    p.write_text(text.replace("[control]", "[control]\n" + line, 1))
+    with pytest.raises(ConfigError, match=key):
+        compose.load(p)
 
 
 def test_the_notch_is_the_biquad_over_the_cycles(mech):
