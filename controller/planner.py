@@ -171,6 +171,7 @@ class Plan:
         out = {k: getattr(self, k) for k in ("length", "duration", "rigid_duration", "smooth", "stretch",
                                               "min_cable_force", "min_cable", "max_actuator_force", "max_speed",
                                               "max_actuator_speed", "max_jerk", "binding")}
+        out["min_cable_force_elastic"] = None if self.preflight is None else self.preflight.min_cable_force_elastic
         out["samples"] = int(self.t.shape[0])
         out["start"] = self.p[0].tolist()
         out["end"] = self.p[-1].tolist()

@@ -108,3 +108,16 @@ def test_a_run_imports_no_scipy_signal():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
     assert r.stdout.strip().splitlines()[-1] == "False"
+
+
+def test_a_plan_reports_the_cable_force_that_bound_it():
+    """`plan --json`: the elastic cable force beside Eq. 10's; it is the one at the margin."""
+    from cableloop.controller.planner import GeometricPath, PlanLimits, plan
+
+    rig = _rig("planar")
+    mech, ctl = rig.mech, rig.cfg.control
+    lim = PlanLimits.from_control(ctl)
+    pl = plan(mech, ctl, GeometricPath(np.stack([mech.p_ref, np.array([0.19, 0.19])])), lim)
+    d = pl.as_dict()
+    assert d["min_cable_force_elastic"] == pytest.approx(preflight(mech, ctl, pl.trajectory()).min_cable_force_elastic)
+    assert lim.margin - 0.01 <= d["min_cable_force_elastic"] <= lim.margin + 0.03 < d["min_cable_force"]
