@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 from cableloop.firmware_iface.codec import CMD_ID, codec, fb_id, status_id
 
-__all__ = ["frame_bits", "fd_frame_time", "BusLoad", "cyclic_load", "CycleWindow", "cycle_window"]
+__all__ = ["frame_bits", "fd_frame_time", "frame_time", "BusLoad", "cyclic_load", "CycleWindow", "cycle_window"]
 
 
 def frame_bits(n_bytes: int, stuffing: bool = True) -> int:
@@ -36,6 +36,15 @@ def fd_frame_time(n_bytes: int, nominal: int, data: int, stuffing: bool = True) 
     data_bits = 4 + 8 * n_bytes + 4 + crc
     data_bits += ((4 + 8 * n_bytes) // 4 if stuffing else 0) + math.ceil(crc / 4) + 1
     return arb / nominal + data_bits / data + 12 / nominal  # delimiter, ACK, EOF, IFS at nominal
+
+
+def frame_time(n_bytes: int, bitrate: int, fd: bool = False, data_bitrate: int = 2_000_000,
+               stuffing: bool = True) -> float:
+    """Time (s) of one standard-id frame on the bus: classic (:func:`frame_bits` at ``bitrate``) or
+    CAN FD with BRS (:func:`fd_frame_time`)."""
+    if fd:
+        return fd_frame_time(n_bytes, bitrate, data_bitrate, stuffing)
+    return frame_bits(n_bytes, stuffing) / bitrate
 
 
 @dataclass(frozen=True)
@@ -56,7 +65,7 @@ def cyclic_load(n_nodes: int, rate: float, bitrate: int = 1_000_000, status_peri
     breakdown: dict[str, float] = {}
     total_time, bits, fps = 0.0, 0.0, 0.0
     for name, (nb, per_s) in frames.items():
-        t = fd_frame_time(nb, bitrate, data_bitrate) if fd else frame_bits(nb) / bitrate
+        t = frame_time(nb, bitrate, fd, data_bitrate)
         breakdown[name] = t * per_s
         total_time += t * per_s
         bits += frame_bits(nb) * per_s
@@ -83,6 +92,6 @@ def cycle_window(n_nodes: int, bitrate: int = 1_000_000, fd: bool = False,
     cmd, fb, status = (c.by_id[i].length for i in (CMD_ID, fb_id(1), status_id(1)))
 
     def t(nb: int, stuffing: bool) -> float:
-        return fd_frame_time(nb, bitrate, data_bitrate, stuffing) if fd else frame_bits(nb, stuffing) / bitrate
+        return frame_time(nb, bitrate, fd, data_bitrate, stuffing)
 
     return CycleWindow(t(cmd, False) + n_nodes * t(fb, False), t(status, True) + t(cmd, True) + n_nodes * t(fb, True))
