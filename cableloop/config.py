@@ -76,6 +76,16 @@ def non_negative(v: float) -> str | None:
     return None if v >= 0 else "expected a number >= 0"
 
 
+def slew_rate(v: float) -> str | None:
+    return None if v == 0 or v >= SLEW_MIN else (f"expected 0 (no limit) or at least {SLEW_MIN:g} N/s: below that "
+                                                 "the feedback cannot follow a normal run's correction")
+
+
+def notch_width(v: float) -> str | None:
+    return None if 0 <= v <= NOTCH_WIDTH_MAX else (f"expected a number in [0, {NOTCH_WIDTH_MAX:g}]: a wider notch "
+                                                   "takes phase from the feedback's own band")
+
+
 def unit_interval(v: float) -> str | None:
     return None if 0 <= v <= 1 else "expected a number in [0, 1]"
 
@@ -205,16 +215,12 @@ class ControlSection:
                                          doc="rad/s, bandwidth of the estimator's disturbance estimate (the "
                                              "acceleration the model leaves unexplained, cancelled by the law; "
                                              "0: off)")
-    correction_slew: float = _spec("float", default=2000.0, check=lambda v: None if v == 0 or v >= SLEW_MIN else (
-                                       f"expected 0 (no limit) or at least {SLEW_MIN:g} N/s: below that the feedback "
-                                       "cannot follow a normal run's correction"),
+    correction_slew: float = _spec("float", default=2000.0, check=slew_rate,
                                    doc="N/s, the most the law's feedback correction (kp e + kd ė - b̂ through Eq. "
                                        "11) may change on any actuator, per second: a jump of the estimate (a "
                                        "stall, late feedback) is corrected over a few cycles, not in one step "
                                        "that rings the cable mode (0: no limit)")
-    cable_notch_width: float = _spec("float", default=1.0, check=lambda v: None if 0 <= v <= NOTCH_WIDTH_MAX else (
-                                         f"expected a number in [0, {NOTCH_WIDTH_MAX:g}]: a wider notch takes phase "
-                                         "from the feedback's own band"),
+    cable_notch_width: float = _spec("float", default=1.0, check=notch_width,
                                      doc="relative -3 dB width (1/Q) of the notch on the feedback correction at "
                                          "the cable mode (from cable_stiffness): no feedback gain at that lightly "
                                          "damped mode, which a sensor reporting late would otherwise drive (0: off)")

@@ -29,13 +29,11 @@ p̈ = p''(τ) s² + p'(τ) ṡ. Same arithmetic as the reference functions of
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
-
 import numpy as np
 
 from cableloop._jit import njit
 from cableloop.controller.estimator import EkfStep, ekf_step_kernel
+from cableloop.controller.shaping import CorrectionShaping
 from cableloop.mechanism.fast import PointModel, k_forward_accel, k_friction, k_mv, k_terms
 
 __all__ = ["control_law", "ekf_and_law", "CorrectionShaping"]
@@ -84,43 +82,6 @@ def _law(A, B, la0, lb0, mp, mm, fo, k, p_hat, v_hat, fm_now, T, r_p, r_v, r_a, 
     fm = fm_ff + k_mv(Bm, corr) + k_friction(A, B, m_p, m_v * s, fr)
     _, fa, fb, _, _, _, _ = k_terms(A, B, la0, lb0, mp, mm, fo, k, p1, v1, a_d + corr)
     return fm, fa, fb
-
-
-@dataclass
-class CorrectionShaping:
-    """The correction's shaping between cycles (module docstring): ``shape`` = the notch's biquad
-    [b0, b1, b2, a1, a2] and the step limit (N per cycle on any actuator; inf: none); ``hist`` the
-    state a law call reads, ``out`` where it writes this cycle's; the caller :meth:`commit` s once
-    per cycle (a run-down evaluates the law twice)."""
-
-    shape: np.ndarray
-    hist: np.ndarray
-    out: np.ndarray
-
-    @classmethod
-    def make(cls, d: int, step: float = math.inf, notch: tuple[float, float, float, float, float] | None = None
-             ) -> CorrectionShaping:
-        """For ``d`` axes; ``notch`` None: none (``[1, 0, 0, 0, 0]``)."""
-        b = (1.0, 0.0, 0.0, 0.0, 0.0) if notch is None else notch
-        return cls(np.array([*b, step], dtype=float), np.full((5, d), np.nan), np.full((5, d), np.nan))
-
-    @classmethod
-    def from_control(cls, d: int, T: float, slew: float, omega: float, width: float) -> CorrectionShaping:
-        """From ``correction_slew`` (N/s; 0: no limit) at period ``T``, and a notch at ``omega`` (rad/s)
-        of relative −3 dB width ``width`` (0, an infinite ``omega`` or one above 0.9 of the Nyquist
-        frequency: none)."""
-        notch = None
-        if width > 0 and math.isfinite(omega) and omega < 0.9 * math.pi / T:
-            # The bilinear transform of (s² + ω²)/(s² + (width·ω) s + ω²), its centre prewarped:
-            # the form of scipy.signal.iirnotch (not imported: 1 s of every start-up).
-            w0 = omega * T
-            beta = math.tan(0.5 * width * w0)
-            g = 1.0 / (1.0 + beta)
-            notch = (g, -2.0 * g * math.cos(w0), g, -2.0 * g * math.cos(w0), 2.0 * g - 1.0)
-        return cls.make(d, slew * T if slew > 0 else math.inf, notch)
-
-    def commit(self) -> None:
-        self.hist, self.out = self.out, self.hist
 
 
 def control_law(model: PointModel, p_hat: np.ndarray, v_hat: np.ndarray, fm_now: np.ndarray, T: float,

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -152,16 +151,13 @@ def _safety_bounds(cfg: Config) -> None:
 
 
 def _notch_band(cfg: Config, mech: Mechanism) -> None:
-    """The notch at the cable mode fits below the Nyquist frequency (its band's upper edge, in
-    rad a sample, under π) when the mode does (a mode above 0.9 of Nyquist gets no notch)."""
+    """The notch at the cable mode a controller of ``cfg`` would build (ConfigError where its band
+    reaches beyond the Nyquist frequency: :func:`controller.shaping.cable_notch`)."""
+    from cableloop.controller.shaping import cable_notch
     from cableloop.mechanism.cable_mode import cable_mode
 
     c = cfg.control
-    w = cable_mode(mech, c.cable_stiffness) * c.period
-    if c.cable_notch_width > 0 and w < 0.9 * math.pi and c.cable_notch_width * w >= 0.9 * math.pi:
-        raise ConfigError(f"control.cable_notch_width: {c.cable_notch_width:g} around the cable mode at "
-                          f"{w / c.period:.0f} rad/s reaches beyond the Nyquist frequency at control.rate "
-                          f"{c.rate:g} Hz: at most {0.9 * math.pi / w:.3g}")
+    cable_notch(cable_mode(mech, c.cable_stiffness), c.period, c.cable_notch_width)
 
 
 def with_node_impl(rig: Rig, impl: str | None) -> Rig:
