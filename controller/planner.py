@@ -38,7 +38,7 @@ from toppra.interpolator import AbstractGeometricPath
 
 from cableloop.config import ControlSection
 from cableloop.controller.plan_limits import ACTUATOR_SPEED, HEADROOM, PlanLimits
-from cableloop.controller.preflight import PreflightReport, elastic_accel, path_cable_mode, preflight
+from cableloop.controller.preflight import PreflightReport, elastic_accel, preflight
 from cableloop.controller.trajectory import CSV_MAX_BYTES, MAX_PLAN_DURATION, Quintic, Trajectory, Waypoints
 from cableloop.errors import ConfigError, InfeasibleError
 from cableloop.mechanism.dynamics import actuator_force, dynamic_cable_forces
@@ -362,12 +362,13 @@ def plan(mech: Mechanism, ctl: ControlSection, path: GeometricPath, lim: PlanLim
         t = np.round(t * stretch, 9)
         ok, rep = _passes(mech, chk, lim, Waypoints(t, p))
     traj = Waypoints(t, p)
+    omega = math.inf if rep.cable_mode_omega is None else rep.cable_mode_omega  # the pre-flight's, of this traj
     smp = traj.sample(np.arange(0.0, traj.duration + 0.5 * ctl.period, ctl.period))
     vmax, lmd = _speeds(mech, smp.p, smp.v)
     note("done")
     return Plan(t, p, path.length, float(t[-1]), rigid, window, stretch, rep.min_cable_force, rep.min_cable,
                 rep.max_actuator_force, vmax, lmd, _jerk(smp.p, ctl.period),
-                _binding(mech, lim, traj, ctl.period, path_cable_mode(mech, ctl.cable_stiffness, traj)), rep)
+                _binding(mech, lim, traj, ctl.period, omega), rep)
 
 
 def load_path(path: Path, dim: int) -> GeometricPath:
