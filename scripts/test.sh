@@ -14,23 +14,45 @@ if ! command -v chromium >/dev/null || ! command -v chromedriver >/dev/null; the
     echo "test.sh: chromium + chromium-driver missing and not root: the dashboard test will fail" >&2
   fi
 fi
-# Static checks first: ruff (rule set in pyproject.toml) and mypy (strict on the model, the
-# protocol and the controller).
-if [ $# -eq 0 ]; then
-  "$BIN/ruff" check . || exit 1
-  bash scripts/typecheck.sh || exit 1
+# SocketCAN lane: the bus tests again over real SocketCAN vcan, directly when vcan0 exists,
+# else in a VM. The VM's preparation (its kernels compiled on the host) and boot, minutes of
+# mostly one core under emulation, run beside the host suite; its timed tests start after the
+# host's (CABLELOOP_VM_GATE). CABLELOOP_VM_BESIDE=0: the VM lane after the host suite instead.
+LANE=
+if ! ip link show vcan0 >/dev/null 2>&1 && [ "${CABLELOOP_VM_BESIDE:-1}" = 1 ]; then
+  VMDIR=$(mktemp -d /tmp/cableloop-lane.XXXXXX)
+  CABLELOOP_VM_GATE=$VMDIR/gate bash scripts/vm_lane.sh >"$VMDIR/lane.log" 2>&1 &
+  LANE=$!
+  echo "test.sh: the VM lane prepares and boots beside the host suite (its log: $VMDIR/lane.log)" >&2
+  trap 'echo stop >"$VMDIR/gate"; wait "$LANE" 2>/dev/null' EXIT
 fi
-"$BIN/python" -m pytest -q -p no:cacheprovider -n "${CABLELOOP_TEST_WORKERS:-auto}" --dist loadgroup --durations=12 "$@"
-rc=$?
-if [ "$rc" -ne 0 ]; then
+host() {
+  # Static checks first: ruff (rule set in pyproject.toml) and mypy (strict on the model, the
+  # protocol and the controller).
+  if [ $# -eq 0 ]; then
+    "$BIN/ruff" check . || return 1
+    bash scripts/typecheck.sh || return 1
+  fi
+  "$BIN/python" -m pytest -q -p no:cacheprovider -n "${CABLELOOP_TEST_WORKERS:-auto}" --dist loadgroup \
+    --durations=12 "$@"
+  local rc=$?
   [ "$rc" -eq 5 ] && echo "test.sh: pytest collected no tests: failing" >&2
-  exit "$rc"
-fi
-# SocketCAN lane: the bus tests again over real SocketCAN vcan, in a VM when the
-# host kernel has no CAN, directly when vcan0 exists.
+  return "$rc"
+}
+host "$@"
+rc=$?
+[ "$rc" -eq 0 ] || exit "$rc"
 if ip link show vcan0 >/dev/null 2>&1; then
   CABLELOOP_REQUIRE_SOCKETCAN=1 "$BIN/python" -m pytest -q -p no:cacheprovider tests/firmware_iface/test_bus.py \
     tests/integration/test_socketcan_hil.py || exit 1
+elif [ -n "$LANE" ]; then
+  echo go >"$VMDIR/gate"
+  tail -n +1 -f --pid="$LANE" "$VMDIR/lane.log"
+  wait "$LANE"
+  lrc=$?
+  trap - EXIT
+  rm -rf "$VMDIR"
+  [ "$lrc" -eq 0 ] || exit 1
 else
   bash scripts/vm_lane.sh || exit 1
 fi

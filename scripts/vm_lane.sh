@@ -12,6 +12,10 @@
 # keys its cache on the CPU name and features, both pinned here) into a cache kept between runs
 # under ${XDG_CACHE_HOME:-~/.cache}/cableloop/vm-numba, keyed on the package source like every
 # cableloop cache (cableloop/_numba_cache.py). CABLELOOP_VM_CACHE overrides the place.
+#
+# CABLELOOP_VM_GATE=FILE: prepare and boot now, run the tests once FILE says `go` (`stop`: end
+# without them, exit 1). scripts/test.sh uses it to boot the VM while the host suite runs and to
+# start the timed tests in the VM only after the host's are over.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ROOT=$PWD
@@ -53,9 +57,37 @@ echo "vm_lane: booting $KERNEL (TCG, this takes ~30-60 s)" >&2
 SHARE=()
 case "$ROOT/" in /var/tmp/*|/var/log/*|/var/cache/*|/run/*|/dev/shm/*) SHARE=(--rodir "$ROOT") ;; esac
 set +e
-timeout 1800 "$VNG" --disable-kvm -r "$KERNEL" --memory 2G --cpus 2 --rwdir "$OUT" --rwdir "$VMC" "${SHARE[@]}" \
-  --exec "bash $ROOT/scripts/vm_inner.sh $OUT $VMC $ARGS" </dev/null >"$OUT/vng.log" 2>&1
+GATE=${CABLELOOP_VM_GATE:-}
+if [ -n "$GATE" ]; then
+  [ "$(cat "$GATE" 2>/dev/null || true)" != stop ] || { echo "vm_lane: stopped ($GATE) before the boot" >&2; exit 1; }
+  : >"$OUT/gated"  # vm_inner.sh waits for $OUT/gate before its tests
+fi
+# In a session of its own, so that a stop ends qemu with it.
+setsid timeout "$([ -n "$GATE" ] && echo 3600 || echo 1800)" "$VNG" --disable-kvm -r "$KERNEL" --memory 2G --cpus 2 \
+  --rwdir "$OUT" --rwdir "$VMC" "${SHARE[@]}" \
+  --exec "bash $ROOT/scripts/vm_inner.sh $OUT $VMC $ARGS" </dev/null >"$OUT/vng.log" 2>&1 &
+vm=$!
+stop_vm() { kill -TERM -- "-$vm" 2>/dev/null; wait "$vm" 2>/dev/null; }
+trap stop_vm INT TERM
+if [ -n "$GATE" ]; then
+  verdict=
+  while kill -0 "$vm" 2>/dev/null; do
+    verdict=$(cat "$GATE" 2>/dev/null || true)
+    [ -n "$verdict" ] && break
+    sleep 0.5
+  done
+  if [ "$verdict" = go ]; then
+    echo "vm_lane: the host's tests are over; the SocketCAN tests start" >&2
+    echo go >"$OUT/gate"
+  elif [ -n "$verdict" ]; then
+    stop_vm
+    echo "vm_lane: stopped ($GATE: $verdict) before the SocketCAN tests" >&2
+    exit 1
+  fi
+fi
+wait "$vm"
 vrc=$?
+trap - INT TERM
 set -e
 cat "$OUT/pytest.log" 2>/dev/null || { echo "vm_lane: no pytest log; VM output:" >&2; tail -50 "$OUT/vng.log" >&2; }
 rc=$(cat "$OUT/rc" 2>/dev/null || echo 99)
