@@ -18,7 +18,11 @@ export NUMBA_CACHE_DIR="$VMC" NUMBA_CPU_NAME=generic NUMBA_CPU_FEATURES="" CABLE
 cat "$OUT/setup.log" >"$OUT/pytest.log"
 if [ -e "$OUT/gated" ]; then  # booted beside the host suite: the timed tests wait for its end
   t0=$SECONDS
-  until [ -s "$OUT/gate" ]; do sleep 0.5; done
+  # Polled with bash builtins only (a read timing out on a FIFO nobody writes): a `sleep`
+  # process twice a second costs a quarter of a host core under emulation.
+  mkfifo /tmp/cableloop-wait && exec 9<>/tmp/cableloop-wait
+  until [ -s "$OUT/gate" ]; do read -r -t 0.5 -u 9 || true; done
+  exec 9<&-
   echo "vm_inner: booted; waited $((SECONDS - t0)) s for the host's tests" >>"$OUT/pytest.log"
 fi
 # Without the host's ahead-of-time module, one HIL run compiles (or loads) every kernel before
