@@ -15,13 +15,14 @@ if ! command -v chromium >/dev/null || ! command -v chromedriver >/dev/null; the
   fi
 fi
 # SocketCAN lane: the bus tests again over real SocketCAN vcan, directly when vcan0 exists,
-# else in a VM. The VM's preparation (its kernels compiled on the host) and boot, minutes of
-# mostly one core under emulation, run beside the host suite; its timed tests start after the
-# host's (CABLELOOP_VM_GATE). CABLELOOP_VM_BESIDE=0: the VM lane after the host suite instead.
+# else in a VM. The VM's preparation (its kernels compiled on the host) and boot, a minute or
+# two of one core under emulation, run beside the host suite at the lowest priority (on what
+# the host's tests leave idle); its timed tests start after the host's, at normal priority
+# (CABLELOOP_VM_GATE). CABLELOOP_VM_BESIDE=0: the whole VM lane after the host suite.
 LANE=
 if ! ip link show vcan0 >/dev/null 2>&1 && [ "${CABLELOOP_VM_BESIDE:-1}" = 1 ]; then
   VMDIR=$(mktemp -d /tmp/cableloop-lane.XXXXXX)
-  CABLELOOP_VM_GATE=$VMDIR/gate bash scripts/vm_lane.sh >"$VMDIR/lane.log" 2>&1 &
+  CABLELOOP_VM_GATE=$VMDIR/gate nice -n 19 bash scripts/vm_lane.sh >"$VMDIR/lane.log" 2>&1 &
   LANE=$!
   echo "test.sh: the VM lane prepares and boots beside the host suite (its log: $VMDIR/lane.log)" >&2
   trap 'echo stop >"$VMDIR/gate"; wait "$LANE" 2>/dev/null' EXIT

@@ -16,15 +16,9 @@ export HYPOTHESIS_STORAGE_DIRECTORY="$OUT/hypothesis"
 # emulation the imports are most of a process start).
 export NUMBA_CACHE_DIR="$VMC" NUMBA_CPU_NAME=generic NUMBA_CPU_FEATURES="" CABLELOOP_AOT=1
 cat "$OUT/setup.log" >"$OUT/pytest.log"
-if [ -e "$OUT/gated" ]; then  # booted beside the host suite: the timed tests wait for its end
-  t0=$SECONDS
-  # Polled with bash builtins only (a read timing out on a FIFO nobody writes): a `sleep`
-  # process twice a second costs a quarter of a host core under emulation.
-  mkfifo /tmp/cableloop-wait && exec 9<>/tmp/cableloop-wait
-  until [ -s "$OUT/gate" ]; do read -r -t 0.5 -u 9 || true; done
-  exec 9<&-
-  echo "vm_inner: booted; waited $((SECONDS - t0)) s for the host's tests" >>"$OUT/pytest.log"
-fi
+# Booted beside the host suite: pytest imports and collects now and waits for $OUT/gate before
+# its first test (tests/conftest.py), so the timed tests run after the host's.
+[ -e "$OUT/gated" ] && export CABLELOOP_TEST_GATE="$OUT/gate"
 # Without the host's ahead-of-time module, one HIL run compiles (or loads) every kernel before
 # the timed tests (a cold compile under TCG takes minutes); with it there is nothing to compile.
 if AOT=$(.venv/bin/python -c "import sys; from cableloop import _jit; p = _jit.aot_path(); sys.exit(not (p and p.is_file()) or print(p))"); then

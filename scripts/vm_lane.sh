@@ -77,6 +77,11 @@ if [ -n "$GATE" ]; then
     sleep 0.5
   done
   if [ "$verdict" = go ]; then
+    # Booted at a low priority beside other work (scripts/test.sh): every thread of the VM back
+    # to this shell's parent's priority before the timed tests (lowering niceness needs root).
+    want=$(ps -o nice= -p "$PPID" 2>/dev/null | tr -d ' ')
+    [ "$want" -lt "$(ps -o nice= -p $$ | tr -d ' ')" ] 2>/dev/null && [ "$(id -u)" -eq 0 ] \
+      && ps -eLo tid=,pgid= | awk -v g="$vm" '$2 == g { print $1 }' | xargs -r renice -n "$want" -p >/dev/null
     echo "vm_lane: the host's tests are over; the SocketCAN tests start" >&2
     echo go >"$OUT/gate"
   elif [ -n "$verdict" ]; then

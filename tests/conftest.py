@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from cableloop.mechanism.geometry import Mechanism
+from tests._gate import pytest_collection_finish  # noqa: F401  (the CABLELOOP_TEST_GATE hook)
 
 pytest_plugins = ("pytester",)  # tests/cableloop/test_pytest_plugin.py runs pytest inside pytest
 
