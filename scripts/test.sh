@@ -15,17 +15,17 @@ if ! command -v chromium >/dev/null || ! command -v chromedriver >/dev/null; the
   fi
 fi
 # SocketCAN lane: the bus tests again over real SocketCAN vcan, directly when vcan0 exists,
-# else in a VM. The VM's preparation (its kernels compiled on the host) and boot, a minute or
-# two of one core under emulation, run beside the host suite at the lowest priority (on what
-# the host's tests leave idle); its timed tests start after the host's, at normal priority
-# (CABLELOOP_VM_GATE). CABLELOOP_VM_BESIDE=0: the whole VM lane after the host suite.
+# else in a VM, after the host suite. CABLELOOP_VM_BESIDE=1 (for machines with cores to spare:
+# on 2 cores it gains nothing, docs/benchmarks/startup_and_suite.md): the VM's preparation (its
+# kernels compiled on the host) and boot run beside the host suite at the lowest priority, and
+# its timed tests start after the host's, at normal priority (CABLELOOP_VM_GATE).
 LANE=
-if ! ip link show vcan0 >/dev/null 2>&1 && [ "${CABLELOOP_VM_BESIDE:-1}" = 1 ]; then
+if ! ip link show vcan0 >/dev/null 2>&1 && [ "${CABLELOOP_VM_BESIDE:-0}" = 1 ]; then
   VMDIR=$(mktemp -d /tmp/cableloop-lane.XXXXXX)
   CABLELOOP_VM_GATE=$VMDIR/gate nice -n 19 bash scripts/vm_lane.sh >"$VMDIR/lane.log" 2>&1 &
   LANE=$!
   echo "test.sh: the VM lane prepares and boots beside the host suite (its log: $VMDIR/lane.log)" >&2
-  trap 'echo stop >"$VMDIR/gate"; wait "$LANE" 2>/dev/null' EXIT
+  trap 'echo stop >"$VMDIR/gate"; wait "$LANE" 2>/dev/null; rm -rf "$VMDIR"' EXIT
 fi
 host() {
   # Static checks first: ruff (rule set in pyproject.toml) and mypy (strict on the model, the
