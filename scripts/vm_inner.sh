@@ -17,7 +17,7 @@ export HYPOTHESIS_STORAGE_DIRECTORY="$OUT/hypothesis"
 export NUMBA_CACHE_DIR="$VMC" NUMBA_CPU_NAME=generic NUMBA_CPU_FEATURES="" CABLELOOP_AOT=1
 cat "$OUT/setup.log" >"$OUT/pytest.log"
 # Booted beside the host suite: pytest imports and collects now and waits for $OUT/gate before
-# its first test (tests/conftest.py), so the timed tests run after the host's.
+# its first test (tests/_gate.py), so the timed tests run after the host's.
 [ -e "$OUT/gated" ] && export CABLELOOP_TEST_GATE="$OUT/gate"
 # Without the host's ahead-of-time module, one HIL run compiles (or loads) every kernel before
 # the timed tests (a cold compile under TCG takes minutes); with it there is nothing to compile.

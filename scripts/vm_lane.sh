@@ -14,8 +14,8 @@
 # cableloop cache (cableloop/_numba_cache.py). CABLELOOP_VM_CACHE overrides the place.
 #
 # CABLELOOP_VM_GATE=FILE: prepare and boot now, run the tests once FILE says `go` (`stop`: end
-# without them, exit 1). scripts/test.sh uses it to boot the VM while the host suite runs and to
-# start the timed tests in the VM only after the host's are over.
+# without them, exit 1). `CABLELOOP_VM_BESIDE=1 scripts/test.sh` uses it to boot the VM while
+# the host suite runs and to start the timed tests in the VM only after the host's are over.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ROOT=$PWD
