@@ -18,14 +18,19 @@ fi
 # else in a VM, after the host suite. CABLELOOP_VM_BESIDE=1 (for machines with cores to spare:
 # on 2 cores it gains nothing, docs/benchmarks/startup_and_suite.md): the VM's preparation (its
 # kernels compiled on the host) and boot run beside the host suite at the lowest priority, and
-# its timed tests start after the host's, at normal priority (CABLELOOP_VM_GATE).
+# its timed tests start after the host's, at this script's priority (CABLELOOP_VM_GATE).
 LANE=
 if ! ip link show vcan0 >/dev/null 2>&1 && [ "${CABLELOOP_VM_BESIDE:-0}" = 1 ]; then
   VMDIR=$(mktemp -d /tmp/cableloop-lane.XXXXXX)
-  CABLELOOP_VM_GATE=$VMDIR/gate nice -n 19 bash scripts/vm_lane.sh >"$VMDIR/lane.log" 2>&1 &
+  CABLELOOP_VM_GATE=$VMDIR/gate bash scripts/vm_lane.sh >"$VMDIR/lane.log" 2>&1 &
   LANE=$!
   echo "test.sh: the VM lane prepares and boots beside the host suite (its log: $VMDIR/lane.log)" >&2
-  trap 'echo stop >"$VMDIR/gate"; wait "$LANE" 2>/dev/null; rm -rf "$VMDIR"' EXIT
+  lane_end() {  # on any exit: a lane still waiting is stopped (and its VM with it)
+    kill -0 "$LANE" 2>/dev/null && echo stop >"$VMDIR/gate"
+    wait "$LANE" 2>/dev/null
+    rm -rf "$VMDIR"
+  }
+  trap lane_end EXIT
 fi
 host() {
   # Static checks first: ruff (rule set in pyproject.toml) and mypy (strict on the model, the
@@ -49,11 +54,7 @@ if ip link show vcan0 >/dev/null 2>&1; then
 elif [ -n "$LANE" ]; then
   echo go >"$VMDIR/gate"
   tail -n +1 -f --pid="$LANE" "$VMDIR/lane.log"
-  wait "$LANE"
-  lrc=$?
-  trap - EXIT
-  rm -rf "$VMDIR"
-  [ "$lrc" -eq 0 ] || exit 1
+  wait "$LANE" || exit 1
 else
   bash scripts/vm_lane.sh || exit 1
 fi

@@ -13,9 +13,10 @@
 # under ${XDG_CACHE_HOME:-~/.cache}/cableloop/vm-numba, keyed on the package source like every
 # cableloop cache (cableloop/_numba_cache.py). CABLELOOP_VM_CACHE overrides the place.
 #
-# CABLELOOP_VM_GATE=FILE: prepare and boot now, run the tests once FILE says `go` (`stop`: end
-# without them, exit 1). `CABLELOOP_VM_BESIDE=1 scripts/test.sh` uses it to boot the VM while
-# the host suite runs and to start the timed tests in the VM only after the host's are over.
+# CABLELOOP_VM_GATE=FILE: prepare and boot now, beside other work (at the lowest priority), and
+# run the tests, at this script's priority, once FILE says `go` (`stop`: end without them, exit
+# 1). `CABLELOOP_VM_BESIDE=1 scripts/test.sh` uses it to boot the VM while the host suite runs
+# and to start the timed tests in the VM only after the host's are over.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ROOT=$PWD
@@ -42,14 +43,17 @@ chmod 777 "$OUT"
 ARGS=${*:-tests/firmware_iface/test_bus.py tests/integration/test_socketcan_hil.py -k socketcan}
 VMC=${CABLELOOP_VM_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/cableloop/vm-numba}
 mkdir -p "$VMC"
+GATE=${CABLELOOP_VM_GATE:-}
+LOW=()  # gated: the preparation and the boot only take what other work leaves idle
+[ -z "$GATE" ] || LOW=(nice -n 19)
 export NUMBA_CPU_NAME=generic NUMBA_CPU_FEATURES=""
 echo "vm_lane: compiling the kernels for the VM on the host (generic x86-64, cached in $VMC)" >&2
 t0=$SECONDS
-NUMBA_CACHE_DIR=$VMC "$ROOT/.venv/bin/cableloop" warm configs/planar.toml configs/spatial.toml --json \
+NUMBA_CACHE_DIR=$VMC "${LOW[@]}" "$ROOT/.venv/bin/cableloop" warm configs/planar.toml configs/spatial.toml --json \
   >"$OUT/host_warmup.json" 2>>"$OUT/host_warmup.log" || { echo "vm_lane: host warm-up failed:" >&2; cat "$OUT/host_warmup.log" >&2; exit 1; }
 echo "vm_lane: kernels ready in $((SECONDS - t0)) s" >&2
 # The example C port for the VM's node-process test, built here (a C compile under TCG is slow).
-"$ROOT/.venv/bin/python" -c "import sys, pathlib; from cableloop.firmware_iface.cbuild import build_port; \
+"${LOW[@]}" "$ROOT/.venv/bin/python" -c "import sys, pathlib; from cableloop.firmware_iface.cbuild import build_port; \
 build_port(pathlib.Path(sys.argv[1]))" "$OUT/socketcan_node" 2>>"$OUT/host_warmup.log" \
   || echo "vm_lane: the C port did not build on the host; the VM builds it" >&2
 echo "vm_lane: booting $KERNEL (TCG, this takes ~30-60 s)" >&2
@@ -57,13 +61,12 @@ echo "vm_lane: booting $KERNEL (TCG, this takes ~30-60 s)" >&2
 SHARE=()
 case "$ROOT/" in /var/tmp/*|/var/log/*|/var/cache/*|/run/*|/dev/shm/*) SHARE=(--rodir "$ROOT") ;; esac
 set +e
-GATE=${CABLELOOP_VM_GATE:-}
 if [ -n "$GATE" ]; then
   [ "$(cat "$GATE" 2>/dev/null || true)" != stop ] || { echo "vm_lane: stopped ($GATE) before the boot" >&2; exit 1; }
   : >"$OUT/gated"  # vm_inner.sh waits for $OUT/gate before its tests
 fi
 # In a session of its own, so that a stop ends qemu with it.
-setsid timeout "$([ -n "$GATE" ] && echo 3600 || echo 1800)" "$VNG" --disable-kvm -r "$KERNEL" --memory 2G --cpus 2 \
+setsid "${LOW[@]}" timeout "$([ -n "$GATE" ] && echo 3600 || echo 1800)" "$VNG" --disable-kvm -r "$KERNEL" --memory 2G --cpus 2 \
   --rwdir "$OUT" --rwdir "$VMC" "${SHARE[@]}" \
   --exec "bash $ROOT/scripts/vm_inner.sh $OUT $VMC $ARGS" </dev/null >"$OUT/vng.log" 2>&1 &
 vm=$!
@@ -77,11 +80,10 @@ if [ -n "$GATE" ]; then
     sleep 0.5
   done
   if [ "$verdict" = go ]; then
-    # Booted at a low priority beside other work (scripts/test.sh): every thread of the VM back
-    # to this shell's parent's priority before the timed tests (lowering niceness needs root).
-    want=$(ps -o nice= -p "$PPID" 2>/dev/null | tr -d ' ')
-    [ "$want" -lt "$(ps -o nice= -p $$ | tr -d ' ')" ] 2>/dev/null && [ "$(id -u)" -eq 0 ] \
-      && ps -eLo tid=,pgid= | awk -v g="$vm" '$2 == g { print $1 }' | xargs -r renice -n "$want" -p >/dev/null
+    # Every thread of the VM back to this script's priority for the timed tests (raising a
+    # priority needs root; without it they stay low, which only costs time when others compete).
+    [ "$(id -u)" -ne 0 ] || ps -eLo tid=,pgid= | awk -v g="$vm" '$2 == g { print $1 }' \
+      | xargs -r renice -n $(ps -o nice= -p $$) -p >/dev/null
     echo "vm_lane: the host's tests are over; the SocketCAN tests start" >&2
     echo go >"$OUT/gate"
   elif [ -n "$verdict" ]; then
