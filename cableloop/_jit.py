@@ -33,8 +33,8 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
-__all__ = ["njit", "Pending", "aot_path", "cpu_tag", "mode", "symbol", "on_numba", "to_jit", "prefer_jit", "guard_path",
-           "MODULE", "GUARD", "MANIFEST"]
+__all__ = ["njit", "Pending", "aot_path", "cpu_tag", "default_target", "DEFAULT_CPU", "mode", "symbol", "on_numba",
+           "to_jit", "prefer_jit", "guard_path", "MODULE", "GUARD", "MANIFEST"]
 
 log = logging.getLogger(__name__)
 
@@ -70,13 +70,33 @@ def symbol(name: str) -> str:
     return module.replace(".", "_") + "__" + qualname
 
 
+DEFAULT_CPU = "generic"
+"""numba's target CPU unless ``NUMBA_CPU_NAME`` names one (:func:`default_target`)"""
+
+
+def default_target() -> None:
+    """Compile for LLVM's generic CPU of this architecture unless ``NUMBA_CPU_NAME`` is set.
+
+    The kernels are scalar code over 2-3 carriages: the host's own target (AVX, FMA) runs them
+    no faster (docs/benchmarks/startup_and_suite.md), and code built for the generic CPU runs on
+    every CPU of the architecture, so one cache serves CI runners of any model and the emulated
+    CPU of the SocketCAN VM. ``NUMBA_CPU_NAME=host`` compiles for the host instead. Left alone
+    when numba was imported first: its codegen may hold the host's target already."""
+    if os.environ.get("NUMBA_CPU_NAME") or "numba" in sys.modules:
+        return
+    os.environ["NUMBA_CPU_NAME"] = DEFAULT_CPU
+    os.environ["NUMBA_CPU_FEATURES"] = ""
+
+
 def cpu_tag() -> str | None:
     """Names the CPU compiled code is for: numba's ``NUMBA_CPU_NAME``/``NUMBA_CPU_FEATURES`` when
-    set (e.g. ``generic`` for an emulated VM), else the host's model and flags from
-    ``/proc/cpuinfo``; None where neither is known (no ahead-of-time module then)."""
+    they name one (``generic``, the default of :func:`default_target`), else the host's model
+    and flags from ``/proc/cpuinfo`` (``NUMBA_CPU_NAME`` unset or ``host``: code for this very
+    CPU, which another may not run); None where neither is known (no ahead-of-time module then)."""
     name = os.environ.get("NUMBA_CPU_NAME")
-    if name:
-        text = f"{name}|{os.environ.get('NUMBA_CPU_FEATURES', '')}"
+    features = os.environ.get("NUMBA_CPU_FEATURES", "")
+    if name and name != "host":
+        text = f"{name}|{features}"
         label = name
     else:
         try:
@@ -86,7 +106,7 @@ def cpu_tag() -> str | None:
         keep = [ln for ln in info.splitlines() if ln.split(":")[0].strip() in ("vendor_id", "model name", "flags")]
         if not keep:
             return None
-        text, label = "\n".join(keep), "host"
+        text, label = "\n".join(keep) + (f"\n|{features}" if features else ""), "host"
     return f"{label}-{hashlib.sha256(text.encode()).hexdigest()[:12]}"
 
 

@@ -8,10 +8,11 @@
 #        virtual-bus cases of the same files run in the host suite)
 #
 # Compiled kernels: a cold numba compile under TCG takes ~10 min, so the kernels are compiled
-# on the host for numba's "generic" x86-64 target (the same code the emulated CPU runs; numba
-# keys its cache on the CPU name and features, both pinned here) into a cache kept between runs
-# under ${XDG_CACHE_HOME:-~/.cache}/cableloop/vm-numba, keyed on the package source like every
-# cableloop cache (cableloop/_numba_cache.py). CABLELOOP_VM_CACHE overrides the place.
+# on the host for numba's "generic" x86-64 target (what the emulated CPU runs; numba keys its
+# cache on the CPU name and features, both pinned here). That is cableloop's default target, so
+# the host's own cache serves the VM (${NUMBA_CACHE_DIR:-${XDG_CACHE_HOME:-~/.cache}/cableloop/numba},
+# keyed on the package source, cableloop/_numba_cache.py): after `make venv` or any run of this
+# source there is nothing left to compile. CABLELOOP_VM_CACHE overrides the place.
 #
 # CABLELOOP_VM_GATE=FILE: prepare and boot now, beside other work (at the lowest priority), and
 # run the tests, at this script's priority, once FILE says `go` (`stop`: end without them, exit
@@ -41,13 +42,13 @@ KERNEL=$(ls -1 /boot/vmlinuz-* | sort -V | tail -n 1)
 OUT=$(mktemp -d /tmp/cableloop-vm.XXXXXX)
 chmod 777 "$OUT"
 ARGS=${*:-tests/firmware_iface/test_bus.py tests/integration/test_socketcan_hil.py -k socketcan}
-VMC=${CABLELOOP_VM_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/cableloop/vm-numba}
+VMC=${CABLELOOP_VM_CACHE:-${NUMBA_CACHE_DIR:-${XDG_CACHE_HOME:-$HOME/.cache}/cableloop/numba}}
 mkdir -p "$VMC"
 GATE=${CABLELOOP_VM_GATE:-}
 LOW=()  # gated: the preparation and the boot only take what other work leaves idle
 [ -z "$GATE" ] || LOW=(nice -n 19)
 export NUMBA_CPU_NAME=generic NUMBA_CPU_FEATURES=""
-echo "vm_lane: compiling the kernels for the VM on the host (generic x86-64, cached in $VMC)" >&2
+echo "vm_lane: the kernels for the VM (generic x86-64) from $VMC, compiled on the host where missing" >&2
 t0=$SECONDS
 NUMBA_CACHE_DIR=$VMC "${LOW[@]}" "$ROOT/.venv/bin/cableloop" warm configs/planar.toml configs/spatial.toml --json \
   >"$OUT/host_warmup.json" 2>>"$OUT/host_warmup.log" || { echo "vm_lane: host warm-up failed:" >&2; cat "$OUT/host_warmup.log" >&2; exit 1; }
