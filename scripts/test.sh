@@ -16,9 +16,10 @@ if ! command -v chromium >/dev/null || ! command -v chromedriver >/dev/null; the
 fi
 # SocketCAN lane: the bus tests again over real SocketCAN vcan, directly when vcan0 exists,
 # else in a VM, after the host suite. CABLELOOP_VM_BESIDE=1 (for machines with cores to spare:
-# on 2 cores it gains nothing, docs/benchmarks/startup_and_suite.md): the VM's preparation (its
-# kernels compiled on the host) and boot run beside the host suite at the lowest priority, and
-# its timed tests start after the host's, at this script's priority (CABLELOOP_VM_GATE).
+# on 2 cores it gains nothing, docs/benchmarks/startup_and_suite.md): the VM's preparation
+# (the example C port, any kernel the host's cache lacks) and boot run beside the host suite at
+# the lowest priority, and its timed tests start after the host's, at this script's priority
+# (CABLELOOP_VM_GATE).
 LANE=
 if ! ip link show vcan0 >/dev/null 2>&1 && [ "${CABLELOOP_VM_BESIDE:-0}" = 1 ]; then
   VMDIR=$(mktemp -d /tmp/cableloop-lane.XXXXXX)

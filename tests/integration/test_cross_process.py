@@ -52,6 +52,9 @@ MISS_SEEN_SHARE = 0.9
 """the share of the rest of the misses' lost time the run-queue wait must cover: a starved
 loop's waits cover it all but a few per cent (the GIL waits grow with the stalls); a loop that
 sleeps or computes through its misses covers a third or less"""
+SIM_STALL_CYCLES = 20
+"""control cycles without feedback a 25 ms stop of the simulator leaves at least (1 kHz; the
+rest: the stop's start and end within a cycle, the catch-up's first answers in time)"""
 SABOTAGE_SLEEP_S = 5e-3
 """the deliberately slow controller's sleep per cycle: well above what a miss may lose unseen"""
 
@@ -279,8 +282,15 @@ def test_simulator_stall_is_caught_up_like_hardware(tmp_path):
         return
     if run["timing"]["period_max_us"] > 20e3:
         pytest.skip(f"the controller itself stalled {run['timing']['period_max_us'] / 1e3:.0f} ms as well")
-    assert run["late_feedback_cycles"] >= 20  # the stall happened, during the run
     info = (run["tracking_rms_rel"], sim["slack_events"], run["late_feedback_cycles"], run["timing"])
+    # the stall happened, during the run: a CMD waited through it for its answer
+    assert sim["answer_latency_us"]["max"] > 20e3, (sim["answer_latency_us"], info)
+    # and the controller ran on through it, cycle after cycle without feedback: 25 cycles, less
+    # those a busy host took from the controller itself (its missed periods' time, which it waited
+    # for a CPU while the probe saw the host stall)
+    short = (SIM_STALL_CYCLES - run["late_feedback_cycles"]) / load_config(CONFIGS / "planar.toml").control.rate
+    assert short <= 0.0 or (run["deadline_miss_excess_s"] >= short
+                            and host_explains(stalls, run["run_queue_wait_s"], short)), (info, stalls.summary())
     assert run["tracking_rms_rel"]["estimate"] < 0.10, info  # as test_sim_and_run_as_two_processes
     # no slack unless the controller stalled too (a period over 3·T: forces held that long)
     assert sim["slack_events"] == 0 or run["timing"]["period_max_us"] > 3000.0, info
