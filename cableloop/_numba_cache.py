@@ -40,15 +40,19 @@ def _package_roots() -> list[Path]:
 
 
 def source_key() -> str:
-    """Hash of every ``.py`` and ``.c`` file of the package (path and content) and numba's version."""
+    """Hash of every ``.py`` and ``.c`` file of the package (path and content) and numba's version.
+    Each file counts once, under its path in its sub-package, so a checkout (the sub-packages
+    beside ``cableloop/``) and an installed wheel (inside it) of the same source share the key."""
     h = hashlib.sha256()
     try:
         h.update(metadata.version("numba").encode())
     except metadata.PackageNotFoundError:
         pass
-    for root in _package_roots():
+    roots = _package_roots()
+    for root in roots:
+        nested = [r for r in roots if r != root and r.is_relative_to(root)]
         for f in sorted([*root.rglob("*.py"), *root.rglob("*.c")]):
-            if "__pycache__" in f.parts:
+            if "__pycache__" in f.parts or any(f.is_relative_to(r) for r in nested):
                 continue
             h.update(str(f.relative_to(root.parent)).encode())
             h.update(f.read_bytes())

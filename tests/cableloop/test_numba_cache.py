@@ -5,16 +5,15 @@ copy of the package."""
 
 from __future__ import annotations
 
-import json
 import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
 
-from tests.conftest import ROOT
+import pytest
 
-SUBPACKAGES = ("mechanism", "controller", "hil_sim", "firmware_iface", "telemetry")
+from tests.support.coldbuild import copy_package
+
 PROBE = """
 import numpy as np, cableloop, os
 from cableloop import _jit
@@ -32,59 +31,46 @@ print(repr(fm.tolist()))
 """
 
 
-def _copy_package(dst: Path) -> Path:
-    pkg = dst / "cableloop"
-    shutil.copytree(ROOT / "cableloop", pkg, ignore=shutil.ignore_patterns("__pycache__"))
-    for name in SUBPACKAGES:
-        shutil.copytree(ROOT / name, pkg / name, ignore=shutil.ignore_patterns("__pycache__", "c"))
-    return pkg
-
-
 def _env(tmp: Path, cache: Path) -> dict[str, str]:
-    return {**os.environ, "PYTHONPATH": str(tmp), "PKG": str(tmp), "NUMBA_CACHE_DIR": str(cache)}
+    return {**os.environ, "PYTHONPATH": str(tmp), "PKG": str(tmp), "NUMBA_CACHE_DIR": str(cache),
+            "CABLELOOP_AOT": ""}  # the default unless given
 
 
-def _probe(tmp: Path, cache: Path) -> tuple[str, str, str]:
-    r = subprocess.run([sys.executable, "-c", PROBE], cwd=tmp, env=_env(tmp, cache), capture_output=True,
+def _probe(tmp: Path, cache: Path, **env: str) -> tuple[str, str, str]:
+    r = subprocess.run([sys.executable, "-c", PROBE], cwd=tmp, env={**_env(tmp, cache), **env}, capture_output=True,
                        text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
     mode, cache_dir, fm = r.stdout.strip().splitlines()[-3:]
     return mode, cache_dir, fm
 
 
-def _build_aot(tmp: Path, cache: Path) -> None:
-    """The ahead-of-time module of the copy's source (what ``cableloop warm`` builds)."""
-    r = subprocess.run([sys.executable, "-m", "cableloop.app.aot_build", str(ROOT / "configs" / "planar.toml")],
-                       cwd=tmp, env={**_env(tmp, cache), "CABLELOOP_AOT": "0"}, capture_output=True, text=True,
-                       timeout=900)
-    assert r.returncode == 0, r.stderr[-3000:]
-    assert "cableloop.controller.law._law" in json.loads(r.stdout)["kernels"], r.stdout
-
-
-def test_a_changed_callee_is_recompiled_with_the_cache_warm(tmp_path):
-    """Edit, run, restore, run: numba's own cache (keyed on the caller's file alone) recompiles
-    the caller for the edit and then keeps that build after the restore — the old model runs
-    on. Keyed on the whole source, the restore finds its first build again."""
-    src = tmp_path / "src"
-    pkg = _copy_package(src)
-    cache = tmp_path / "cache"
-    m1, d1, fm1 = _probe(src, cache)
-    assert any(Path(d1).rglob("*.nbi")), "the first run left no cached kernels"
-    _build_aot(src, cache)
-    m2, d2, fm2 = _probe(src, cache)  # warm: the ahead-of-time module
-    fast = pkg / "mechanism" / "fast.py"
+@pytest.mark.xdist_group("cold_build")
+def test_a_changed_callee_is_recompiled_with_the_cache_warm(cold_build):
+    """Warm, edit, run, restore, run: numba's own cache (keyed on the caller's file alone)
+    recompiles the caller for the edit and then keeps that build after the restore — the old
+    model runs on. Keyed on the whole source, the restore finds its first build again, numba's
+    and the ahead-of-time module alike."""
+    src, cache = cold_build.src, cold_build.cache
+    assert cold_build.warm_json()["aot"]["built"]  # numba's cache and the module, from cold
+    m1, d1, fm1 = _probe(src, cache)  # the ahead-of-time module
+    j1 = _probe(src, cache, CABLELOOP_AOT="0")  # numba's cache
+    assert any(Path(d1).rglob("*.nbi")), "the warm-up left no cached kernels"
+    fast = cold_build.pkg / "mechanism" / "fast.py"
     text = fast.read_text()
     old = "fm[i] = fm[i] + mm[i] * (jp + kl[i])"  # Eq. 11's actuator-mass term
     assert text.count(old) == 1
-    fast.write_text(text.replace(old, "fm[i] = fm[i] + 0.0 * mm[i] * (jp + kl[i])"))
-    m3, d3, fm3 = _probe(src, cache)
-    fast.write_text(text)  # restored
+    try:
+        fast.write_text(text.replace(old, "fm[i] = fm[i] + 0.0 * mm[i] * (jp + kl[i])"))
+        m3, d3, fm3 = _probe(src, cache)
+    finally:
+        fast.write_text(text)  # restored
     m4, d4, fm4 = _probe(src, cache)
-    assert fm2 == fm1
+    j4 = _probe(src, cache, CABLELOOP_AOT="0")
+    assert j1[2] == fm1
     assert fm3 != fm1, (fm1, fm3)  # the callee's change is in the caller's result
-    assert fm4 == fm1, (fm1, fm4)  # and after the restore the original model runs again
-    assert d2 == d1 == d4 and d3 != d1  # one key per source: the warm cache is used
-    assert (m1, m2, m3, m4) == ("jit", "aot", "jit", "aot")  # the module of the edited source: none
+    assert fm4 == fm1 and j4[2] == fm1, (fm1, fm4, j4)  # and after the restore the original model runs again
+    assert d4 == d1 == j1[1] == j4[1] and d3 != d1  # one key per source: the warm cache is used
+    assert (m1, j1[0], m3, m4, j4[0]) == ("aot", "jit", "jit", "aot", "jit")  # the edited source: no module
 
 
 MOVED = """
@@ -108,8 +94,8 @@ def test_a_checkout_elsewhere_finds_the_kernels_compiled_for_the_same_source(tmp
         return value, int(compiled)
 
     first, second = tmp_path / "a" / "src", tmp_path / "b" / "deeper" / "src"
-    _copy_package(first)
-    _copy_package(second)
+    copy_package(first)
+    copy_package(second)
     assert run(first)[1] >= 1  # compiled (and cached)
     assert run(second)[1] == 0  # the same source at another path: loaded
     traj = second / "cableloop" / "controller" / "trajectory.py"

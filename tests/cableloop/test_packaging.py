@@ -8,6 +8,7 @@ import subprocess
 import sys
 import zipfile
 
+from cableloop import _numba_cache
 from tests.conftest import ROOT
 
 
@@ -26,6 +27,15 @@ def test_the_wheel_installs_only_cableloop(tmp_path):
         assert needed in names, needed
     entry = next(n for n in names if n.endswith("entry_points.txt"))
     assert "cableloop = cableloop.cli:entry" in zipfile.ZipFile(wheel).read(entry).decode()
+    # installed, its compiled kernels are this checkout's: the same source key (the cache is shared)
+    site = tmp_path / "site"
+    zipfile.ZipFile(wheel).extractall(site)
+    key = subprocess.run([sys.executable, "-c", "import cableloop, sys; from cableloop import _numba_cache; "
+                          "print(cableloop.__file__, _numba_cache.source_key())"], cwd=tmp_path,
+                         capture_output=True, text=True, timeout=120, env={**os.environ, "PYTHONPATH": str(site)})
+    assert key.returncode == 0, key.stderr[-2000:]
+    where, installed = key.stdout.split()
+    assert where.startswith(str(site)) and installed == _numba_cache.source_key(), key.stdout
 
 
 def test_the_console_script_runs_main_and_leaves_the_last_collection_out():

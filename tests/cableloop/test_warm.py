@@ -9,6 +9,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from cableloop import _numba_cache
 from tests.conftest import CONFIGS, ROOT
 
@@ -32,34 +34,38 @@ def _kernels_in_source() -> set[str]:
     return names
 
 
-def test_after_warm_a_hil_run_compiles_nothing(tmp_path):
-    """On a cold cache of its own: warm compiles the kernels, a HIL run then compiles none; and
-    it writes the package's bytecode where Python's import would not (PYTHONDONTWRITEBYTECODE)."""
-    pyc = tmp_path / "pyc"
-    env = {"NUMBA_CACHE_DIR": str(tmp_path / "cache"), "PYTHONDONTWRITEBYTECODE": "1", "PYTHONPYCACHEPREFIX": str(pyc)}
-    r = _cli("warm", str(CONFIGS / "planar.toml"), "--json", env=env)
-    assert r.returncode == 0, r.stderr[-3000:]
-    out = json.loads(r.stdout)
-    key = _numba_cache.source_key()  # of this checkout, computed here
-    assert out["source_key"] == key and out["cache_dir"] == str(tmp_path / "cache" / key)
+@pytest.mark.xdist_group("cold_build")
+def test_after_warm_a_hil_run_compiles_nothing(cold_build):
+    """On a cold cache of its own (a copy of the package, the same source): warm compiles the
+    kernels, a HIL run then compiles none; and it writes the package's bytecode where Python's
+    import would not (PYTHONDONTWRITEBYTECODE)."""
+    r = cold_build.warm
+    out = cold_build.warm_json()
+    key = _numba_cache.source_key()  # of this checkout, computed here: the copy's is the same
+    assert out["source_key"] == key and out["cache_dir"] == str(cold_build.cache / key)
     assert [run["config"] for run in out["runs"]] == [str(CONFIGS / "planar.toml")]
     assert set(out["compiled"]) == _kernels_in_source() | {"plant._tensions"}  # also called from Python
     assert _numba_cache.COMPILING in r.stderr
     assert out["bytecode"]["ok"] and out["bytecode"]["dirs"] >= 6, out["bytecode"]
-    for f in ("controller/loop.py", "hil_sim/sim.py", "cableloop/cli.py", "controller/preflight.py"):
-        src = str(ROOT / f)
-        assert any((pyc / src.lstrip("/")).parent.glob(Path(src).stem + ".*.pyc")), f
+    for f in ("controller/loop.py", "hil_sim/sim.py", "cli.py", "controller/preflight.py"):
+        src = str(cold_build.pkg / f)
+        assert any((cold_build.pyc / src.lstrip("/")).parent.glob(Path(src).stem + ".*.pyc")), f
+    env = cold_build.env()
+
+    def cli(*argv: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run([*CLI, *argv], cwd=cold_build.src, capture_output=True, text=True, timeout=900, env=env)
+
     # every kernel a run uses is in the cache now: the run's own compile notice stays silent
-    h = _cli("hil", str(CONFIGS / "spatial.toml"), "--periods", "1", "--ramp-periods", "1", "--json", env=env)
+    h = cli("hil", str(CONFIGS / "spatial.toml"), "--periods", "1", "--ramp-periods", "1", "--json")
     assert h.returncode == 0, h.stderr[-3000:]
     assert "compil" not in h.stderr, h.stderr
-    again = json.loads(_cli("warm", str(CONFIGS / "planar.toml"), "--json", env=env).stdout)
+    again = json.loads(cli("warm", str(CONFIGS / "planar.toml"), "--json").stdout)
     assert again["compiled"] == [] and again["source_key"] == key
     # and the kernels a run calls were built ahead of time, once, into the keyed directory
     aot = out["aot"]
     assert aot["built"] and aot["exports"] >= 10 and aot["path"].startswith(out["cache_dir"] + "/aot/"), aot
     assert again["aot"] == {"path": aot["path"], "built": False, "seconds": 0.0}
-    plain = _cli("warm", str(CONFIGS / "planar.toml"), "--no-aot", env=env)
+    plain = cli("warm", str(CONFIGS / "planar.toml"), "--no-aot")
     assert plain.returncode == 0 and plain.stdout.strip().endswith("; no ahead-of-time module (--no-aot)"), plain.stdout
 
 
