@@ -143,12 +143,13 @@ def test_the_module_lies_under_the_source_key_and_the_key_covers_the_guard(aot, 
     assert aot.parent.parent.parent == Path(_numba_cache.cache_dir() or "")
     assert aot.parent.parent.parent.name == _numba_cache.source_key()
     assert (aot.parent / _jit.MANIFEST).is_file() and any(aot.parent.glob(_jit.GUARD + ".*"))
-    from tests.cableloop.test_numba_cache import _copy_package
+    from tests.support.coldbuild import copy_package
 
-    pkg = _copy_package(tmp_path / "src")
+    pkg = copy_package(tmp_path / "src")
     key = "from cableloop import _numba_cache; print(_numba_cache.source_key())"
     env = {"PYTHONPATH": str(tmp_path / "src"), "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
     before = _run(key, env, cwd=tmp_path).stdout.strip()
+    assert before == _numba_cache.source_key()  # the copy's source is the checkout's
     guard = pkg / "_guard.c"
     guard.write_text(guard.read_text() + "\n/* edited */\n")
     after = _run(key, env, cwd=tmp_path).stdout.strip()
