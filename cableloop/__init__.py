@@ -3,7 +3,6 @@
 __all__ = ["__version__"]
 __version__ = "0.1.0"
 
-from cableloop import _jit, _numba_cache  # noqa: E402  (before any kernel module imports numba)
+from cableloop import _numba_cache  # noqa: E402  (before any kernel module imports numba)
 
-_jit.default_target()
 _numba_cache.configure()

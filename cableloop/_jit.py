@@ -80,7 +80,10 @@ def default_target() -> None:
     The kernels are scalar code over 2-3 carriages: the host's own target (AVX, FMA) runs them
     no faster (docs/benchmarks/startup_and_suite.md), and code built for the generic CPU runs on
     every CPU of the architecture, so one cache serves CI runners of any model and the emulated
-    CPU of the SocketCAN VM. ``NUMBA_CPU_NAME=host`` compiles for the host instead. Left alone
+    CPU of the SocketCAN VM. ``NUMBA_CPU_NAME=host`` compiles for the host instead. numba has
+    one target per process: this is set when cableloop first needs its kernels' target (before
+    it imports numba, or when it looks for the ahead-of-time module), not by importing the
+    package (the pytest plugin loads into every test process of an environment). Left alone
     when numba was imported first: its codegen may hold the host's target already."""
     if os.environ.get("NUMBA_CPU_NAME") or "numba" in sys.modules:
         return
@@ -92,7 +95,9 @@ def cpu_tag() -> str | None:
     """Names the CPU compiled code is for: numba's ``NUMBA_CPU_NAME``/``NUMBA_CPU_FEATURES`` when
     they name one (``generic``, the default of :func:`default_target`), else the host's model
     and flags from ``/proc/cpuinfo`` (``NUMBA_CPU_NAME`` unset or ``host``: code for this very
-    CPU, which another may not run); None where neither is known (no ahead-of-time module then)."""
+    CPU, which another may not run); None where neither is known (no ahead-of-time module then).
+    Fixes the process's target first (:func:`default_target`)."""
+    default_target()
     name = os.environ.get("NUMBA_CPU_NAME")
     features = os.environ.get("NUMBA_CPU_FEATURES", "")
     if name and name != "host":
@@ -183,6 +188,7 @@ def _import_numba() -> ModuleType:
     global _numba
     with _lock:
         if _numba is None:
+            default_target()
             import numba
 
             _numba = numba

@@ -9,6 +9,8 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 from tests.conftest import ROOT
 
 PROBE = """
@@ -16,12 +18,14 @@ import json, os, sys
 first = sys.argv[1] == "numba-first"
 if first:
     import numba
-import cableloop
+import cableloop, cableloop.app.pytest_plugin
+plain = os.environ.get("NUMBA_CPU_NAME")  # the package and the plugin alone: nothing set yet
 from cableloop import _jit
+from cableloop.controller import law  # a kernel module: on the module or on numba
 from numba.core.registry import cpu_target
 import llvmlite.binding as llvm
 triple, name, features = cpu_target.target_context.codegen().magic_tuple()
-print(json.dumps({"env": os.environ.get("NUMBA_CPU_NAME"), "name": name, "features": features,
+print(json.dumps({"plain": plain, "env": os.environ.get("NUMBA_CPU_NAME"), "name": name, "features": features,
                   "host": llvm.get_host_cpu_name(), "tag": _jit.cpu_tag()}))
 """
 
@@ -34,8 +38,12 @@ def _probe(order: str = "cableloop-first", **env: str) -> dict[str, str]:
     return dict(json.loads(r.stdout.strip().splitlines()[-1]))
 
 
-def test_by_default_numba_compiles_for_the_generic_cpu_and_the_module_is_tagged_so():
-    out = _probe()
+@pytest.mark.parametrize("aot", ["", "0"])
+def test_by_default_numba_compiles_for_the_generic_cpu_and_the_module_is_tagged_so(aot):
+    """On the ahead-of-time module or on numba's JIT alike; importing the package or its pytest
+    plugin sets nothing (a test process of the user's own numba code keeps numba's default)."""
+    out = _probe(CABLELOOP_AOT=aot)
+    assert out["plain"] is None, out
     assert out["env"] == "generic"
     assert (out["name"], out["features"]) == ("generic", "")  # numba's cache key: no host feature in it
     assert out["tag"].startswith("generic-"), out
