@@ -167,7 +167,7 @@ def test_bus_error_and_tx_failure_limits_are_rates_not_lifetime_totals():
     bus.shutdown()
 
 
-def test_can_log_roundtrip_and_decode(bus_factory, tmp_path):
+def test_can_log_roundtrip_and_decode(bus_factory, tmp_path, capsys):
     log = tmp_path / "run.log"
     other = bus_factory()
     with TapBus(bus_factory(), log) as tap:
@@ -176,9 +176,17 @@ def test_can_log_roundtrip_and_decode(bus_factory, tmp_path):
         assert tap.recv(1.0) is not None
     msgs = read_log(log)
     assert [m.arbitration_id for m in msgs] == [0x010, 0x101]
-    r = subprocess.run([sys.executable, "-m", "cableloop", "can", "decode", str(log), "--json"],
-                       capture_output=True, text=True, cwd=ROOT)
-    lines = [json.loads(x) for x in r.stdout.splitlines()]
+    argv = ["can", "decode", str(log), "--json"]
+    if bus_factory.backend == "virtual":  # the command as a user runs it
+        r = subprocess.run([sys.executable, "-m", "cableloop", *argv], capture_output=True, text=True, cwd=ROOT)
+        assert r.returncode == 0, r.stderr[-2000:]
+        out = r.stdout
+    else:  # the capture is SocketCAN's part; the decoding in this process (a process start under TCG: ~20 s)
+        from cableloop.cli import main
+
+        assert main(argv) == 0
+        out = capsys.readouterr().out
+    lines = [json.loads(x) for x in out.splitlines()]
     assert lines[1]["frame"] == "Feedback" and lines[1]["position"] == pytest.approx(0.01)
 
 
