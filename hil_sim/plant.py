@@ -462,12 +462,17 @@ class Plant:
         """:meth:`set_forces` from the nodes' values as lists (the simulator's per-frame path):
         the same result, in scalar Python unless a carriage enters hold (numpy's per-call cost
         dominates at n = 2-3)."""
-        if any(h and not was for h, was in zip(hold, self.hold.tolist())):
-            self.set_forces(np.array(fm, dtype=float), np.array(hold, dtype=np.int64), np.array(decel, dtype=float),
-                            np.array(ramp, dtype=float))
-            return
-        self.fm[:] = [min(max(f, -m), m) for f, m in zip(fm, self.force_max.tolist())]
-        self.hold[:] = hold
+        for h, was in zip(hold, self.hold.tolist()):
+            if h and not was:
+                self.set_forces(np.array(fm, dtype=float), np.array(hold, dtype=np.int64),
+                                np.array(decel, dtype=float), np.array(ramp, dtype=float))
+                return
+        # element by element: a slice assignment from a list converts it first (µs at n = 2-3)
+        out, held = self.fm, self.hold
+        for i, m in enumerate(self.force_max.tolist()):
+            f = fm[i]
+            out[i] = min(max(f, -m), m)
+            held[i] = hold[i]
 
     def min_tension(self) -> float:
         """N, the least cable tension over the last :meth:`advance` (now, if none since the
