@@ -5,13 +5,13 @@ copy of the package."""
 
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
+from tests.support import coldbuild
 from tests.support.coldbuild import copy_package
 
 PROBE = """
@@ -32,8 +32,7 @@ print(repr(fm.tolist()))
 
 
 def _env(tmp: Path, cache: Path) -> dict[str, str]:
-    return {**os.environ, "PYTHONPATH": str(tmp), "PKG": str(tmp), "NUMBA_CACHE_DIR": str(cache),
-            "CABLELOOP_AOT": ""}  # the default unless given
+    return coldbuild.env(tmp, cache, CABLELOOP_AOT="")  # the default unless given
 
 
 def _probe(tmp: Path, cache: Path, **env: str) -> tuple[str, str, str]:

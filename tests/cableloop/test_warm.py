@@ -17,8 +17,8 @@ from tests.conftest import CONFIGS, ROOT
 CLI = [sys.executable, "-m", "cableloop"]
 
 
-def _cli(*argv: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([*CLI, *argv], cwd=ROOT, capture_output=True, text=True, timeout=900,
+def _cli(*argv: str, env: dict[str, str] | None = None, cwd: Path = ROOT) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([*CLI, *argv], cwd=cwd, capture_output=True, text=True, timeout=900,
                           env={**os.environ, **(env or {})})
 
 
@@ -50,22 +50,18 @@ def test_after_warm_a_hil_run_compiles_nothing(cold_build):
     for f in ("controller/loop.py", "hil_sim/sim.py", "cli.py", "controller/preflight.py"):
         src = str(cold_build.pkg / f)
         assert any((cold_build.pyc / src.lstrip("/")).parent.glob(Path(src).stem + ".*.pyc")), f
-    env = cold_build.env()
-
-    def cli(*argv: str) -> subprocess.CompletedProcess[str]:
-        return subprocess.run([*CLI, *argv], cwd=cold_build.src, capture_output=True, text=True, timeout=900, env=env)
-
+    env, here = cold_build.env(), cold_build.src
     # every kernel a run uses is in the cache now: the run's own compile notice stays silent
-    h = cli("hil", str(CONFIGS / "spatial.toml"), "--periods", "1", "--ramp-periods", "1", "--json")
+    h = _cli("hil", str(CONFIGS / "spatial.toml"), "--periods", "1", "--ramp-periods", "1", "--json", env=env, cwd=here)
     assert h.returncode == 0, h.stderr[-3000:]
     assert "compil" not in h.stderr, h.stderr
-    again = json.loads(cli("warm", str(CONFIGS / "planar.toml"), "--json").stdout)
+    again = json.loads(_cli("warm", str(CONFIGS / "planar.toml"), "--json", env=env, cwd=here).stdout)
     assert again["compiled"] == [] and again["source_key"] == key
     # and the kernels a run calls were built ahead of time, once, into the keyed directory
     aot = out["aot"]
     assert aot["built"] and aot["exports"] >= 10 and aot["path"].startswith(out["cache_dir"] + "/aot/"), aot
     assert again["aot"] == {"path": aot["path"], "built": False, "seconds": 0.0}
-    plain = cli("warm", str(CONFIGS / "planar.toml"), "--no-aot")
+    plain = _cli("warm", str(CONFIGS / "planar.toml"), "--no-aot", env=env, cwd=here)
     assert plain.returncode == 0 and plain.stdout.strip().endswith("; no ahead-of-time module (--no-aot)"), plain.stdout
 
 

@@ -30,6 +30,11 @@ def copy_package(dst: Path) -> Path:
     return pkg
 
 
+def env(src: Path, cache: Path, **extra: str) -> dict[str, str]:
+    """The environment of a process on the copy under ``src`` with the cache ``cache``."""
+    return {**os.environ, "PYTHONPATH": str(src), "PKG": str(src), "NUMBA_CACHE_DIR": str(cache), **extra}
+
+
 @dataclass(frozen=True)
 class ColdBuild:
     src: Path
@@ -45,8 +50,7 @@ class ColdBuild:
 
     def env(self, **extra: str) -> dict[str, str]:
         """The environment of a process on the copy and its cache."""
-        return {**os.environ, "PYTHONPATH": str(self.src), "PKG": str(self.src), "NUMBA_CACHE_DIR": str(self.cache),
-                **extra}
+        return env(self.src, self.cache, **extra)
 
     def warm_json(self) -> dict[str, Any]:
         assert self.warm.returncode == 0, self.warm.stderr[-3000:]
@@ -56,8 +60,7 @@ class ColdBuild:
 def build(tmp: Path) -> ColdBuild:
     src, cache, pyc = tmp / "src", tmp / "cache", tmp / "pyc"
     pkg = copy_package(src)
-    env = {**os.environ, "PYTHONPATH": str(src), "NUMBA_CACHE_DIR": str(cache), "PYTHONDONTWRITEBYTECODE": "1",
-           "PYTHONPYCACHEPREFIX": str(pyc)}
     warm = subprocess.run([sys.executable, "-m", "cableloop", "warm", str(CONFIGS / "planar.toml"), "--json"],
-                          cwd=src, env=env, capture_output=True, text=True, timeout=900)
+                          cwd=src, env=env(src, cache, PYTHONDONTWRITEBYTECODE="1", PYTHONPYCACHEPREFIX=str(pyc)),
+                          capture_output=True, text=True, timeout=900)
     return ColdBuild(src, pkg, cache, pyc, warm)
